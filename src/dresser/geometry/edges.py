@@ -1,0 +1,48 @@
+"""Edges of polygon meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def polygon_edges(mesh):
+    """Directed edges of every polygon, in face order (corner i -> corner i+1, last -> first).
+
+    Returns
+    -------
+    E : (c, 2) int64
+        One directed edge per face corner (``c = mesh.face_vertices.size``).
+    """
+    fv = mesh.face_vertices
+    nxt = np.arange(1, fv.size + 1, dtype=np.int64)
+    nxt[mesh.face_offsets[1:] - 1] = mesh.face_offsets[:-1]
+    return np.stack([fv, fv[nxt]], axis=1) if fv.size else np.zeros((0, 2), np.int64)
+
+
+def unique_edges(mesh):
+    """(e, 2) int64 undirected polygon edges, each once, sorted (smaller index first)."""
+    E = np.sort(polygon_edges(mesh), axis=1)
+    return np.unique(E, axis=0) if E.size else E
+
+
+def edge_lengths(V, E):
+    """(e,) float64 lengths of edges ``E (e, 2)`` over vertices ``V (n, 3)``."""
+    V = np.asarray(V, dtype=np.float64)
+    return np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+
+
+def mean_edge_length(mesh):
+    """Mean length of the mesh's undirected polygon edges (quads count their four sides, not diagonals).
+
+    >>> import numpy as np
+    >>> from dresser.model import Mesh
+    >>> square = Mesh(np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]), [0, 1, 2, 3], [4])
+    >>> float(mean_edge_length(square))
+    1.0
+    """
+    E = unique_edges(mesh)
+    if E.shape[0] == 0:
+        from ..errors import ValidationError
+
+        raise ValidationError("mesh has no edges")
+    return float(edge_lengths(mesh.V, E).mean())

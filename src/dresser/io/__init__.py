@@ -1,0 +1,150 @@
+"""Readers and writers, one module per format, behind one :func:`read` / :func:`write` pair.
+
+The format follows the file extension (``.obj``, ``.ply``, ``.tfx``, ``.hair``, ``.usd``/``.usda``/``.usdc``,
+``.json`` for skeletons). Writers go to a temporary file beside the output and rename it when complete,
+so a failed write leaves nothing behind and an existing file is replaced only by a finished one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FormatError, UnsupportedError, ValidationError
+from ..model import Curves, Mesh, Skeleton
+from ._common import commit, discard, read_bytes, refuse_overwriting_inputs, temp_path_beside
+
+__all__ = ["read", "write", "register_format", "formats", "format_for", "kind_of"]
+
+KINDS = {Mesh: "mesh", Curves: "curves", Skeleton: "skeleton"}
+
+
+@dataclass(frozen=True)
+class Format:
+    """A registered file format.
+
+    ``reader(path, kind=None) -> Mesh | Curves | Skeleton``;
+    ``writer(path, obj, **options) -> list[str]`` of what the format could not hold (empty when lossless).
+    """
+
+    name: str
+    extensions: tuple
+    kinds: tuple
+    reader: object
+    writer: object
+
+
+_FORMATS: dict[str, Format] = {}
+_BY_EXTENSION: dict[str, str] = {}
+
+
+def register_format(name, extensions, kinds, reader, writer):
+    """Register a format for the given extensions (lower case, with the dot)."""
+    fmt = Format(name, tuple(extensions), tuple(kinds), reader, writer)
+    _FORMATS[name] = fmt
+    for ext in extensions:
+        _BY_EXTENSION[ext] = name
+    return fmt
+
+
+def formats():
+    """The registered formats, by name."""
+    return dict(_FORMATS)
+
+
+def format_for(path):
+    """The :class:`Format` that handles ``path``, by its extension."""
+    ext = Path(path).suffix.lower()
+    name = _BY_EXTENSION.get(ext)
+    if name is None:
+        known = ", ".join(sorted(_BY_EXTENSION))
+        raise UnsupportedError(f"{path}: unknown file extension {ext or '(none)'!r}; known: {known}")
+    return _FORMATS[name]
+
+
+def kind_of(obj):
+    """``'mesh'``, ``'curves'`` or ``'skeleton'``."""
+    for cls, kind in KINDS.items():
+        if isinstance(obj, cls):
+            return kind
+    raise TypeError(f"not a dresser data object: {type(obj).__name__}")
+
+
+def read(path, kind=None):
+    """Read a mesh, curves or skeleton from ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : {'mesh', 'curves', 'skeleton'}, optional
+        What to read when a file could hold several (an OBJ with faces and curves). Checked when given.
+
+    Raises
+    ------
+    FormatError
+        The file is missing or malformed; the message names the file and line or byte offset.
+    """
+    fmt = format_for(path)
+    if kind is not None and kind not in fmt.kinds:
+        raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
+    try:
+        obj = fmt.reader(path, kind=kind)
+    except FormatError:
+        raise
+    except ValidationError as e:
+        raise FormatError(path, str(e)) from None
+    except (MemoryError, RecursionError, OverflowError) as e:
+        raise FormatError(path, f"cannot be read: {type(e).__name__}") from None
+    if kind is not None and kind_of(obj) != kind:
+        raise FormatError(path, f"holds {kind_of(obj)}, expected {kind}")
+    return obj
+
+
+def write(path, obj, *, inputs=(), on_loss="report", **options):
+    """Write ``obj`` to ``path`` atomically; the format follows the extension.
+
+    Parameters
+    ----------
+    path : str or Path
+    obj : Mesh, Curves or Skeleton
+    inputs : sequence of paths
+        Files this output was made from; writing onto one of them is refused.
+    on_loss : {'report', 'raise'}
+        With ``'raise'``, an output that cannot hold everything is not written (UnsupportedError).
+    **options
+        Format options (e.g. ``ascii=True`` for PLY or TressFX).
+
+    Returns
+    -------
+    lost : list of str
+        What the format could not hold (e.g. "point attribute 'width'"); empty when nothing was lost.
+    """
+    fmt = format_for(path)
+    kind = kind_of(obj)
+    if kind not in fmt.kinds:
+        raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
+    refuse_overwriting_inputs(path, inputs)
+    tmp = temp_path_beside(path)
+    try:
+        lost = list(fmt.writer(tmp, obj, **options) or [])
+        if lost and on_loss == "raise":
+            raise UnsupportedError(f"{path}: {fmt.name} cannot hold {'; '.join(lost)}")
+        commit(tmp, path)
+    except BaseException:
+        discard(tmp)
+        raise
+    return lost
+
+
+def _register_builtin():
+    from . import cyhair, obj, ply, skeleton_json, tfx, usd
+
+    register_format("obj", [".obj"], ("mesh", "curves"), obj.read, obj.write)
+    register_format("ply", [".ply"], ("mesh",), ply.read, ply.write)
+    register_format("tfx", [".tfx"], ("curves",), tfx.read, tfx.write)
+    register_format("cyhair", [".hair"], ("curves",), cyhair.read, cyhair.write)
+    register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write)
+    register_format("skeleton-json", [".json"], ("skeleton",), skeleton_json.read, skeleton_json.write)
+
+
+_register_builtin()

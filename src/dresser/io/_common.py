@@ -1,0 +1,139 @@
+"""What every reader and writer shares: safe file access, atomic output, text parsing with locations."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError, OutputError
+
+#: Upper bound on any count a reader accepts before it has checked it against the file size.
+MAX_ELEMENTS = 2**31 - 1
+
+
+def read_bytes(path):
+    """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
+    p = Path(path)
+    if not p.exists():
+        raise FormatError(p, "no such file")
+    if p.is_dir():
+        raise FormatError(p, "is a folder, not a file")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise FormatError(p, f"cannot be read ({e.strerror})") from None
+    if not data.strip():
+        raise FormatError(p, "file is empty")
+    return data
+
+
+def decode_text(path, data):
+    """Decode a text format (UTF-8, latin-1 fallback); binary garbage is refused with its byte offset."""
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise FormatError(path, "binary data in a text format (NUL byte)", offset=nul)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+        bad = sum(1 for ch in text[:4096] if ord(ch) < 32 and ch not in "\t\r\n\f\v")
+        if bad:
+            raise FormatError(path, "binary data in a text format (control bytes)") from None
+        return text
+
+
+def check_count(path, name, count, item_bytes, available, offset):
+    """Refuse a count read from a file unless the file really holds that many items of ``item_bytes``.
+
+    This runs before any allocation sized by the count, so a corrupt header cannot exhaust memory.
+    """
+    if count < 0 or count > MAX_ELEMENTS:
+        raise FormatError(path, f"{name} = {count} is not a valid count", offset=offset)
+    need = count * item_bytes
+    if need > available:
+        raise FormatError(
+            path,
+            f"{name} = {count} needs {need} bytes but only {available} remain: file truncated or count wrong",
+            offset=offset,
+        )
+
+
+def finite_or_fail(path, arr, what, line_of=None):
+    """Raise FormatError naming the first non-finite row of ``arr``."""
+    arr = np.asarray(arr)
+    ok = np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1) if arr.size else np.ones(0, bool)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        line = line_of(i) if line_of is not None else None
+        raise FormatError(path, f"{what} {i} is not finite ({arr[i].tolist()})", line=line)
+
+
+def number_text(x):
+    """Shortest text that reads back as exactly ``x`` (float64), written without a trailing ``.0``."""
+    t = repr(x)
+    return t[:-2] if t.endswith(".0") else t
+
+
+def floats_text(a):
+    """Rows of a 2D float array as lines of shortest round-trip numbers (exact on read back)."""
+    a = np.asarray(a, dtype=np.float64)
+    return [" ".join(map(number_text, row)) for row in a.tolist()]
+
+
+def resolve(path):
+    return Path(os.path.abspath(os.fspath(path)))
+
+
+def refuse_overwriting_inputs(output, inputs):
+    """OutputError if ``output`` is one of ``inputs`` (same path or same file through a link)."""
+    out = resolve(output)
+    for inp in inputs:
+        if inp is None:
+            continue
+        src = resolve(inp)
+        same = out == src
+        if not same and out.exists() and src.exists():
+            try:
+                same = os.path.samefile(out, src)
+            except OSError:
+                same = False
+        if same:
+            raise OutputError(f"output {output} is the input {inp}: refusing to overwrite an input")
+
+
+def temp_path_beside(path):
+    """A fresh temporary path in the output's folder that keeps its extension (USD picks format by it)."""
+    out = resolve(path)
+    if not out.parent.is_dir():
+        raise OutputError(f"output folder {out.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+
+
+def commit(tmp, path):
+    """Move a finished temporary file onto its final path atomically (same folder, so one rename).
+
+    mkstemp creates files readable by the owner only; the output gets the usual umask-based mode.
+    """
+    os.chmod(tmp, _FILE_MODE)
+    os.replace(tmp, resolve(path))
+
+
+def discard(tmp):
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass

@@ -1,0 +1,520 @@
+"""USD (``.usda``, ``.usdc``, ``.usd``) through ``usd-core`` (install ``dresser[usd]``).
+
+Meshes are ``UsdGeomMesh``: points, faceVertexCounts/Indices, normals, ``primvars:st`` (vertex or
+faceVarying, indexed), further primvars with their interpolation, and face sets as ``UsdGeomSubset``\\ s
+(family ``materialBind`` for materials, ``group``/``object``/``smoothing`` for the others; the original label
+is kept in the subset's customData). Curves are ``UsdGeomBasisCurves`` (linear; cubic bezier, bspline,
+catmullRom) or ``UsdGeomNurbsCurves`` (order, knots, ranges, pointWeights), with ``widths`` and primvars.
+A file holds one geometry prim of the kind read; its world transform is applied on reading, the stage's
+``metersPerUnit`` and ``upAxis`` are kept. USD stores points as float32: a float64 source loses precision
+(reported by the writer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FormatError, MissingDependencyError, UnsupportedError
+from ..model import Curves, FaceSet, Mesh
+from ._common import read_bytes
+
+_FAMILY_OF_SET = {"group": "group", "object": "object", "material": "materialBind", "smoothing": "smoothing"}
+_SET_OF_FAMILY = {v: k for k, v in _FAMILY_OF_SET.items()}
+_SPECIAL_PRIMVARS = {"st", "normals", "widths", "displayColor", "displayOpacity"}
+
+
+def _pxr():
+    try:
+        from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
+    except ImportError:
+        raise MissingDependencyError("USD support needs usd-core: pip install 'dresser[usd]'") from None
+    return Usd, UsdGeom, Sdf, Vt, Gf, Tf
+
+
+def _np(value, dtype=None):
+    if value is None:
+        return None
+    arr = np.array(value)
+    return arr.astype(dtype) if dtype is not None else arr
+
+
+def read(path, kind=None):
+    Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
+    read_bytes(path)  # missing, folder, empty: the same clear errors as every format
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Exception as e:  # pxr raises Tf.ErrorException (a RuntimeError) with a multi-line text
+        first = str(e).strip().splitlines()
+        raise FormatError(path, f"USD cannot open it: {first[-1].strip() if first else type(e).__name__}") from None
+    if stage is None:
+        raise FormatError(path, "USD cannot open it")
+    meshes, curves = [], []
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            meshes.append(prim)
+        elif prim.IsA(UsdGeom.BasisCurves) or prim.IsA(UsdGeom.NurbsCurves):
+            curves.append(prim)
+    if kind is None:
+        if meshes and curves:
+            raise FormatError(path, "holds meshes and curves: say which to read (kind='mesh' or 'curves')")
+        kind = "mesh" if meshes else "curves"
+    prims = meshes if kind == "mesh" else curves
+    if not prims:
+        raise FormatError(path, f"holds no {'UsdGeomMesh' if kind == 'mesh' else 'BasisCurves/NurbsCurves'} prim")
+    if len(prims) > 1:
+        names = ", ".join(str(p.GetPath()) for p in prims[:5])
+        raise FormatError(path, f"holds {len(prims)} {kind} prims ({names}); dresser reads one per file")
+    prim = prims[0]
+    meta = {"usd_prim_path": str(prim.GetPath()), "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
+            "up_axis": str(UsdGeom.GetStageUpAxis(stage))}
+    xf = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+    M = np.array(xf, dtype=np.float64).T  # Gf matrices are row-vector convention
+    transform = None if np.allclose(M, np.eye(4), atol=0, rtol=0) else M
+    if transform is not None:
+        meta["usd_applied_transform"] = transform.tolist()
+    try:
+        if kind == "mesh":
+            return _read_mesh(path, prim, meta, transform)
+        return _read_curves(path, prim, meta, transform)
+    except (ValueError, TypeError, IndexError) as e:
+        raise FormatError(path, f"prim {prim.GetPath()}: {e}") from None
+
+
+def _points(path, prim, transform):
+    from pxr import UsdGeom
+
+    pts = UsdGeom.PointBased(prim).GetPointsAttr().Get()
+    if pts is None or len(pts) == 0:
+        raise FormatError(path, f"prim {prim.GetPath()} has no points")
+    P = _np(pts, np.float64).reshape(-1, 3)
+    if not np.isfinite(P).all():
+        bad = int(np.flatnonzero(~np.isfinite(P).all(axis=1))[0])
+        raise FormatError(path, f"prim {prim.GetPath()}: point {bad} is not finite")
+    if transform is not None:
+        P = P @ transform[:3, :3].T + transform[:3, 3]
+    return P
+
+
+def _primvars(prim, skip):
+    """(name, interpolation, values, type name) of every authored primvar not in ``skip``."""
+    from pxr import UsdGeom
+
+    out = []
+    for pv in UsdGeom.PrimvarsAPI(prim).GetPrimvars():
+        name = pv.GetPrimvarName()
+        if name in skip or not pv.HasAuthoredValue():
+            continue
+        values = pv.ComputeFlattened()
+        if values is None:
+            continue
+        tname = str(pv.GetTypeName())
+        arr = np.array(list(values)) if tname.startswith("string") or tname.startswith("token") else np.array(values)
+        if tname.startswith("token"):
+            arr = arr.astype(str)
+        out.append((str(name), str(pv.GetInterpolation()), arr, tname))
+    return out
+
+
+def _read_mesh(path, prim, meta, transform):
+    from pxr import UsdGeom
+
+    mesh = UsdGeom.Mesh(prim)
+    V = _points(path, prim, transform)
+    counts = _np(mesh.GetFaceVertexCountsAttr().Get(), np.int64)
+    idx = _np(mesh.GetFaceVertexIndicesAttr().Get(), np.int64)
+    if counts is None or idx is None or counts.size == 0:
+        raise FormatError(path, f"mesh {prim.GetPath()} has no faces")
+    n, m, c = V.shape[0], counts.size, idx.size
+    if int(counts.sum()) != c:
+        raise FormatError(path, f"faceVertexCounts add up to {int(counts.sum())}, faceVertexIndices has {c}")
+    if idx.min() < 0 or idx.max() >= n:
+        raise FormatError(path, f"faceVertexIndices refer past the {n} points")
+    types = {}
+    uv = face_uv = None
+    pv_api = UsdGeom.PrimvarsAPI(prim)
+    st = pv_api.GetPrimvar("st")
+    if st and st.HasAuthoredValue():
+        vals = _np(st.Get(), np.float64).reshape(-1, 2)
+        interp = st.GetInterpolation()
+        ind = _np(st.GetIndices(), np.int64) if st.IsIndexed() else None
+        types["st"] = str(st.GetTypeName())
+        if interp == UsdGeom.Tokens.faceVarying:
+            uv, face_uv = vals, (ind if ind is not None else np.arange(c, dtype=np.int64))
+            meta["usd_st_indexed"] = ind is not None
+        elif interp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying):
+            uv = vals[ind] if ind is not None else vals
+        else:
+            raise FormatError(path, f"primvars:st with {interp} interpolation is not supported")
+    normals = face_normals = None
+    nattr = mesh.GetNormalsAttr()
+    npv = pv_api.GetPrimvar("normals")
+    if npv and npv.HasAuthoredValue():
+        nvals, ninterp = _np(npv.ComputeFlattened(), np.float64), npv.GetInterpolation()
+        meta["usd_normals_primvar"] = True
+    elif nattr.HasAuthoredValue():
+        nvals, ninterp = _np(nattr.Get(), np.float64), mesh.GetNormalsInterpolation()
+    else:
+        nvals = None
+    if nvals is not None:
+        nvals = nvals.reshape(-1, 3)
+        if transform is not None:
+            nvals = nvals @ np.linalg.inv(transform[:3, :3])  # normals transform by the inverse transpose
+        if ninterp == UsdGeom.Tokens.faceVarying:
+            normals, face_normals = nvals, np.arange(c, dtype=np.int64)
+        elif ninterp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying):
+            normals = nvals
+        elif ninterp == UsdGeom.Tokens.uniform:
+            normals, face_normals = nvals, np.repeat(np.arange(m, dtype=np.int64), counts)
+    vattr, fattr, other = {}, {}, []
+    for name, interp, arr, tname in _primvars(prim, _SPECIAL_PRIMVARS):
+        types[name] = tname
+        if interp in ("vertex", "varying") and arr.shape[:1] == (n,):
+            vattr[name] = arr
+        elif interp == "uniform" and arr.shape[:1] == (m,):
+            fattr[name] = arr
+        else:
+            other.append({"name": name, "interpolation": interp, "values": arr, "type": tname})
+    sets = {}
+    for subset in UsdGeom.Subset.GetAllGeomSubsets(mesh):
+        family = str(subset.GetFamilyNameAttr().Get() or "")
+        key = _SET_OF_FAMILY.get(family)
+        if key is None or str(subset.GetElementTypeAttr().Get()) != "face":
+            continue
+        label = subset.GetPrim().GetCustomDataByKey("dresser:name") or subset.GetPrim().GetName()
+        faces = _np(subset.GetIndicesAttr().Get(), np.int64)
+        if faces.size and (faces.min() < 0 or faces.max() >= m):
+            raise FormatError(path, f"subset {subset.GetPath()} refers past the {m} faces")
+        sets.setdefault(key, []).append((str(label), faces))
+    face_sets = {}
+    for key, items in sets.items():
+        index = np.full(m, -1, np.int64)
+        for i, (_, faces) in enumerate(items):
+            index[faces] = i
+        face_sets[key] = FaceSet(tuple(lbl for lbl, _ in items), index)
+    if types:
+        meta["usd_types"] = types
+    if other:
+        meta["usd_other_primvars"] = other
+    return Mesh(V, idx, counts, uv=uv, face_uv=face_uv, normals=normals, face_normals=face_normals,
+                face_sets=face_sets, vertex_attributes=vattr, face_attributes=fattr, metadata=meta)
+
+
+def _read_curves(path, prim, meta, transform):
+    from pxr import UsdGeom
+
+    P = _points(path, prim, transform)
+    k = P.shape[0]
+    cv = UsdGeom.Curves(prim)
+    counts = _np(cv.GetCurveVertexCountsAttr().Get(), np.int64)
+    if counts is None or counts.size == 0:
+        raise FormatError(path, f"curves {prim.GetPath()} have no curveVertexCounts")
+    if int(counts.sum()) != k:
+        raise FormatError(path, f"curveVertexCounts add up to {int(counts.sum())}, prim has {k} points")
+    ns = counts.size
+    degrees = knots = weights = ranges = None
+    periodic = False
+    if prim.IsA(UsdGeom.BasisCurves):
+        bc = UsdGeom.BasisCurves(prim)
+        ctype, basis, wrap = (str(a.Get()) for a in (bc.GetTypeAttr(), bc.GetBasisAttr(), bc.GetWrapAttr()))
+        periodic = wrap == "periodic"
+        if wrap == "pinned":
+            meta["usd_wrap"] = "pinned"
+        if ctype == "linear":
+            kind = "polyline"
+        else:
+            kind = {"bezier": "bezier", "bspline": "bspline", "catmullRom": "catmull_rom"}.get(basis)
+            if kind is None:
+                raise FormatError(path, f"cubic basis {basis!r} is not supported")
+            degrees = np.full(ns, 3, np.int64)
+    else:
+        nc = UsdGeom.NurbsCurves(prim)
+        order = _np(nc.GetOrderAttr().Get(), np.int64)
+        if order is None or order.size != ns:
+            raise FormatError(path, f"NURBS curves need one order per curve ({ns})")
+        degrees = order - 1
+        knots = _np(nc.GetKnotsAttr().Get(), np.float64)
+        if knots is None or knots.size != int((counts + order).sum()):
+            raise FormatError(path, f"NURBS knots: expected {int((counts + order).sum())} values")
+        r = nc.GetRangesAttr().Get()
+        ranges = _np(r, np.float64).reshape(-1, 2) if r is not None and len(r) else None
+        w = nc.GetPointWeightsAttr().Get()
+        weights = _np(w, np.float64) if w is not None and len(w) else None
+        kind = "nurbs" if weights is not None else "bspline"
+    pattr, cattr, types, interps, other = {}, {}, {}, {}, []
+    wattr = cv.GetWidthsAttr()
+    if wattr.HasAuthoredValue():
+        widths = _np(wattr.Get(), np.float64)
+        winterp = str(cv.GetWidthsInterpolation())
+        types["widths"] = str(wattr.GetTypeName())
+        if winterp in ("vertex", "varying") and widths.size == k:
+            pattr["width"] = widths
+            interps["width"] = winterp
+        elif winterp == "uniform" and widths.size == ns:
+            cattr["width"] = widths
+        elif winterp == "constant" and widths.size == 1:
+            cattr["width"] = np.full(ns, widths[0])
+            interps["width"] = "constant"
+        else:
+            other.append({"name": "widths", "interpolation": winterp, "values": widths, "type": types["widths"]})
+    for name, interp, arr, tname in _primvars(prim, {"widths"}):
+        types[name] = tname
+        if interp in ("vertex", "varying") and arr.shape[:1] == (k,):
+            pattr[name] = arr
+            interps[name] = interp
+        elif interp == "uniform" and arr.shape[:1] == (ns,):
+            cattr[name] = arr
+        elif interp == "constant" and arr.shape[:1] in ((1,), ()) and arr.dtype.kind in "iufb":
+            cattr[name] = np.repeat(arr.reshape(1, *arr.shape[1:]), ns, axis=0)
+            interps[name] = "constant"
+        else:
+            other.append({"name": name, "interpolation": interp, "values": arr, "type": tname})
+    if types:
+        meta["usd_types"] = types
+    if interps:
+        meta["usd_interpolation"] = interps
+    if other:
+        meta["usd_other_primvars"] = other
+    return Curves(P, counts, kind=kind, degrees=degrees, knots=knots, weights=weights, ranges=ranges,
+                  periodic=periodic, point_attributes=pattr, curve_attributes=cattr, metadata=meta)
+
+
+# ----------------------------------------------------------------------------------------------------
+# writing
+
+
+def _value_type(Sdf, arr, hint=None):
+    if hint:
+        t = Sdf.ValueTypeNames.Find(hint)
+        if t:
+            return t
+    arr = np.asarray(arr)
+    if arr.dtype.kind in "US":
+        return Sdf.ValueTypeNames.StringArray
+    if arr.dtype.kind == "b":
+        return Sdf.ValueTypeNames.BoolArray
+    width = 1 if arr.ndim == 1 else arr.shape[1]
+    if arr.ndim > 2 or width > 4:
+        return None
+    if arr.dtype.kind in "iu":
+        return {1: Sdf.ValueTypeNames.IntArray, 2: Sdf.ValueTypeNames.Int2Array, 3: Sdf.ValueTypeNames.Int3Array,
+                4: Sdf.ValueTypeNames.Int4Array}[width]
+    if arr.dtype == np.float32:
+        return {1: Sdf.ValueTypeNames.FloatArray, 2: Sdf.ValueTypeNames.Float2Array,
+                3: Sdf.ValueTypeNames.Float3Array, 4: Sdf.ValueTypeNames.Float4Array}[width]
+    return {1: Sdf.ValueTypeNames.DoubleArray, 2: Sdf.ValueTypeNames.Double2Array,
+            3: Sdf.ValueTypeNames.Double3Array, 4: Sdf.ValueTypeNames.Double4Array}[width]
+
+
+def _vt(tname, arr):
+    """A Vt array for the Sdf type ``tname`` holding ``arr``."""
+    arr = np.asarray(arr)
+    if arr.dtype.kind in "US":
+        return list(arr.tolist())
+    cls = tname.type.pythonClass
+    if arr.dtype.kind == "b":
+        return cls(arr.tolist())
+    try:
+        return cls.FromNumpy(np.ascontiguousarray(arr))
+    except (AttributeError, TypeError, ValueError):
+        return cls(arr.tolist())
+
+
+def _stage(obj):
+    Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
+    stage = Usd.Stage.CreateInMemory()
+    meta = obj.metadata
+    UsdGeom.SetStageMetersPerUnit(stage, float(meta.get("meters_per_unit", 0.01)))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if meta.get("up_axis") == "Z" else UsdGeom.Tokens.y)
+    return stage
+
+
+def _prim_path(obj, default):
+    from pxr import Sdf, Tf
+
+    p = obj.metadata.get("usd_prim_path", default)
+    parts = [Tf.MakeValidIdentifier(x) for x in str(p).split("/") if x]
+    return Sdf.Path("/" + "/".join(parts or [default.strip("/")]))
+
+
+def _define_parents(stage, path):
+    from pxr import UsdGeom
+
+    for anc in reversed(path.GetParentPath().GetPrefixes()):
+        if not stage.GetPrimAtPath(anc):
+            UsdGeom.Xform.Define(stage, anc)
+
+
+def _write_primvar(prim, name, arr, interp, types, lost, what):
+    from pxr import Sdf, Tf, UsdGeom
+
+    tname = _value_type(Sdf, arr, types.get(name))
+    if tname is None or Tf.MakeValidIdentifier(name) != name:
+        lost.append(f"{what} {name!r}")
+        return
+    pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar(name, tname, interp)
+    pv.Set(_vt(tname, arr))
+
+
+def _finish(stage, prim, path):
+    stage.SetDefaultPrim(stage.GetPrimAtPath(prim.GetPath().GetPrefixes()[0]))
+    if not stage.GetRootLayer().Export(str(path)):
+        raise UnsupportedError(f"{path}: USD could not write the layer")
+
+
+def write(path, obj, **options):
+    Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
+    if options:
+        raise UnsupportedError(f"USD writer takes no options, got {', '.join(options)}")
+    stage = _stage(obj)
+    lost = []
+    # positions were read in world space (any prim transform applied): they are written under an identity
+    if isinstance(obj, Mesh):
+        prim = _write_mesh(stage, obj, lost)
+    else:
+        prim = _write_curves(stage, obj, lost)
+    for item in obj.metadata.get("usd_other_primvars", ()):
+        try:
+            _write_primvar(prim.GetPrim(), item["name"], np.asarray(item["values"]), item["interpolation"],
+                           {item["name"]: item["type"]}, lost, "primvar")
+        except Exception:  # a primvar USD refuses to author is reported, not fatal
+            lost.append(f"primvar {item['name']!r}")
+    _finish(stage, prim.GetPrim(), path)
+    return lost
+
+
+def _f32_lost(P, lost):
+    if not np.array_equal(np.asarray(P, np.float32).astype(np.float64), P):
+        lost.append("float64 precision of positions (USD points are float32)")
+
+
+def _write_mesh(stage, mesh, lost):
+    from pxr import Sdf, Tf, UsdGeom, Vt
+
+    path = _prim_path(mesh, "/Mesh")
+    _define_parents(stage, path)
+    um = UsdGeom.Mesh.Define(stage, path)
+    um.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh.V, np.float32)))
+    _f32_lost(mesh.V, lost)
+    um.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(mesh.face_sizes.astype(np.int32)))
+    um.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_vertices.astype(np.int32)))
+    um.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    types = dict(mesh.metadata.get("usd_types", {}))
+    prim = um.GetPrim()
+    if mesh.uv is not None:
+        tname = Sdf.ValueTypeNames.Find(types.get("st", "texCoord2f[]")) or Sdf.ValueTypeNames.TexCoord2fArray
+        if mesh.face_uv is None:
+            pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("st", tname, UsdGeom.Tokens.vertex)
+            pv.Set(_vt(tname, mesh.uv.astype(np.float32)))
+        else:
+            if (mesh.face_uv < 0).any():
+                lost.append("texture coordinates on only some face corners")
+            else:
+                pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("st", tname, UsdGeom.Tokens.faceVarying)
+                pv.Set(_vt(tname, mesh.uv.astype(np.float32)))
+                pv.SetIndices(Vt.IntArray.FromNumpy(mesh.face_uv.astype(np.int32)))
+        if not np.array_equal(mesh.uv.astype(np.float32).astype(np.float64), mesh.uv):
+            lost.append("float64 precision of texture coordinates (USD st is float32)")
+    if mesh.normals is not None:
+        if mesh.face_normals is not None and (mesh.face_normals < 0).any():
+            lost.append("normals on only some face corners")
+        else:
+            pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("normals", Sdf.ValueTypeNames.Normal3fArray,
+                                                         UsdGeom.Tokens.vertex if mesh.face_normals is None
+                                                         else UsdGeom.Tokens.faceVarying)
+            pv.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(mesh.normals, np.float32)))
+            if mesh.face_normals is not None:
+                pv.SetIndices(Vt.IntArray.FromNumpy(mesh.face_normals.astype(np.int32)))
+    for name, arr in mesh.vertex_attributes.items():
+        _write_primvar(prim, name, arr, UsdGeom.Tokens.vertex, types, lost, "vertex attribute")
+    for name, arr in mesh.face_attributes.items():
+        _write_primvar(prim, name, arr, UsdGeom.Tokens.uniform, types, lost, "face attribute")
+    for key, fset in mesh.face_sets.items():
+        family = _FAMILY_OF_SET.get(key)
+        if family is None:
+            lost.append(f"face set {key!r}")
+            continue
+        used = set()
+        for i, label in enumerate(fset.names):
+            faces = np.flatnonzero(fset.index == i).astype(np.int32)
+            ident = Tf.MakeValidIdentifier(f"{key}_{label}")
+            while ident in used:
+                ident += "_"
+            used.add(ident)
+            sub = UsdGeom.Subset.Define(stage, path.AppendChild(ident))
+            sub.CreateElementTypeAttr(UsdGeom.Tokens.face)
+            sub.CreateFamilyNameAttr(family)
+            sub.CreateIndicesAttr(Vt.IntArray.FromNumpy(faces))
+            sub.GetPrim().SetCustomDataByKey("dresser:name", label)
+    return um
+
+
+def _write_curves(stage, curves, lost):
+    from pxr import Sdf, UsdGeom, Vt
+
+    path = _prim_path(curves, "/Hair")
+    _define_parents(stage, path)
+    kind = curves.kind
+    deg3 = bool((curves.degrees == 3).all())
+    as_nurbs = kind == "nurbs" or (kind == "bspline" and (curves.knots is not None or not deg3))
+    if kind in ("bezier", "catmull_rom") and not deg3:
+        raise UnsupportedError(f"USD BasisCurves hold cubic {kind} curves only, these have degree "
+                               f"{int(curves.degrees.max())}")
+    if as_nurbs:
+        uc = UsdGeom.NurbsCurves.Define(stage, path)
+        uc.CreateOrderAttr(Vt.IntArray.FromNumpy((curves.degrees + 1).astype(np.int32)))
+        if curves.knots is not None:
+            knots = curves.knots
+        else:
+            knots = np.concatenate([np.arange(n + d + 1, dtype=np.float64)
+                                    for n, d in zip(curves.counts.tolist(), curves.degrees.tolist())])
+            lost.append("implicit uniform knots (written as explicit knots 0, 1, 2, ...)")
+        uc.CreateKnotsAttr(Vt.DoubleArray.FromNumpy(np.ascontiguousarray(knots)))
+        if curves.ranges is not None:
+            uc.CreateRangesAttr(Vt.Vec2dArray.FromNumpy(np.ascontiguousarray(curves.ranges)))
+        if curves.weights is not None:
+            uc.CreatePointWeightsAttr(Vt.DoubleArray.FromNumpy(np.ascontiguousarray(curves.weights)))
+    else:
+        uc = UsdGeom.BasisCurves.Define(stage, path)
+        if kind == "polyline":
+            uc.CreateTypeAttr(UsdGeom.Tokens.linear)
+        else:
+            uc.CreateTypeAttr(UsdGeom.Tokens.cubic)
+            uc.CreateBasisAttr({"bezier": "bezier", "bspline": "bspline", "catmull_rom": "catmullRom"}[kind])
+        if curves.ranges is not None:
+            lost.append("parameter ranges (BasisCurves have none)")
+    wrap = "periodic" if curves.periodic else curves.metadata.get("usd_wrap", "nonperiodic")
+    if wrap != "nonperiodic":
+        if as_nurbs:
+            lost.append(f"{wrap} wrap (NurbsCurves have none)")
+        else:
+            uc.CreateWrapAttr(wrap)
+    uc.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(curves.P, np.float32)))
+    _f32_lost(curves.P, lost)
+    uc.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(curves.counts.astype(np.int32)))
+    types = dict(curves.metadata.get("usd_types", {}))
+    interps = dict(curves.metadata.get("usd_interpolation", {}))
+    prim = uc.GetPrim()
+    pa, ca = dict(curves.point_attributes), dict(curves.curve_attributes)
+    width = pa.pop("width", None)
+    interp = None
+    if width is not None and width.ndim == 1:
+        interp = interps.get("width", "vertex")
+        values = width
+    elif "width" in ca and ca["width"].ndim == 1:
+        width = ca.pop("width")
+        if interps.get("width") == "constant" and (width == width[0]).all():
+            interp, values = "constant", width[:1]
+        else:
+            interp, values = "uniform", width
+    if interp is not None:
+        tname = Sdf.ValueTypeNames.Find(types.get("widths", "float[]")) or Sdf.ValueTypeNames.FloatArray
+        uc.CreateWidthsAttr(_vt(tname, np.asarray(values, np.float32)))
+        uc.SetWidthsInterpolation(interp)
+    for name, arr in pa.items():
+        _write_primvar(prim, name, arr, interps.get(name, "vertex"), types, lost, "point attribute")
+    for name, arr in ca.items():
+        if interps.get(name) == "constant" and arr.shape[:1] and (arr == arr[:1]).all():
+            _write_primvar(prim, name, arr[:1], "constant", types, lost, "curve attribute")
+        else:
+            _write_primvar(prim, name, arr, "uniform", types, lost, "curve attribute")
+    return uc
