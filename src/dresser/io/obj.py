@@ -18,6 +18,7 @@ _CSTYPE_OF_KIND = {"bspline": "bspline", "nurbs": "bspline", "bezier": "bezier",
 #: display and rendering statements that carry no geometry; kept verbatim and written back
 _PASSTHROUGH = {"ctech", "stech", "bevel", "c_interp", "d_interp", "lod", "shadow_obj", "trace_obj",
                 "maplib", "usemap", "mg", "sp", "con"}
+_SET_WORDS = {"g": "group", "o": "object", "usemtl": "material", "s": "smoothing"}
 _UNSUPPORTED = {"surf": "free-form surfaces (surf)", "curv2": "2D trimming curves (curv2)",
                 "trim": "trimming loops (trim)", "hole": "trimming holes (hole)", "scrv": "special curves (scrv)",
                 "vp": "parameter-space vertices (vp)", "bmat": "basis-matrix curves (bmat)",
@@ -99,14 +100,11 @@ class _Parser:
                 self.vn_rest.append(rest)
             elif key == "l":
                 self.lines.append((lineno, rest, self.current["group"]))
-            elif key == "g":
-                self.current["group"] = self._label("group", " ".join(rest.split()) or "default")
-            elif key == "o":
-                self.current["object"] = self._label("object", rest.strip())
-            elif key == "usemtl":
-                self.current["material"] = self._label("material", rest.strip())
-            elif key == "s":
-                self.current["smoothing"] = self._label("smoothing", rest.strip() or "off")
+            elif key in _SET_WORDS:
+                # a bare statement ends the current label: the faces after it carry none (-1)
+                label = " ".join(rest.split())
+                kind = _SET_WORDS[key]
+                self.current[kind] = self._label(kind, label) if label else -1
             elif key == "mtllib":
                 self.mtllib.append(rest.strip())
             elif key == "cstype":
@@ -376,7 +374,7 @@ def _build_curves(parser, V, vwidth, meta):
         cstype, rational = kinds.pop()
         kind = "nurbs" if cstype == "bspline" and rational else cstype
         degrees, knots, ranges, parms = [], [], [], []
-        point_idx, counts, curve_group = [], [], []
+        point_idx, counts, curve_group, defaults = [], [], [], []
         for c in parser.curves:
             ln = c["line"]
             toks = c["rest"].split()
@@ -422,6 +420,7 @@ def _build_curves(parser, V, vwidth, meta):
                     parser.fail(pln, f"cardinal curve with {n} control points needs {n - 2} parameter values, "
                                 f"got {len(pv)}")
                 parms.append(pv)
+            defaults.append(_natural_range(kind, pv, n, deg))
             point_idx.extend(vi)
             counts.append(n)
             degrees.append(deg if cstype != "catmull_rom" else 3)
@@ -429,8 +428,10 @@ def _build_curves(parser, V, vwidth, meta):
             curve_group.append(c["group"])
         counts = np.asarray(counts, np.int64)
         point_idx = np.asarray(point_idx, np.int64)
+        if all(tuple(r) == d for r, d in zip(ranges, defaults)):
+            ranges = None  # the file states only the natural ranges: nothing to keep
         knots = np.asarray(knots) if cstype == "bspline" else None
-        ranges = np.asarray(ranges)
+        ranges = np.asarray(ranges) if ranges is not None else None
         weights = V[point_idx, 3] if (rational and vwidth == 4) else None
         if rational and weights is None:
             weights = np.ones(len(point_idx))
@@ -507,20 +508,26 @@ def _write_mesh(mesh, lines):
     keys = ("object", "group", "material", "smoothing")
     words = {"object": "o", "group": "g", "material": "usemtl", "smoothing": "s"}
     sets = [(k, mesh.face_sets[k]) for k in keys if k in mesh.face_sets]
-    cur = {k: None for k in keys}
+    cur = {k: -1 for k in keys}
     idx_lists = {k: s.index.tolist() for k, s in sets}
     for i in range(mesh.n_faces):
         for k, fset in sets:
             j = idx_lists[k][i]
-            if j != cur[k] and j >= 0:
-                lines.append(f"{words[k]} {fset.names[j]}")
-            if j >= 0:
+            if j != cur[k]:
+                lines.append(f"{words[k]} {fset.names[j]}" if j >= 0 else words[k])
                 cur[k] = j
         lines.append("f " + " ".join(tok[off[i]:off[i + 1]]))
     for k in mesh.face_sets:
         if k not in keys:
             lost.append(f"face set {k!r}")
     return lost
+
+
+def _natural_range(kind, parm, n, deg):
+    """The parameter range a curve has without an explicit one: the valid knot span, or the parm ends."""
+    if kind in ("bspline", "nurbs"):
+        return (float(parm[deg]), float(parm[n]))
+    return (float(parm[0]), float(parm[-1]))
 
 
 def _corner_tokens(mesh):
@@ -580,13 +587,13 @@ def _write_curves(curves, lines):
         cstype = _CSTYPE_OF_KIND[curves.kind]
         lines.append(f"cstype {'rat ' if rational else ''}{cstype}")
     parms = curves.metadata.get("obj_parm_u")
-    current_group = None
+    current_group = ""
     deg_written = None
     kn = curves.knot_offsets.tolist() if curves.knots is not None else None
     for i in range(curves.n_curves):
         a, b = off[i], off[i + 1]
-        if groups is not None and groups[i] != current_group and groups[i] != "":
-            lines.append(f"g {groups[i]}")
+        if groups is not None and groups[i] != current_group:
+            lines.append(f"g {groups[i]}" if groups[i] else "g")
             current_group = groups[i]
         if curves.kind == "polyline":
             if uv_tok == "point":
@@ -608,14 +615,11 @@ def _write_curves(curves, lines):
                 kv = curves.knots[kn[i]:kn[i + 1]]
             else:
                 kv = np.arange(n + deg + 1, dtype=np.float64)  # uniform B-spline (USD's bspline basis)
-            default_range = (float(kv[deg]), float(kv[n]))
         elif curves.kind == "bezier":
             kv = np.asarray(parms[i]) if parms else np.arange((n - 1) // deg + 1, dtype=np.float64)
-            default_range = (float(kv[0]), float(kv[-1]))
         else:
             kv = np.asarray(parms[i]) if parms else np.arange(n - 2, dtype=np.float64)
-            default_range = (float(kv[0]), float(kv[-1]))
-        u0, u1 = curves.ranges[i].tolist() if curves.ranges is not None else default_range
+        u0, u1 = curves.ranges[i].tolist() if curves.ranges is not None else _natural_range(curves.kind, kv, n, deg)
         lines.append(f"curv {u0!r} {u1!r} " + " ".join(map(str, range(a + 1, b + 1))))
         lines.append("parm u " + " ".join(map(repr, kv.tolist())))
         lines.append("end")

@@ -148,9 +148,13 @@ def _read_mesh(path, prim, meta, transform):
     normals = face_normals = None
     nattr = mesh.GetNormalsAttr()
     npv = pv_api.GetPrimvar("normals")
+    nind = None
     if npv and npv.HasAuthoredValue():
-        nvals, ninterp = _np(npv.ComputeFlattened(), np.float64), npv.GetInterpolation()
-        meta["usd_normals_primvar"] = True
+        ninterp = npv.GetInterpolation()
+        if npv.IsIndexed() and ninterp == UsdGeom.Tokens.faceVarying:
+            nvals, nind = _np(npv.Get(), np.float64), _np(npv.GetIndices(), np.int64)
+        else:
+            nvals = _np(npv.ComputeFlattened(), np.float64)
     elif nattr.HasAuthoredValue():
         nvals, ninterp = _np(nattr.Get(), np.float64), mesh.GetNormalsInterpolation()
     else:
@@ -160,7 +164,7 @@ def _read_mesh(path, prim, meta, transform):
         if transform is not None:
             nvals = nvals @ np.linalg.inv(transform[:3, :3])  # normals transform by the inverse transpose
         if ninterp == UsdGeom.Tokens.faceVarying:
-            normals, face_normals = nvals, np.arange(c, dtype=np.int64)
+            normals, face_normals = nvals, (nind if nind is not None else np.arange(c, dtype=np.int64))
         elif ninterp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying):
             normals = nvals
         elif ninterp == UsdGeom.Tokens.uniform:

@@ -135,10 +135,10 @@ class Curves:
         k = P.shape[0]
         for key, arr in self.point_attributes.items():
             if arr.shape[:1] != (k,):
-                raise ValidationError(f"point attribute {key!r} has {arr.shape[:1]} rows for {k} points")
+                raise ValidationError(f"point attribute {key!r} has {arr.shape[0] if arr.ndim else 0} rows for {k} points")
         for key, arr in self.curve_attributes.items():
             if arr.shape[:1] != (ns,):
-                raise ValidationError(f"curve attribute {key!r} has {arr.shape[:1]} rows for {ns} curves")
+                raise ValidationError(f"curve attribute {key!r} has {arr.shape[0] if arr.ndim else 0} rows for {ns} curves")
         s(self, "metadata", freeze_meta(dict(self.metadata)))
 
     @property

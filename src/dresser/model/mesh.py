@@ -148,10 +148,10 @@ class Mesh:
         s(self, "face_attributes", freeze_arrays(self.face_attributes, "face_attributes"))
         for key, arr in self.vertex_attributes.items():
             if arr.shape[:1] != (n,):
-                raise ValidationError(f"vertex attribute {key!r} has {arr.shape[:1]} rows, mesh has {n} vertices")
+                raise ValidationError(f"vertex attribute {key!r} has {arr.shape[0] if arr.ndim else 0} rows, mesh has {n} vertices")
         for key, arr in self.face_attributes.items():
             if arr.shape[:1] != (m,):
-                raise ValidationError(f"face attribute {key!r} has {arr.shape[:1]} rows, mesh has {m} faces")
+                raise ValidationError(f"face attribute {key!r} has {arr.shape[0] if arr.ndim else 0} rows, mesh has {m} faces")
         s(self, "metadata", freeze_meta(dict(self.metadata)))
 
     # -- sizes ---------------------------------------------------------------------------------
