@@ -5,7 +5,7 @@ import filecmp
 import numpy as np
 import pytest
 
-from dresser import Curves, Mesh, io
+from dresser import Curves, Mesh, UnsupportedError, io
 from conftest import GROOMS, MESHES, curves_differences, mesh_differences
 
 F32 = 1e-6  # relative tolerance for float32 formats (USD points, .hair, binary TressFX)
@@ -144,9 +144,8 @@ def test_binary_tressfx_keeps_its_arrays(tmp_path):
 
 
 def test_unequal_strands_are_refused_by_binary_tressfx(tmp_path):
-    c = Curves(np.zeros((5, 3)), [2, 3])
-    with pytest.raises(io.UnsupportedError if hasattr(io, "UnsupportedError") else Exception,
-                       match="same number of points"):
+    c = Curves(np.arange(15.0).reshape(5, 3), [2, 3])
+    with pytest.raises(UnsupportedError, match="same number of points"):
         io.write(tmp_path / "x.tfx", c, ascii=False)
     assert not list(tmp_path.iterdir())
     io.write(tmp_path / "x.tfx", c, ascii=True)

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
 from ._common import commit, discard, read_bytes, refuse_overwriting_inputs, temp_path_beside
@@ -97,7 +99,30 @@ def read(path, kind=None):
         raise FormatError(path, f"cannot be read: {type(e).__name__}") from None
     if kind is not None and kind_of(obj) != kind:
         raise FormatError(path, f"holds {kind_of(obj)}, expected {kind}")
+    _check_plausible(path, obj)
     return obj
+
+
+#: Coordinates beyond this magnitude are taken as corrupt data or nonsensical units (1e8 mm = 100 km).
+MAX_COORDINATE = 1e8
+
+
+def _check_plausible(path, obj):
+    """Refuse geometry no asset can have: every point in one spot, or coordinates of absurd magnitude."""
+    if isinstance(obj, Skeleton):
+        P = obj.heads
+    else:
+        P = obj.V if isinstance(obj, Mesh) else obj.P
+    if P.shape[0] == 0:
+        raise FormatError(path, "holds no points")
+    big = float(np.abs(P).max())
+    if big > MAX_COORDINATE:
+        raise FormatError(path, f"coordinates reach {big:.3g}: corrupt data or units that make no sense "
+                                f"(limit {MAX_COORDINATE:.0e})")
+    if isinstance(obj, Mesh) and obj.n_faces == 0:
+        raise FormatError(path, "mesh has no faces")
+    if P.shape[0] > 1 and float(np.ptp(P, axis=0).max()) == 0.0:
+        raise FormatError(path, f"all {P.shape[0]} points coincide at {P[0].tolist()}: empty geometry")
 
 
 def write(path, obj, *, inputs=(), on_loss="report", **options):

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves
-from ._common import check_count, read_bytes
+from ._common import read_bytes
 
 _HEADER = struct.Struct("<4sIIII f f 3f 88s")
 _SEGMENTS, _POINTS, _THICKNESS, _TRANSPARENCY, _COLOR = 1, 2, 4, 8, 16
@@ -39,7 +39,9 @@ def read(path, kind=None):
     # the arrays the flags announce must all fit in the file: check before reading any of them
     need = (2 * n_strands if flags & _SEGMENTS else 0) + 12 * n_points
     need += 4 * n_points * (bool(flags & _THICKNESS) + bool(flags & _TRANSPARENCY)) + (12 * n_points if flags & _COLOR else 0)
-    check_count(path, "hair_count/point_count", 1, need, total - pos, 4)
+    if need > total - pos:
+        raise FormatError(path, f"the header's {n_strands} strands and {n_points} points need {need} bytes of "
+                          f"arrays but {total - pos} follow: file truncated or counts wrong", offset=4)
     if flags & _SEGMENTS:
         seg = np.frombuffer(data, "<u2", n_strands, pos).astype(np.int64)
         pos += 2 * n_strands

@@ -90,8 +90,11 @@ def _read_ascii(path, data):
             raise FormatError(path, "strand index and numVerts must be integers", line=i + 1) from None
         if sid != s:
             raise FormatError(path, f"strand {sid} where strand {s} was expected", line=i + 1)
-        if nv < 2 or nv > n_lines - i - 1:
-            raise FormatError(path, f"strand {s} numVerts = {nv} (needs 2 or more, and that many lines)", line=i + 1)
+        if nv < 2:
+            raise FormatError(path, f"strand {s} has numVerts {nv}; a strand needs at least 2", line=i + 1)
+        if nv > n_lines - i - 1:
+            raise FormatError(path, f"strand {s} declares {nv} points but the file ends after {n_lines - i - 1} "
+                              "(truncated)", line=i + 1)
         u = v = 0.0
         utext = None
         if len(words) >= 7 and words[4] == "texcoord":

@@ -44,8 +44,7 @@ def read(path, kind=None):
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Exception as e:  # pxr raises Tf.ErrorException (a RuntimeError) with a multi-line text
-        first = str(e).strip().splitlines()
-        raise FormatError(path, f"USD cannot open it: {first[-1].strip() if first else type(e).__name__}") from None
+        raise _usd_error(path, e) from None
     if stage is None:
         raise FormatError(path, "USD cannot open it")
     meshes, curves = [], []
@@ -57,10 +56,11 @@ def read(path, kind=None):
     if kind is None:
         if meshes and curves:
             raise FormatError(path, "holds meshes and curves: say which to read (kind='mesh' or 'curves')")
-        kind = "mesh" if meshes else "curves"
+        kind = "mesh" if meshes else ("curves" if curves else None)
     prims = meshes if kind == "mesh" else curves
     if not prims:
-        raise FormatError(path, f"holds no {'UsdGeomMesh' if kind == 'mesh' else 'BasisCurves/NurbsCurves'} prim")
+        what = {"mesh": "UsdGeomMesh", "curves": "BasisCurves or NurbsCurves"}.get(kind, "mesh or curves")
+        raise FormatError(path, f"holds no {what} prim")
     if len(prims) > 1:
         names = ", ".join(str(p.GetPath()) for p in prims[:5])
         raise FormatError(path, f"holds {len(prims)} {kind} prims ({names}); dresser reads one per file")
@@ -78,6 +78,20 @@ def read(path, kind=None):
         return _read_curves(path, prim, meta, transform)
     except (ValueError, TypeError, IndexError) as e:
         raise FormatError(path, f"prim {prim.GetPath()}: {e}") from None
+
+
+def _usd_error(path, exc):
+    """A one-line FormatError from USD's multi-line diagnostics, keeping the parser's line number."""
+    import re
+
+    messages = re.findall(r"Error in '[^']*' at line \d+ in file [^:]+ : '(.*?)'\s*(?=\n\s*Error in|$)",
+                          str(exc), flags=re.S)
+    first = " ".join((messages[0] if messages else str(exc)).split())
+    m = re.match(r".*?:(\d+):(\d+): (.*)", first)
+    if m:
+        return FormatError(path, f"not valid USD: {m.group(3)}", line=int(m.group(1)))
+    first = re.sub(r"@[^@]*@", "", first).strip()
+    return FormatError(path, f"not valid USD ({first or type(exc).__name__})")
 
 
 def _points(path, prim, transform):
