@@ -1,0 +1,150 @@
+"""The command line: info, convert, safe writing."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dresser import OutputError, io
+from dresser.cli import main
+
+# counts from the shared data README (and the files' own headers)
+EXPECTED = {
+    "heads/mh_head_00_base.obj": dict(kind="mesh", vertices=4244, faces=8440),
+    "heads/ict_head_00_neutral.obj": dict(kind="mesh", vertices=11248, faces=22288),
+    "hair/tressfx_head_max4/head_max4.obj": dict(kind="mesh", vertices=9693, faces=18574),
+    "bodies/neutral_default/body_skin.obj": dict(kind="mesh", vertices=13380, faces=13378, closed=True,
+                                                boundary_loops=0),
+    "garments/neutral_default/male_casualsuit02.obj": dict(kind="mesh", vertices=2136, faces=2060),
+    "garments/neutral_default/fedora.obj": dict(kind="mesh", vertices=634, faces=622),
+    "hair/makehuman_cards/short02_on_mh_head_00_base.obj": dict(kind="mesh", vertices=1755, faces=3344),
+    "hair/tressfx_head_max4/hair_free_16_guide.tfx": dict(kind="curves", strands=3942, points=3942 * 16),
+    "hair/tressfx_head_max4/hair_front_16_guide.tfx": dict(kind="curves", strands=93, points=93 * 16),
+    "hair/tressfx_head_max4/hair_pulled_16_guide.tfx": dict(kind="curves", strands=517, points=517 * 16),
+    "hair/tressfx_head_max4/hair_tail_16_guide.tfx": dict(kind="curves", strands=474, points=474 * 16),
+    "bodies/neutral_default/skeleton_default.json": dict(kind="skeleton", bones=163),
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_info_json_counts(data, capsys, name):
+    assert main(["info", "--json", str(data / name)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key, value in EXPECTED[name].items():
+        assert d[key] == value, key
+    if d["kind"] == "curves":
+        assert d["points_per_strand"] == {"min": 16, "median": 16.0, "max": 16}
+    if d["kind"] == "mesh":
+        assert d["bbox"]["diagonal"] > 0 and d["mean_edge_length"] > 0
+
+
+def test_info_text_reports_topology(data, capsys):
+    assert main(["info", str(data / "hair/tressfx_head_max4/head_max4.obj")]) == 0
+    out = capsys.readouterr().out
+    assert "vertices          9693" in out and "pieces            20" in out
+    assert "boundary loops    55" in out and "non-manifold edges 94" in out and "closed            no" in out
+    assert "Head_head (3438)" in out and "uv                per-corner" in out
+
+
+def test_convert_reports_what_the_format_cannot_hold(data, tmp_path, capsys):
+    out = tmp_path / "h.hair"
+    assert main(["convert", str(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx"), str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "cannot hold curve attribute 'root_uv'" in err and "float32" in err
+    assert io.read(out).n_curves == 93
+
+
+def test_convert_strict_writes_nothing_when_something_would_be_lost(data, tmp_path, capsys):
+    out = tmp_path / "h.hair"
+    assert main(["convert", "--strict", str(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx"), str(out)]) == 2
+    assert "cannot hold" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_convert_refuses_a_kind_the_format_cannot_hold(data, tmp_path, capsys):
+    assert main(["convert", str(data / "heads/mh_head_00_base.obj"), str(tmp_path / "x.tfx")]) == 2
+    assert "hold curves, not mesh" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_output_equal_to_input_is_refused(data, tmp_path, capsys):
+    src = tmp_path / "head.obj"
+    src.write_bytes((data / "heads/mh_head_00_base.obj").read_bytes())
+    before = src.read_bytes()
+    assert main(["convert", str(src), str(src)]) == 2
+    assert "refusing to overwrite an input" in capsys.readouterr().err
+    link = tmp_path / "link.obj"
+    os.symlink(src, link)
+    assert main(["convert", str(src), str(link)]) == 2
+    assert src.read_bytes() == before
+
+
+def test_missing_output_folder(data, tmp_path, capsys):
+    assert main(["convert", str(data / "heads/mh_head_00_base.obj"), str(tmp_path / "no" / "x.ply")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_failed_write_leaves_the_old_output_and_no_temporary(data, tmp_path, monkeypatch):
+    out = tmp_path / "out.obj"
+    out.write_text("old content\n")
+    mesh = io.read(data / "heads/mh_head_00_base.obj")
+    fmt = io.format_for(out)
+
+    def broken_writer(path, obj, **options):
+        with open(path, "w") as fh:
+            fh.write("partial")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(io, "_FORMATS", {**io._FORMATS, "obj": fmt.__class__(fmt.name, fmt.extensions, fmt.kinds,
+                                                                           fmt.reader, broken_writer)})
+    with pytest.raises(RuntimeError):
+        io.write(out, mesh)
+    assert out.read_text() == "old content\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.obj"]
+
+
+def test_outputs_get_normal_permissions(data, tmp_path):
+    out = tmp_path / "x.ply"
+    io.write(out, io.read(data / "garments/neutral_default/fedora.obj"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)
+
+
+def test_inputs_are_never_modified(data, tmp_path):
+    src = data / "hair/tressfx_head_max4/hair_pulled_16_guide.tfx"
+    before = src.read_bytes(), src.stat().st_mtime_ns
+    for ext in (".obj", ".hair", ".usda", ".tfx"):
+        assert main(["-q", "convert", str(src), str(tmp_path / f"x{ext}")]) == 0
+    assert (src.read_bytes(), src.stat().st_mtime_ns) == before
+
+
+def test_write_refuses_inputs_through_the_library(data, tmp_path):
+    src = tmp_path / "a.obj"
+    src.write_bytes((data / "garments/neutral_default/fedora.obj").read_bytes())
+    with pytest.raises(OutputError):
+        io.write(src, io.read(src), inputs=[src])
+
+
+def test_python_dash_m_and_console_script(data):
+    r = subprocess.run([sys.executable, "-m", "dresser", "info", "--json", str(data / "garments/neutral_default/fedora.obj")],
+                       capture_output=True, text=True, check=True)
+    assert json.loads(r.stdout)["vertices"] == 634
+    r = subprocess.run([sys.executable, "-m", "dresser", "info", str(data / "nope.obj")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_no_command_prints_help(capsys):
+    assert main([]) == 2
+    assert "info" in capsys.readouterr().out
+
+
+def test_info_on_several_files_in_json(data, capsys):
+    files = [str(data / "garments/neutral_default/fedora.obj"), str(data / "bodies/neutral_default/skeleton_default.json")]
+    assert main(["info", "--json", *files]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert [x["kind"] for x in d] == ["mesh", "skeleton"]
+    assert np.isclose(d[0]["bbox"]["diagonal"], np.linalg.norm(np.subtract(d[0]["bbox"]["max"], d[0]["bbox"]["min"])))

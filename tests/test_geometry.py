@@ -1,0 +1,71 @@
+"""Tier 1 and 2: edges, holes, pieces, hole filling, topology checks."""
+
+import igl
+import numpy as np
+import pytest
+
+from dresser import Mesh, TopologyError, io
+from dresser.geometry import (boundary_loops, check_same_topology, connected_pieces, fill_holes, mean_edge_length,
+                              mesh_topology, same_topology)
+
+CUBE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+CUBE_QUADS = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 4, 7, 3]]  # outward
+
+
+def cube(drop_top=False):
+    quads = [q for i, q in enumerate(CUBE_QUADS) if not (drop_top and i == 1)]
+    return Mesh(CUBE_V, np.concatenate(quads), [4] * len(quads))
+
+
+def test_closed_cube():
+    t = mesh_topology(cube())
+    assert t.closed and t.pieces == 1 and t.boundary_loops == 0 and t.non_manifold_edges == 0
+    assert mean_edge_length(cube()) == pytest.approx(1.0)  # quad sides only, no diagonals
+
+
+def test_open_cube_has_one_loop_in_face_order():
+    m = cube(drop_top=True)
+    loops = boundary_loops(m)
+    assert len(loops) == 1 and sorted(loops[0].tolist()) == [4, 5, 6, 7]
+    # the loop follows the faces' edge direction: side 5 -> 4 belongs to the face (0, 1, 5, 4)
+    seq = loops[0].tolist()
+    i = seq.index(5)
+    assert seq[(i + 1) % 4] == 4
+
+
+def test_fill_holes_closes_the_cube_for_winding_numbers():
+    m = cube(drop_top=True)
+    V, F, filled = fill_holes(m)
+    assert filled == 1 and V.shape == (9, 3) and F.shape == (10 + 4, 3)
+    closed = Mesh.from_triangles(V, F)
+    assert mesh_topology(closed).closed
+    q = np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 1.5], [0.5, 0.5, 0.99]])
+    w = igl.winding_number(V, F, q)
+    assert np.allclose(w, [1, 0, 1], atol=1e-9)
+
+
+def test_real_head_pieces_and_holes(data):
+    head = io.read(data / "hair/tressfx_head_max4/head_max4.obj")
+    n, labels = connected_pieces(head)
+    assert n == 20 and (labels >= 0).all()
+    skin = head.face_mask("Head_head")
+    assert skin.sum() == 3438
+    mh = io.read(data / "heads/mh_head_00_base.obj")
+    t = mesh_topology(mh)
+    assert t.pieces == 1 and t.boundary_loops == 1 and t.boundary_loop_sizes == (46,)  # the neck cut
+    V, F, filled = fill_holes(mh)
+    w = igl.fast_winding_number(V, F, mh.V.mean(axis=0, keepdims=True))
+    assert filled == 1 and abs(w[0] - 1) < 1e-3
+
+
+def test_same_topology_says_what_differs(data):
+    mh = io.read(data / "heads/mh_head_00_base.obj")
+    assert same_topology(mh, mh.with_points(mh.V * 2)) is None
+    fv = mh.face_vertices.copy()
+    fv[[30, 31]] = fv[[31, 30]]
+    other = Mesh(mh.V, fv, mh.face_sizes)
+    assert same_topology(mh, other).startswith("face 10 uses vertices")
+    ict = io.read(data / "heads/ict_head_00_neutral.obj")
+    with pytest.raises(TopologyError, match="target and source differ in topology: 4244 vertices against 11248; "
+                                            "register"):
+        check_same_topology(mh, ict, hint="register the heads first")
