@@ -156,6 +156,14 @@ class _Parser:
             self.fail(self.open_curve["line"], "curv without a closing 'end' (file truncated?)")
 
 
+def _parse_floats(rests, width):
+    """(r, width) floats of text lines that each hold ``width`` numbers (C-speed parsing)."""
+    flat = np.fromstring(" ".join(rests), dtype=np.float64, sep=" ")
+    if flat.size != width * len(rests):  # fromstring stops at the first bad token: find it the slow way
+        raise ValueError("not a number")
+    return flat.reshape(-1, width)
+
+
 def _floats(parser, lines, rests, what, min_width, max_width):
     """Numbers of v/vt/vn lines as an (r, width) array (NaN pads shorter vt lines); errors name the line."""
     if not rests:
@@ -171,7 +179,7 @@ def _floats(parser, lines, rests, what, min_width, max_width):
     width = int(widths.max())
     try:
         if (widths == width).all():
-            arr = np.array(" ".join(rests).split(), dtype=np.float64).reshape(-1, width)
+            arr = _parse_floats(rests, width)
         else:
             arr = np.full((len(rests), width), np.nan)
             for i, r in enumerate(rests):
@@ -227,19 +235,9 @@ def _elements(parser, lines, rests, counts_before, what, min_corners):
     points); anything else (slashes, relative indices, errors) goes through :func:`_index_tokens`.
     """
     nv_before, nt_before, nn_before = counts_before
-    if rests and not any(("/" in r or "-" in r) for r in rests):
-        sizes = np.fromiter((len(r.split()) for r in rests), np.int64, len(rests))
-        try:
-            flat = np.array(" ".join(rests).split(), dtype=np.int64)
-        except ValueError:
-            flat = None
-        if flat is not None and flat.size == sizes.sum():
-            limit = np.repeat(nv_before, sizes)
-            bad = (flat < 1) | (flat > limit) if flat.size else np.zeros(0, bool)
-            short = sizes < min_corners
-            if not bad.any() and not short.any():
-                empty = np.full(flat.size, -1, np.int64)
-                return flat - 1, empty, empty.copy(), sizes
+    fast = _elements_fast(rests, counts_before, min_corners)
+    if fast is not None:
+        return fast
     fv, ft, fn, sizes = [], [], [], []
     for k, (ln, rest) in enumerate(zip(lines, rests)):
         vi, ti, ni = _index_tokens(parser, ln, rest, int(nv_before[k]), int(nt_before[k]), int(nn_before[k]), what)
@@ -253,6 +251,47 @@ def _elements(parser, lines, rests, counts_before, what, min_corners):
         sizes.append(len(vi))
     return (np.asarray(fv, np.int64), np.asarray(ft, np.int64), np.asarray(fn, np.int64),
             np.asarray(sizes, np.int64))
+
+
+def _elements_fast(rests, counts_before, min_corners):
+    """Vectorized corner parsing when every corner of every element has the same form as the first one
+    (``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``) with positive indices; None to take the careful path."""
+    if not rests:
+        return None
+    first = rests[0].split()[0] if rests[0].split() else ""
+    slashes, double = first.count("/"), "//" in first
+    parts = 1 + slashes - double
+    if slashes > 2 or any("-" in r for r in rests):
+        return None
+    sizes = np.fromiter((len(r.split()) for r in rests), np.int64, len(rests))
+    if (sizes < min_corners).any():
+        return None
+    joined = " ".join(rests)
+    if joined.count("/") != slashes * int(sizes.sum()) or (double and joined.count("//") != int(sizes.sum())):
+        return None
+    flat = np.fromstring(joined.replace("/", " "), dtype=np.int64, sep=" ") if parts > 1 else \
+        np.fromstring(joined, dtype=np.int64, sep=" ")
+    if flat.size != parts * int(sizes.sum()):
+        return None
+    flat = flat.reshape(-1, parts)
+    cols = {"v": flat[:, 0], "vt": None, "vn": None}
+    if slashes == 1:
+        cols["vt"] = flat[:, 1]
+    elif slashes == 2 and double:
+        cols["vn"] = flat[:, 1]
+    elif slashes == 2:
+        cols["vt"], cols["vn"] = flat[:, 1], flat[:, 2]
+    out = []
+    for key, before in zip(("v", "vt", "vn"), counts_before):
+        col = cols[key]
+        if col is None:
+            out.append(np.full(flat.shape[0], -1, np.int64))
+            continue
+        limit = np.repeat(before, sizes)
+        if ((col < 1) | (col > limit)).any():
+            return None  # the careful path names the line and the index
+        out.append(col - 1)
+    return out[0], out[1], out[2], sizes
 
 
 def _counts_before(parser, element_lines):

@@ -115,18 +115,14 @@ def _read_ascii(path, data):
         if lines[i].strip():
             raise FormatError(path, f"text after the last of {n_strands} strands: {lines[i].strip()[:40]!r}", line=i + 1)
         i += 1
-    flat = " ".join(point_rows).split()
-    if len(flat) != 3 * len(point_rows):
+    flat = np.fromstring(" ".join(point_rows), dtype=np.float64, sep=" ")
+    if flat.size != 3 * len(point_rows) or any(len(r.split()) != 3 for r in point_rows):
         off = np.concatenate([[0], np.cumsum(counts)])
         for k, row in enumerate(point_rows):
             if len(row.split()) != 3:
                 s = int(np.searchsorted(off, k, side="right") - 1)
                 raise FormatError(path, f"point line needs x y z, got {row.strip()[:60]!r}",
                                   line=point_line0[s] + k - int(off[s]))
-    try:
-        P = np.array(flat, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        off = np.concatenate([[0], np.cumsum(counts)])
         for k, row in enumerate(point_rows):
             try:
                 [float(t) for t in row.split()]
@@ -134,7 +130,8 @@ def _read_ascii(path, data):
                 s = int(np.searchsorted(off, k, side="right") - 1)
                 raise FormatError(path, f"point holds a non-number: {row.strip()[:60]!r}",
                                   line=point_line0[s] + k - int(off[s])) from None
-        raise
+        raise FormatError(path, "point coordinates could not be parsed")
+    P = flat.reshape(-1, 3)
     bad = ~np.isfinite(P).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
