@@ -50,6 +50,101 @@ def _cmd_convert(args):
     return 0
 
 
+def _output_paths(pattern, hair_path, targets):
+    """Output path per target: a pattern with {target}, a folder, or (one target) the path itself."""
+    from pathlib import Path
+
+    from .errors import OutputError
+
+    hair_path = Path(hair_path)
+    out = Path(pattern)
+    if "{target}" in pattern:
+        paths = [Path(pattern.replace("{target}", Path(t).stem)) for t in targets]
+    elif out.is_dir() or pattern.endswith(("/", "\\")):
+        paths = [out / f"{hair_path.stem}_on_{Path(t).stem}{hair_path.suffix}" for t in targets]
+    elif len(targets) == 1:
+        paths = [out]
+    else:
+        raise OutputError(f"-o {pattern}: with {len(targets)} target heads, give a folder or a pattern with {{target}}")
+    if len(set(paths)) != len(paths):
+        raise OutputError(f"-o {pattern}: several targets map to the same output file")
+    return paths
+
+
+def _write_json(path, data, inputs):
+    import os
+    from pathlib import Path
+
+    from .io._common import commit, refuse_overwriting_inputs, temp_path_beside
+
+    refuse_overwriting_inputs(path, inputs)
+    tmp = temp_path_beside(path)
+    try:
+        Path(tmp).write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        commit(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _cmd_hair(args):
+    import time
+
+    from . import io
+    from .geometry import check_same_topology
+    from .hair import bind_hair
+
+    t0 = time.perf_counter()
+    source = io.read(args.source_head, kind="mesh")
+    hair = io.read(args.hair)
+    targets = [io.read(t, kind="mesh") for t in args.target_head]
+    for path, head in zip(args.target_head, targets):
+        try:
+            check_same_topology(source, head, "source head", "target head")
+        except Exception as e:
+            from .errors import TopologyError
+
+            raise TopologyError(f"{path}: {e}; heads of different topology need a correspondence first") from None
+    inputs = [args.source_head, args.hair, *args.target_head]
+    outputs = _output_paths(args.output, args.hair, args.target_head)
+    for out in outputs:
+        io.format_for(out)
+        from .io._common import refuse_overwriting_inputs
+
+        refuse_overwriting_inputs(out, inputs)
+    binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group, levels=args.levels)
+    results = [binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,
+                             repair=not args.no_repair) for t in targets]
+    reports = {}
+    for path, out, res in zip(args.target_head, outputs, results):
+        lost = io.write(out, res.hair, inputs=inputs)
+        rep = dict(res.report)
+        rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
+                                                                           str(args.hair), str(out))
+        reports[str(path)] = rep
+        if not args.quiet:
+            for item in lost:
+                print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
+            pen = rep["penetrating_points"]
+            print(f"{out}: {rep['points']} points; new penetrations {pen['new']} (source had {pen['source']} inside "
+                  f"on purpose); inverted tets {rep['inverted_tets']}; roots on scalp {rep['root_offset']['on_scalp']}, "
+                  f"max offset {rep['root_offset']['max']:.3g}; length ratio {rep['length_ratio']['median']:.3f} "
+                  f"(head scale {rep['head_scale']:.3f})")
+    if args.report:
+        if "{target}" in args.report:
+            from pathlib import Path
+
+            for path, rep in reports.items():
+                _write_json(args.report.replace("{target}", Path(path).stem), rep, inputs)
+        else:
+            data = next(iter(reports.values())) if len(reports) == 1 else {"targets": reports}
+            _write_json(args.report, data, inputs)
+    if not args.quiet:
+        print(f"done in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="dresser",
@@ -76,6 +171,24 @@ def build_parser():
     conv.add_argument("--strict", action="store_true",
                       help="fail (and write nothing) if the output format cannot hold everything")
     conv.set_defaults(func=_cmd_convert)
+
+    hair = sub.add_parser("hair", help="retarget hair (strands or cards) from a source head onto target heads")
+    hair.add_argument("--source-head", required=True, metavar="S", help="head the hair was authored on")
+    hair.add_argument("--target-head", required=True, nargs="+", metavar="T", help="heads of the same topology")
+    hair.add_argument("--hair", required=True, metavar="H", help="strands (.tfx .hair .obj .usd) or hair cards (mesh)")
+    hair.add_argument("-o", "--output", required=True, metavar="OUT",
+                      help="output file; with several targets a folder or a pattern with {target}")
+    hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
+    hair.add_argument("--head-group", metavar="NAME", help="OBJ group that is the skin (default: largest piece)")
+    hair.add_argument("--edge-length", type=float, help="cage edge length near the head (default: head's mean edge)")
+    hair.add_argument("--levels", type=int, default=5, help="cage grading: doublings of the spacing (0: uniform)")
+    hair.add_argument("--energy", choices=("arap", "laplacian", "flipfree"), default="arap",
+                      help="arap (default); laplacian: one linear solve, a fast preview; flipfree: arap, then "
+                           "untangle every inverted tet")
+    hair.add_argument("--iterations", type=int, default=20, help="maximum ARAP iterations")
+    hair.add_argument("--tol", type=float, default=1e-4, help="stop when the relative energy change is below this")
+    hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
+    hair.set_defaults(func=_cmd_hair)
     return p
 
 

@@ -1,0 +1,201 @@
+"""The tetrahedral cage around a head and its hair.
+
+A cage is the Delaunay tetrahedralization of (1) every source head vertex, so that "head vertex i lands on
+target vertex i" becomes an exact vertex constraint, and (2) a graded body-centred-cubic (BCC) lattice that fills
+the convex hull of head and hair grown by a margin: spacing ``h`` (the head's mean edge length) near the head,
+doubling in shells farther out. BCC levels are nested (every coarse point is a fine point), so shells meet
+without near-duplicate points. A small deterministic jitter breaks the lattice's co-spherical configurations,
+which a Delaunay tetrahedralization would otherwise fill with zero-volume tets. Lattice points closer than
+``exclusion * h`` to a head vertex are dropped (they would make slivers against the surface).
+
+After tetrahedralization, tets of quality below ``min_quality`` that hold no embedded point are removed
+(the "repair" the report counts); poor tets that do hold points stay and are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull, Delaunay, cKDTree
+
+from ..errors import ValidationError
+from .quality import mean_ratio, tet_volumes
+
+# 6 axis and 8 diagonal directions: growing the hull by pushing its vertices along each keeps at least
+# cos(35.3 deg) ~ 0.82 of the margin everywhere
+_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+                 + [[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+_DIRS /= np.linalg.norm(_DIRS, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True, eq=False)
+class Cage:
+    """A tetrahedral cage.
+
+    Attributes
+    ----------
+    X : (n, 3) float64
+        Rest positions; the first ``n_head`` rows are the (deduplicated) head vertices.
+    T : (t, 4) int64
+        Positively oriented tets.
+    n_head : int
+        Number of cage vertices that are head vertices.
+    head_vertex : (h,) int64
+        Cage vertex of every source head vertex (coincident head vertices share one).
+    tri : scipy.spatial.Delaunay
+        The tetrahedralization before repair, for point location.
+    tet_of_simplex : (d,) int64
+        Kept tet of every Delaunay simplex, -1 for removed ones.
+    stats : dict
+        vertices, tets, min_quality, p01_quality, removed_slivers, poor_tets_kept, levels, edge_length.
+    """
+
+    X: np.ndarray
+    T: np.ndarray
+    n_head: int
+    head_vertex: np.ndarray
+    tri: object
+    tet_of_simplex: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def _bcc(lo, hi, s):
+    """BCC lattice points of spacing ``s`` aligned to the origin, covering the box [lo, hi]."""
+    ax = [np.arange(np.floor(lo[i] / s) * s, hi[i] + s, s) for i in range(3)]
+    g = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+    return np.vstack([g, g + s / 2])
+
+
+def _inside_hull(hull_points, Q):
+    return Delaunay(hull_points).find_simplex(Q) >= 0
+
+
+def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusion=0.5, jitter=0.15, seed=0):
+    """Lattice points of the cage (without the head vertices).
+
+    Level ``l`` (spacing ``h * 2**l``) fills the shell of distances to the head in
+    ``[band*h*(2**l - 1), band*h*(2**(l+1) - 1))``; the last level fills everything else inside the hull of
+    head and ``others`` grown by ``margin * h``, plus one coarse layer outside it so the hull is covered.
+    """
+    pts = np.vstack([head_V, others]) if others is not None and len(others) else head_V
+    hull = ConvexHull(pts)
+    hv = pts[hull.vertices]
+    m = margin * h
+    s_max = h * 2 ** levels
+
+    def grow(by):
+        g = (hv[:, None, :] + by * _DIRS[None]).reshape(-1, 3)
+        return g[ConvexHull(g).vertices]
+
+    grown = grow(m)
+    outer = grow(m + s_max)
+    lo, hi = outer.min(axis=0), outer.max(axis=0)
+    tree = cKDTree(head_V)
+    hlo, hhi = head_V.min(axis=0), head_V.max(axis=0)
+    chunks = []
+    for level in range(levels + 1):
+        s = h * 2 ** level
+        r_in = band * h * (2 ** level - 1)
+        r_out = band * h * (2 ** (level + 1) - 1)
+        last = level == levels
+        blo = lo if last else np.maximum(lo, hlo - r_out)
+        bhi = hi if last else np.minimum(hi, hhi + r_out)
+        g = _bcc(blo, bhi, s)
+        d, _ = tree.query(g, distance_upper_bound=np.inf if last else r_out)
+        sel = (d >= r_in) & (d > exclusion * h) & (True if last else d < r_out)
+        g = g[sel]
+        if r_out > m or last:
+            # each level also keeps one layer of its points beyond the grown hull, so that the convex hull of
+            # the cage points covers the grown hull wherever this level is the one that fills it
+            g = g[_inside_hull(grow(m + s), g)]
+        chunks.append(g)
+    L = np.vstack(chunks)
+    # nested levels can produce the same point twice at a shell boundary: keep one (in a stable order)
+    key = np.round(L / (h * 1e-3)).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    L = L[np.sort(first)]
+    if jitter:
+        rng = np.random.default_rng(seed)
+        L = L + rng.uniform(-jitter * h, jitter * h, L.shape)
+    return L, grown
+
+
+def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, exclusion=1.0, jitter=0.15,
+               min_quality=0.02, keep_points=None, head_only_min=4):
+    """Tetrahedral cage of a head and its hair (see module docstring).
+
+    Parameters
+    ----------
+    head_V : (h, 3) float64
+        Source head vertices; all become cage vertices.
+    hair_P : (k, 3) float64
+        Hair control points; the cage covers them.
+    edge_length : float
+        Target edge length near the head (the head's mean edge length).
+    levels : int
+        Number of doublings of the spacing away from the head (0: uniform cage).
+    min_quality : float
+        Tets with a mean ratio below this that hold none of ``keep_points`` are removed.
+    keep_points : (q, 3) float64, optional
+        Points that must stay inside kept tets (default: ``hair_P``).
+
+    Returns
+    -------
+    Cage
+    """
+    h = float(edge_length)
+    if not np.isfinite(h) or h <= 0:
+        raise ValidationError(f"cage edge length must be positive, got {edge_length}")
+    head_V = np.asarray(head_V, np.float64)
+    hair_P = np.asarray(hair_P, np.float64)
+    extent = float(np.linalg.norm(np.ptp(np.vstack([head_V, hair_P]), axis=0)))
+    if extent / h > 5000:
+        raise ValidationError(f"cage edge length {h:.3g} is too small for hair and head spanning {extent:.3g}: "
+                              "the cage would have billions of tets")
+    # coincident head vertices (UV seams) become one cage vertex
+    key = np.round(head_V / (h * 1e-6)).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    head_vertex = rank[inverse.reshape(-1)]
+    H = head_V[np.sort(first)]
+    L, grown = graded_lattice(H, hair_P, h, levels=levels, band=band, margin=margin, exclusion=exclusion,
+                              jitter=jitter)
+    X = np.vstack([H, L])
+    tri = Delaunay(X)
+    if len(tri.coplanar):
+        raise ValidationError(f"cage tetrahedralization dropped {len(tri.coplanar)} points (coincident input)")
+    T = tri.simplices.astype(np.int64)
+    vol = tet_volumes(X, T)
+    flip = vol < 0
+    T[flip] = T[flip][:, [0, 2, 1, 3]]
+    q = mean_ratio(X, T)
+    pts = hair_P if keep_points is None else keep_points
+    holds = np.zeros(T.shape[0], bool)
+    holds[tri.find_simplex(pts)] = True
+    poor = q < min_quality
+    # tets between head vertices only are fixed by the target head itself: they add a constant to the energy
+    # and would only report the target's own folds (lips, eyelids) as inverted; without points they go
+    inert = ((T < H.shape[0]).sum(axis=1) >= head_only_min) & ~holds
+    remove = poor & ~holds | (np.abs(vol) == 0) | inert
+    kept = np.flatnonzero(~remove)
+    tet_of_simplex = np.full(T.shape[0], -1, np.int64)
+    tet_of_simplex[kept] = np.arange(kept.size)
+    T = T[kept]
+    qk = q[kept]
+    stats = {
+        "vertices": int(X.shape[0]),
+        "head_vertices": int(H.shape[0]),
+        "tets": int(T.shape[0]),
+        "min_quality": float(qk.min()),
+        "p01_quality": float(np.percentile(qk, 1)),
+        "median_quality": float(np.median(qk)),
+        "removed_slivers": int((remove & ~inert).sum()),
+        "removed_head_only_tets": int(inert.sum()),
+        "poor_tets_kept": int((qk < min_quality).sum()),
+        "edge_length": h,
+        "levels": int(levels),
+    }
+    return Cage(X, T, int(H.shape[0]), head_vertex, tri, tet_of_simplex, stats)

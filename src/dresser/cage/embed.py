@@ -1,0 +1,65 @@
+"""Barycentric embedding of points in a cage."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ValidationError
+
+
+def locate(cage, Q):
+    """Kept tet of every point ``Q (q, 3)``: (q,) int64.
+
+    Points located in a tet the cage repair removed go to the neighbouring kept tet in which their
+    barycentric coordinates are least negative (the count is reported as ``reassigned``).
+    """
+    Q = np.asarray(Q, np.float64)
+    s = cage.tri.find_simplex(Q)
+    if (s < 0).any():
+        bad = int(np.flatnonzero(s < 0)[0])
+        raise ValidationError(f"{int((s < 0).sum())} points lie outside the cage, e.g. point {bad} at "
+                              f"{Q[bad].tolist()}")
+    t = cage.tet_of_simplex[s]
+    lost = np.flatnonzero(t < 0)
+    for i in lost:
+        best, best_val = -1, -np.inf
+        for nb in cage.tri.neighbors[s[i]]:
+            if nb < 0 or cage.tet_of_simplex[nb] < 0:
+                continue
+            k = cage.tet_of_simplex[nb]
+            b = barycentric(cage.X, cage.T[k:k + 1], Q[i:i + 1])[0]
+            if b.min() > best_val:
+                best, best_val = k, b.min()
+        if best < 0:
+            raise ValidationError(f"point {i} lies in a removed cage tet with no kept neighbour")
+        t[i] = best
+    return t, int(lost.size)
+
+
+def barycentric(X, T, Q):
+    """(q, 4) barycentric coordinates of ``Q (q, 3)`` in tets ``T (q, 4)`` over ``X (n, 3)``."""
+    P = X[T]
+    D = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]], axis=2)
+    b = np.linalg.solve(D, (Q - P[:, 0])[:, :, None])[:, :, 0]
+    return np.concatenate([1.0 - b.sum(axis=1, keepdims=True), b], axis=1)
+
+
+def embed(cage, Q):
+    """Sparse barycentric weights of points in the cage.
+
+    Returns
+    -------
+    W : (q, n) scipy.sparse.csr_matrix
+        ``W @ cage.X`` reproduces ``Q``; ``W @ X`` moves the points with a deformed cage ``X (n, 3)``.
+    tets : (q,) int64
+    reassigned : int
+        Points moved out of removed sliver tets (their weights may be slightly negative).
+    """
+    Q = np.asarray(Q, np.float64)
+    tets, reassigned = locate(cage, Q)
+    B = barycentric(cage.X, cage.T[tets], Q)
+    q = Q.shape[0]
+    W = sp.csr_matrix((B.ravel(), (np.repeat(np.arange(q), 4), cage.T[tets].ravel())),
+                      shape=(q, cage.X.shape[0]))
+    return W, tets, reassigned

@@ -1,0 +1,189 @@
+"""As-rigid-as-possible deformation of a tetrahedral cage with vertex constraints.
+
+Energy (volume-weighted, per tet t with deformation gradient F_t)::
+
+    E(X) = sum_t vol_t || F_t(X) - s R_t ||_F^2
+
+with R_t a rotation (local step: polar decomposition of F_t, batched) and s a global scale: the similarity
+scale between source and target constraints. With s the result is exact for rigid motions *and* uniform
+scalings of the target (plain ARAP would resist the scaling). Global step: the normal equations
+K X = s B(R) with K = sum_t vol_t G_t G_t^T the cage Laplacian, solved for the free vertices with a
+Cholesky factorization of K_ff computed once, since the constrained vertices are the same for every target.
+
+The starting point is the similarity fit of the constraints applied to the whole cage plus the harmonic
+(Laplacian) extension of what the similarity leaves at the constraints: one solve with the same factor.
+That is also the ``laplacian`` energy's answer (a fast preview).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ValidationError
+from .polar import polar_rotations
+from .sparse_cholesky import Cholesky
+
+
+def similarity_fit(A, B):
+    """Least-squares similarity B ~ s Q A + t (Umeyama 1991) of point sets ``A, B (m, 3)``.
+
+    Returns
+    -------
+    s : float
+    Q : (3, 3) float64 rotation
+    t : (3,) float64
+    """
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    A0, B0 = A - ca, B - cb
+    H = A0.T @ B0 / A.shape[0]
+    U, S, Vt = np.linalg.svd(H)
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    Q = Vt.T @ D @ U.T
+    var = (A0 * A0).sum() / A.shape[0]
+    s = float((S * np.diag(D)).sum() / var) if var > 0 else 1.0
+    t = cb - s * Q @ ca
+    return s, Q, t
+
+
+@dataclass(frozen=True, eq=False)
+class ArapSolver:
+    """Precomputed ARAP on a cage ``X0 (n, 3)``, ``T (t, 4)`` with vertices ``fixed (c,)`` constrained.
+
+    Build with :meth:`build`; :meth:`solve` per target. Immutable and picklable-by-rebuild (the factor is
+    rebuilt on unpickling, see :meth:`__reduce__`).
+    """
+
+    X0: np.ndarray
+    T: np.ndarray
+    fixed: np.ndarray
+    free: np.ndarray
+    vol: np.ndarray
+    G: np.ndarray
+    K_fc: sp.csr_matrix
+    K_ff: sp.csc_matrix
+    scatter: sp.csr_matrix
+    Gv: np.ndarray
+    factor: Cholesky = field(repr=False)
+
+    @classmethod
+    def build(cls, X0, T, fixed):
+        X0 = np.asarray(X0, np.float64)
+        T = np.asarray(T, np.int64)
+        n = X0.shape[0]
+        fixed = np.unique(np.asarray(fixed, np.int64))
+        if fixed.size == 0:
+            raise ValidationError("ARAP needs at least one constrained vertex")
+        is_fixed = np.zeros(n, bool)
+        is_fixed[fixed] = True
+        free = np.flatnonzero(~is_fixed)
+        P = X0[T]
+        Dm = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]], axis=2)  # columns = edges
+        vol = np.linalg.det(Dm) / 6.0
+        if (vol <= 0).any():
+            raise ValidationError(f"cage has {(vol <= 0).sum()} tets with non-positive volume")
+        Bm = np.linalg.inv(Dm)  # rows: gradients of the barycentric coordinates 1..3
+        G = np.concatenate([-Bm.sum(axis=1, keepdims=True), Bm], axis=1)  # (t, 4, 3) hat-function gradients
+        Kt = vol[:, None, None] * np.einsum("tik,tjk->tij", G, G)
+        rows = np.repeat(T, 4, axis=1).ravel()
+        cols = np.tile(T, (1, 4)).ravel()
+        K = sp.csr_matrix((Kt.ravel(), (rows, cols)), shape=(n, n))
+        K_ff = K[free][:, free].tocsc()
+        K_fc = K[free][:, fixed].tocsr()
+        # scatter (n, 4t): sums per-tet-corner rows onto cage vertices
+        scatter = sp.csr_matrix((np.ones(T.size), (T.ravel(), np.arange(T.size))), shape=(n, T.size))
+        factor = Cholesky(K_ff)
+        Gv = G * vol[:, None, None]
+        for a in (X0, T, fixed, free, vol, G, Gv):
+            a.flags.writeable = False
+        return cls(X0, T, fixed, free, vol, G, K_fc, K_ff, scatter, Gv, factor)
+
+    def __reduce__(self):
+        return (ArapSolver.build, (self.X0, self.T, self.fixed))
+
+    # ------------------------------------------------------------------------------------------------
+    def gradients(self, X):
+        """(t, 3, 3) deformation gradients F_t = sum_a x_a G_a^T of positions ``X (n, 3)``."""
+        return np.matmul(X[self.T].transpose(0, 2, 1), self.G)
+
+    def energy(self, X, s=1.0, R=None):
+        F = self.gradients(X)
+        if R is None:
+            R = polar_rotations(F)
+        D = F - s * R
+        return float((self.vol * np.einsum("tij,tij->t", D, D)).sum())
+
+    def _solve_free(self, rhs_f, Xc):
+        return self.factor.solve(rhs_f - self.K_fc @ Xc)
+
+    def initial(self, Xc):
+        """Similarity fit of the constraints applied to the cage, plus the harmonic extension of the residual.
+
+        Returns (X (n, 3), s, Q, t).
+        """
+        s, Q, t = similarity_fit(self.X0[self.fixed], Xc)
+        Xs = s * self.X0 @ Q.T + t
+        D_c = Xc - Xs[self.fixed]
+        X = Xs.copy()
+        X[self.fixed] = Xc
+        if np.abs(D_c).max() > 0:
+            X[self.free] += self._solve_free(np.zeros((self.free.size, 3)), D_c)
+        return X, s, Q, t
+
+    def solve(self, Xc, *, iterations=20, tol=1e-4, energy="arap", callback=None):
+        """Deform the cage so the constrained vertices sit at ``Xc (c, 3)``.
+
+        Parameters
+        ----------
+        Xc : (c, 3) float64
+            Target positions of ``self.fixed``, in that order.
+        iterations : int
+            Maximum local-global iterations (ARAP).
+        tol : float
+            Stop when the relative energy change falls below this.
+        energy : {'arap', 'laplacian'}
+
+        Returns
+        -------
+        X : (n, 3) float64
+        info : dict
+            iterations, energies (per iteration), final_energy, scale, inverted_tets.
+        """
+        Xc = np.asarray(Xc, np.float64)
+        if Xc.shape != (self.fixed.size, 3):
+            raise ValidationError(f"constraints have shape {Xc.shape}, expected ({self.fixed.size}, 3)")
+        X, s, Q, t = self.initial(Xc)
+        energies = []
+        done = 0
+        if energy == "arap":
+            prev = None
+            R = None
+            for it in range(iterations):
+                F = self.gradients(X)
+                R = polar_rotations(F, guess=R)
+                D = F - s * R
+                e = float((self.vol * np.einsum("tij,tij->t", D, D)).sum())
+                energies.append(e)
+                # converged: relative change below tol, or an energy at rounding level (similarity targets)
+                if e <= 1e-24 * s * s * self.vol.sum() or (prev is not None and abs(prev - e) <= tol * prev):
+                    break
+                prev = e
+                # rhs: s * sum_t vol_t G_t R_t^T, scattered onto the cage vertices
+                M = s * np.matmul(self.Gv, R.transpose(0, 2, 1))
+                rhs = self.scatter @ M.reshape(-1, 3)
+                X[self.free] = self._solve_free(rhs[self.free], Xc)
+                done = it + 1
+                if callback is not None:
+                    callback(it, e)
+        elif energy != "laplacian":
+            raise ValidationError(f"unknown energy {energy!r}; use 'arap' or 'laplacian'")
+        F = self.gradients(X)
+        R = polar_rotations(F)
+        final = self.energy(X, s, R)
+        det = np.linalg.det(F)
+        info = {"iterations": done, "energies": energies, "final_energy": final, "scale": s,
+                "inverted_tets": int((det <= 0).sum())}
+        return X, info

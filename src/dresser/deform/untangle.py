@@ -1,0 +1,122 @@
+"""Remove inverted tets that ARAP leaves, by a local foldover-free optimization.
+
+Energy (Garanzha, Kaporin, Kudryavtseva, Protais, Ray, Sokolov 2021, "Foldover-free maps in 50 lines of code"),
+per tet with Jacobian J relative to its rest shape, divided by the global scale s::
+
+    f_eps(J) = |J|_F^2 / (3 chi(det J, eps)^(2/3)) + lam * (det(J)^2 + 1) / (2 chi(det J, eps)),
+    chi(D, eps) = (D + sqrt(eps^2 + D^2)) / 2
+
+``chi`` is positive for every D, so the energy is finite on inverted tets and, as eps falls, acts as a barrier
+that pushes det J > 0 while keeping tets close to a scaled rotation. It is minimized with L-BFGS over the free
+cage vertices near the inverted tets only (the rest of the cage, and all constrained vertices, stay put).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import minimize
+
+
+def _energy_grad(J, eps, lam):
+    j00, j01, j02, j10, j11, j12, j20, j21, j22 = (J[:, i, k] for i in range(3) for k in range(3))
+    c = np.stack([j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20,
+                  j02 * j21 - j01 * j22, j00 * j22 - j02 * j20, j01 * j20 - j00 * j21,
+                  j01 * j12 - j02 * j11, j02 * j10 - j00 * j12, j00 * j11 - j01 * j10], axis=1).reshape(-1, 3, 3)
+    det = j00 * c[:, 0, 0] + j01 * c[:, 0, 1] + j02 * c[:, 0, 2]
+    root = np.sqrt(eps * eps + det * det)
+    # (D + sqrt(eps^2 + D^2)) / 2 without cancellation for D << 0
+    chi = np.where(det >= 0, 0.5 * (det + root), 0.5 * eps * eps / np.maximum(root - det, 1e-300))
+    dchi = 0.5 * (1.0 + det / root)
+    n2 = np.einsum("tij,tij->t", J, J)
+    c23 = chi ** (2.0 / 3.0)
+    f = n2 / (3.0 * c23) + lam * (det * det + 1.0) / (2.0 * chi)
+    # df/dJ = 2J/(3 chi^2/3) + [ -2/9 n2 chi^-5/3 dchi + lam (det/chi - (det^2+1) dchi / (2 chi^2)) ] cof(J)
+    ddet = -2.0 / 9.0 * n2 * chi ** (-5.0 / 3.0) * dchi + lam * (det / chi - (det * det + 1.0) * dchi / (2.0 * chi * chi))
+    g = 2.0 * J / (3.0 * c23)[:, None, None] + ddet[:, None, None] * c
+    return f, g, det
+
+
+def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_iter=200):
+    """Move free cage vertices near inverted tets until no tet is inverted (or the budget ends).
+
+    Parameters
+    ----------
+    solver : ArapSolver
+    X : (n, 3) float64
+        Deformed cage from ARAP.
+    s : float
+        Global scale of the deformation (Jacobians are measured relative to s * rest).
+    seeds : (t,) bool, optional
+        Which inverted tets to repair (default all); the optimized region is their ``rings``-ring neighbourhood.
+
+    Returns
+    -------
+    X : (n, 3) float64
+    info : dict
+        inverted_before, inverted_after, moved_vertices, outer_iterations.
+    """
+    T, G, vol = solver.T, solver.G, solver.vol
+    n = X.shape[0]
+    X = X.copy()
+    F = solver.gradients(X) / s
+    det = np.linalg.det(F)
+    inverted = det <= 0
+    info = {"inverted_before": int(inverted.sum()), "inverted_after": int(inverted.sum()), "moved_vertices": 0,
+            "outer_iterations": 0}
+    if seeds is not None:
+        inverted = inverted & seeds
+    if not inverted.any():
+        return X, info
+    is_fixed = np.zeros(n, bool)
+    is_fixed[solver.fixed] = True
+    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
+                      shape=(n, n))
+    region = np.zeros(n, bool)
+    region[T[inverted].ravel()] = True
+    for _ in range(rings):
+        region |= A @ region.astype(np.float64) > 0
+    var = np.flatnonzero(region & ~is_fixed)
+    if var.size == 0:
+        return X, info
+    tets = np.flatnonzero(np.isin(T, var).any(axis=1))
+    Tl, Gl, vl = T[tets], G[tets], vol[tets] / vol[tets].mean()
+    local = np.full(n, -1, np.int64)
+    local[var] = np.arange(var.size)
+    rows = local[Tl]  # (tl, 4), -1 for vertices that stay
+    mask = rows >= 0
+    S = sp.csr_matrix((np.ones(mask.sum()), (rows[mask], np.flatnonzero(mask.ravel()))), shape=(var.size, Tl.size))
+
+    def fun(z, eps):
+        X[var] = z.reshape(-1, 3)
+        J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
+        f, g, _ = _energy_grad(J, eps, lam)
+        dX = np.matmul(Gl, g.transpose(0, 2, 1)) * (vl / s)[:, None, None]  # (tl, 4, 3)
+        return float((vl * f).sum()), np.asarray(S @ dX.reshape(-1, 3)).ravel()
+
+    z = X[var].ravel().copy()
+    J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
+    d_min = float(np.linalg.det(J).min())
+    eps = 1.0
+    for outer in range(max_outer):
+        e_prev = fun(z, eps)[0]
+        res = minimize(fun, z, args=(eps,), jac=True, method="L-BFGS-B",
+                       options={"maxiter": max_iter, "gtol": 1e-10, "ftol": 1e-12})
+        z = res.x
+        X[var] = z.reshape(-1, 3)
+        J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
+        d_min = float(np.linalg.det(J).min())
+        info["outer_iterations"] = outer + 1
+        if d_min > 0 and outer > 0:
+            break
+        # the paper's schedule: shrink eps as fast as the energy decrease allows, keeping chi(d_min) positive
+        sigma = max(1.0 - res.fun / e_prev, 0.1) if e_prev > 0 else 0.1
+        root = np.sqrt(eps * eps + d_min * d_min)
+        chi_min = 0.5 * (d_min + root) if d_min >= 0 else 0.5 * eps * eps / (root - d_min)
+        mu = (1.0 - sigma) * chi_min
+        eps = 2.0 * np.sqrt(mu * (mu - d_min)) if d_min < mu else 1e-8
+    X[var] = z.reshape(-1, 3)
+    det_all = np.linalg.det(solver.gradients(X))
+    info["inverted_after"] = int((det_all <= 0).sum())
+    info["moved_vertices"] = int(var.size)
+    return X, info

@@ -1,0 +1,393 @@
+"""Hair retargeting between heads of the same topology (tetrahedral cage + ARAP, barycentric read-back).
+
+Data flow::
+
+    bind_hair(source_head, hair)                               once per groom
+      skin      = Surface(source head, group or largest piece)  inside tests, closest points
+      cage      = build_cage(head vertices, hair points, h)     head vertices are cage vertices
+      W         = embed(cage, hair points)                      (k, n) barycentric weights
+      solver    = ArapSolver(cage, fixed = head vertices)       Cholesky of K_ff, once
+      source    = per-point facts: inside the source skin and how deep, roots on the scalp (triangle, bary)
+    binding.apply(target_head)                                  per target
+      X         = solver.solve(target head vertices)            exact at the head vertices
+      P         = W @ X                                         read-back; knots, weights, UVs unchanged
+      repair    = roots -> tucked depth -> penetration (points, then segments), with smooth falloff
+      report    = QA figures
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..cage import build_cage, embed
+from ..deform import ArapSolver
+from ..deform.untangle import untangle
+from ..errors import ValidationError
+from ..geometry import check_same_topology, mean_edge_length
+from ..geometry.surface import Surface, skin_face_mask
+from ..model import Curves, Mesh, hair_points
+from .repair import Spreader, push_out, segment_samples
+from .structure import HairStructure
+
+
+@dataclass(frozen=True, eq=False)
+class HairResult:
+    """A retargeted groom (same type, order and attributes as the input) and its QA report."""
+
+    hair: object
+    report: dict
+    cage_positions: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True, eq=False)
+class HairBinding:
+    """Everything about a groom on its source head that does not depend on the target (see module docstring)."""
+
+    source_head: Mesh
+    hair: object
+    skin_mask: np.ndarray
+    skin: Surface
+    cage: object
+    W: sp.csr_matrix
+    solver: ArapSolver
+    structure: HairStructure
+    tets: np.ndarray  # cage tet of every hair point
+    hair_tets: np.ndarray  # (t,) bool: tets holding hair points and their 2-ring neighbours
+    candidates: np.ndarray  # points close enough to the head to need inside tests
+    segments_to_check: np.ndarray  # segments outside the source skin, near it
+    inside_src: np.ndarray  # (k,) bool: inside the source skin (tucked in on purpose)
+    depth_src: np.ndarray  # (k,) distance to the source skin of inside points (0 elsewhere)
+    root_points: np.ndarray  # strand roots that sit on the source scalp
+    root_tri: np.ndarray
+    root_bary: np.ndarray
+    root_offset: np.ndarray  # (r, 3) offset from the closest skin point in its triangle's frame
+    source_lengths: np.ndarray
+    params: dict
+    timings: dict
+
+    # ------------------------------------------------------------------------------------------------
+    def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10):
+        """Retarget onto ``target_head`` (same topology as the source head). Returns :class:`HairResult`."""
+        timings = {}
+        t0 = time.perf_counter()
+        check_same_topology(self.source_head, target_head, "source head", "target head",
+                            hint="heads of different topology need a correspondence first (dresser register)")
+        Vt = np.asarray(target_head.V, np.float64)
+        hv = self.cage.head_vertex
+        n_head = self.cage.n_head
+        Xc = np.zeros((n_head, 3))
+        np.add.at(Xc, hv, Vt)
+        Xc /= np.bincount(hv, minlength=n_head)[:, None]
+        X, info = self.solver.solve(Xc, iterations=iterations, tol=energy_tol(tol), energy=_base(energy))
+        timings["deform"] = time.perf_counter() - t0
+        # inverted tets where the hair is would mirror hair points: untangle them (everywhere with 'flipfree')
+        t = time.perf_counter()
+        inverted = np.linalg.det(self.solver.gradients(X)) <= 0
+        near_hair_inverted = inverted & self.hair_tets
+        info["inverted_tets_near_hair"] = int(near_hair_inverted.sum())
+        if energy == "flipfree" and inverted.any():
+            X, uinfo = untangle(self.solver, X, info["scale"])
+            inverted = np.linalg.det(self.solver.gradients(X)) <= 0
+            info["untangle"] = uinfo
+        info["inverted_tets"] = int(inverted.sum())
+        info["energy"] = energy
+        info["inverted_tets_near_hair_after"] = int((inverted & self.hair_tets).sum())
+        counts_w = np.bincount(self.tets, minlength=self.cage.T.shape[0])
+        info["hair_points_in_inverted_tets"] = int(counts_w[inverted].sum())
+        timings["untangle"] = time.perf_counter() - t
+        t = time.perf_counter()
+        P = self.W @ X
+        P_deformed = P.copy()
+        residual = np.linalg.norm(X[hv] - Vt, axis=1)
+        timings["read_back"] = time.perf_counter() - t
+        t = time.perf_counter()
+        skin_t = self.skin.with_positions(Vt)
+        scale = info["scale"]
+        h = self.params["edge_length"] * scale
+        cand = self.candidates
+        inside_before = np.zeros(P.shape[0], bool)
+        inside_before[cand] = skin_t.inside(P[cand])
+        counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
+        if repair:
+            P, counts = self._repair(P, skin_t, scale, h, counts, repair_rounds)
+        timings["repair"] = time.perf_counter() - t
+        t = time.perf_counter()
+        report = self._report(P, P_deformed, skin_t, scale, h, info, residual, inside_before, counts)
+        timings["qa"] = time.perf_counter() - t
+        report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
+        return HairResult(self.hair.with_points(P), report, X)
+
+    # ------------------------------------------------------------------------------------------------
+    def _repair(self, P, skin_t, scale, h, counts, rounds):
+        s = self.structure
+        pinned = np.zeros(P.shape[0], bool)
+        pinned[self.root_points] = True
+        coords = s.arc_length(self.W @ self.cage.X) * scale if s.is_strands else P.copy()
+        radius = self.params["falloff"] * h
+        clearance = self.params["clearance"] * h
+        # (a) roots back onto the target scalp at the same surface location and proportional offset
+        if self.root_points.size:
+            frame = _triangle_frames(skin_t, self.root_tri)
+            target = skin_t.at(self.root_tri, self.root_bary) + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
+            # a root that was outside the source skin and lands inside a concave bit of the target: onto it
+            was_out = ~self.inside_src[self.root_points]
+            ins = was_out & skin_t.inside(target)
+            if ins.any():
+                target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
+            delta = target - P[self.root_points]
+            free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
+            P = free_roots.apply(P, self.root_points, delta)
+            counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
+        spread = Spreader(s, coords, radius, pinned=pinned)
+        # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
+        tucked = np.flatnonzero(self.inside_src & ~pinned)
+        if tucked.size:
+            inside_t = skin_t.inside(P[tucked])
+            dist, tri, C, _ = skin_t.closest(P[tucked])
+            allowed = self.depth_src[tucked] * scale
+            deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
+            if deep.any():
+                i = tucked[deep]
+                direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
+                P[i] = C[deep] - direction * allowed[deep, None]
+                counts["depth_clamped"] = int(deep.sum())
+        # (c) points and (d) segments that were outside the source skin must be outside the target skin
+        outside_src = ~self.inside_src
+        check = self.candidates[outside_src[self.candidates] & ~pinned[self.candidates]]
+        seg = s.segments
+        seg_check = self.segments_to_check
+        for k in range(rounds):
+            bad = check[skin_t.inside(P[check])]
+            moved = False
+            if k == rounds - 1 and bad.size:
+                # last round: move what is still inside on its own, with a larger gap
+                P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+                counts["points_pushed"] += int(bad.size)
+                bad = bad[:0]
+            if bad.size:
+                P = spread.apply(P, bad, push_out(skin_t, P[bad], clearance))
+                counts["points_pushed"] += int(bad.size)
+                moved = True
+            Q, which, tpar = segment_samples(P, seg[seg_check], 0.5 * h)
+            ins = skin_t.inside(Q)
+            if ins.any():
+                push = push_out(skin_t, Q[ins], clearance)
+                segs = seg_check[which[ins]]
+                # per crossing segment, the largest push of its inside samples moves both of its ends
+                order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
+                uniq, first = np.unique(segs[order], return_index=True)
+                d = push[order][first]
+                ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
+                P = spread.apply(P, ends, np.concatenate([d, d]))
+                counts["segments_pushed"] += int(uniq.size)
+                moved = True
+            if not moved:
+                break
+        return P, counts
+
+    # ------------------------------------------------------------------------------------------------
+    def _report(self, P, P_deformed, skin_t, scale, h, info, residual, inside_before, counts):
+        s = self.structure
+        cand = self.candidates
+        inside_after = np.zeros(P.shape[0], bool)
+        inside_after[cand] = skin_t.inside(P[cand])
+        new = inside_after & ~self.inside_src
+        seg = s.segments
+        seg_check = self.segments_to_check
+
+        def crossing(PP):
+            Q, which, _ = segment_samples(PP, seg[seg_check], 0.5 * h)
+            return int(np.unique(which[skin_t.inside(Q)]).size)
+
+        tucked = np.flatnonzero(self.inside_src)
+        deeper = 0
+        if tucked.size:
+            dist = skin_t.closest(P[tucked])[0]
+            ins = inside_after[tucked]
+            deeper = int((ins & (dist > self.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
+        diag = skin_t.diagonal
+        if self.root_points.size:
+            root_d = skin_t.closest(P[self.root_points])[0]
+            roots = {"on_scalp": int(self.root_points.size), "median": float(np.median(root_d)),
+                     "max": float(root_d.max()), "max_relative_to_diagonal": float(root_d.max() / diag)}
+        else:
+            roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0}
+        lengths = s.lengths(P)
+        ok = self.source_lengths > 0
+        ratio = lengths[ok] / self.source_lengths[ok]
+        q = self.cage.stats
+        return {
+            "points": int(P.shape[0]),
+            "strands": int(s.roots.size) if s.is_strands else int(s.piece.max() + 1),
+            "hair_kind": "strands" if s.is_strands else "cards",
+            "cage": {"vertices": q["vertices"], "tets": q["tets"], "min_quality": q["min_quality"],
+                     "p01_quality": q["p01_quality"], "removed_slivers": q["removed_slivers"],
+                     "edge_length": q["edge_length"]},
+            "constraint_residual": {"median": float(np.median(residual)), "max": float(residual.max())},
+            "energy": info.get("energy", "arap"),
+            "iterations": info["iterations"],
+            "energies": info["energies"],
+            "final_energy": info["final_energy"],
+            "inverted_tets": info["inverted_tets"],
+            "inverted_tets_near_hair": {"before_untangle": info["inverted_tets_near_hair"],
+                                        "after_untangle": info["inverted_tets_near_hair_after"]},
+            "hair_points_in_inverted_tets": info["hair_points_in_inverted_tets"],
+            "untangle": info.get("untangle"),
+            "head_scale": float(scale),
+            "penetrating_points": {"source": int(self.inside_src.sum()), "before_repair": int(inside_before.sum()),
+                                   "after_repair": int(inside_after.sum()), "new": int(new.sum())},
+            "crossing_segments": {"checked": int(seg_check.size), "before_repair": crossing(P_deformed),
+                                  "after_repair": crossing(P)},
+            "deeper_than_proportional": deeper,
+            "root_offset": roots,
+            "length_ratio": {"p05": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
+                             "p95": float(np.percentile(ratio, 95)),
+                             "median_over_head_scale": float(np.median(ratio) / scale)},
+            "repair": counts,
+            "head_bbox_diagonal": diag,
+        }
+
+
+ENERGIES = ("arap", "laplacian", "flipfree")
+
+
+def _base(energy):
+    if energy not in ENERGIES:
+        raise ValidationError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
+    return "laplacian" if energy == "laplacian" else "arap"
+
+
+def energy_tol(tol):
+    if not (tol >= 0):
+        raise ValidationError(f"tolerance must be >= 0, got {tol}")
+    return tol
+
+
+def _triangle_frames(surface, tri):
+    """(q, 3, 3) orthonormal frames (edge direction, in-plane normal to it, face normal) of skin triangles."""
+    P = surface.V[surface.F[tri]]
+    e1 = P[:, 1] - P[:, 0]
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    n = surface.N[tri]
+    e2 = np.cross(n, e1)
+    return np.stack([e1, e2, n], axis=1)
+
+
+def _grow_tets(cage, seed_vertices, rings):
+    """(t,) bool: tets with a vertex within ``rings`` vertex rings of the marked vertices."""
+    n = cage.X.shape[0]
+    T = cage.T
+    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
+                      shape=(n, n))
+    mark = seed_vertices.copy()
+    for _ in range(rings):
+        mark = mark | (A @ mark.astype(np.float64) > 0)
+    return mark[T].any(axis=1)
+
+
+def _near_points(cage, tets, rings=2):
+    """Points in tets within ``rings`` vertex rings of the head vertices (the only ones that can touch it)."""
+    mark = np.zeros(cage.X.shape[0], bool)
+    mark[: cage.n_head] = True
+    return _grow_tets(cage, mark, rings)[tets]
+
+
+def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5, root_tolerance=1e-3,
+              falloff=3.0, clearance=0.1, min_quality=0.02):
+    """Bind a groom to its source head once; apply the binding to many targets.
+
+    Parameters
+    ----------
+    source_head : Mesh
+    hair : Curves or Mesh
+        Strands (polylines, Bezier, B-spline, NURBS: control points move) or hair cards (vertices move).
+    edge_length : float, optional
+        Cage edge length near the head; default the source head's mean edge length.
+    head_group : str, optional
+        OBJ group that is the skin (inside tests, scalp); default the largest connected piece.
+        Every head vertex constrains the cage either way.
+    levels : int
+        Cage grading: doublings of the spacing away from the head (0 for a uniform cage).
+    root_tolerance : float
+        How close a strand root must be to the scalp to count as on it, relative to the skin's bounding-box
+        diagonal. Such roots keep their offset from the scalp (scaled with the head), so they stay within the
+        same tolerance of the target scalp.
+    falloff, clearance : float
+        In units of the edge length: the radius over which repairs fade along a strand or card; the gap left
+        between a pushed-out point and the skin.
+    """
+    timings = {}
+    if not isinstance(source_head, Mesh):
+        raise ValidationError("source head must be a mesh")
+    P0 = hair_points(hair)
+    if P0.shape[0] == 0:
+        raise ValidationError("the groom has no points")
+    t = time.perf_counter()
+    h = float(edge_length) if edge_length is not None else mean_edge_length(source_head)
+    mask = skin_face_mask(source_head, head_group)
+    skin = Surface.from_mesh(source_head, mask=mask)
+    structure = HairStructure.of(hair)
+    timings["skin"] = time.perf_counter() - t
+    t = time.perf_counter()
+    cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality)
+    timings["cage"] = time.perf_counter() - t
+    t = time.perf_counter()
+    W, tets, reassigned = embed(cage, P0)
+    timings["embed"] = time.perf_counter() - t
+    t = time.perf_counter()
+    solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
+    timings["factorize"] = time.perf_counter() - t
+    t = time.perf_counter()
+    near = _near_points(cage, tets)
+    hair_vertices = np.zeros(cage.X.shape[0], bool)
+    hair_vertices[cage.T[np.unique(tets)].ravel()] = True
+    hair_tets = _grow_tets(cage, hair_vertices, 2)
+    # points deep inside the head (cards tuck their roots in) are found through their tet's centroid
+    centroid_inside = skin.inside(cage.X[cage.T].mean(axis=1))
+    candidates = np.flatnonzero(near | centroid_inside[tets])
+    inside_src = np.zeros(P0.shape[0], bool)
+    depth_src = np.zeros(P0.shape[0])
+    if candidates.size:
+        inside_src[candidates] = skin.inside(P0[candidates])
+        ins = np.flatnonzero(inside_src)
+        depth_src[ins] = skin.closest(P0[ins])[0]
+    # segments that must stay outside: both ends outside the source skin, near the head, and not already
+    # crossing the source skin between their ends (cards may pass an edge through the ear on purpose)
+    seg = structure.segments
+    near_pt = np.zeros(P0.shape[0], bool)
+    near_pt[candidates] = True
+    seg_check = np.flatnonzero(~inside_src[seg[:, 0]] & ~inside_src[seg[:, 1]] & (near_pt[seg[:, 0]] | near_pt[seg[:, 1]]))
+    if seg_check.size:
+        Q, which, _ = segment_samples(P0, seg[seg_check], 0.5 * h)
+        crossing_src = np.zeros(seg_check.size, bool)
+        crossing_src[which[skin.inside(Q)]] = True
+        seg_check = seg_check[~crossing_src]
+    roots = structure.roots
+    root_points = np.zeros(0, np.int64)
+    root_tri = np.zeros(0, np.int64)
+    root_bary = np.zeros((0, 3))
+    root_off = np.zeros((0, 3))
+    if roots.size:
+        dist, tri, C, bary = skin.closest(P0[roots])
+        on = dist <= root_tolerance * skin.diagonal
+        root_points = roots[on]
+        root_tri, root_bary = tri[on], bary[on]
+        # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
+        root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], _triangle_frames(skin, root_tri))
+    timings["source_queries"] = time.perf_counter() - t
+    params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
+              "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
+    return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, hair_tets, candidates,
+                       seg_check, inside_src, depth_src,
+                       root_points, root_tri, root_bary, root_off, structure.lengths(P0), params, timings)
+
+
+def retarget_hair(source_head, target_head, hair, **kwargs):
+    """One-shot form: ``bind_hair(source_head, hair, ...).apply(target_head, ...)``."""
+    apply_keys = {"energy", "iterations", "tol", "repair", "repair_rounds"}
+    apply_kw = {k: kwargs.pop(k) for k in list(kwargs) if k in apply_keys}
+    return bind_hair(source_head, hair, **kwargs).apply(target_head, **apply_kw)
