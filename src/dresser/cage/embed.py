@@ -8,14 +8,14 @@ import scipy.sparse as sp
 from ..errors import ValidationError
 
 
-def locate(cage, Q):
+def locate(cage, Q, simplex=None):
     """Kept tet of every point ``Q (q, 3)``: (q,) int64.
 
     Points located in a tet the cage repair removed go to the neighbouring kept tet in which their
     barycentric coordinates are least negative (the count is reported as ``reassigned``).
     """
     Q = np.asarray(Q, np.float64)
-    s = cage.tri.find_simplex(Q)
+    s = cage.tri.find_simplex(Q) if simplex is None else simplex
     if (s < 0).any():
         bad = int(np.flatnonzero(s < 0)[0])
         raise ValidationError(f"{int((s < 0).sum())} points lie outside the cage, e.g. point {bad} at "
@@ -57,9 +57,18 @@ def embed(cage, Q):
         Points moved out of removed sliver tets (their weights may be slightly negative).
     """
     Q = np.asarray(Q, np.float64)
-    tets, reassigned = locate(cage, Q)
-    B = barycentric(cage.X, cage.T[tets], Q)
+    simplex = cage.tri.find_simplex(Q)
+    tets, reassigned = locate(cage, Q, simplex)
+    # Qhull's affine transforms give the coordinates in one batched product; points moved out of removed
+    # slivers are computed in their new tet
+    Tr = cage.tri.transform[simplex]
+    b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q - Tr[:, 3, :])
+    B = np.concatenate([b3, 1.0 - b3.sum(axis=1, keepdims=True)], axis=1)
+    cols = cage.tri.simplices[simplex].astype(np.int64)
+    moved = cage.tet_of_simplex[simplex] < 0
+    if moved.any():
+        B[moved] = barycentric(cage.X, cage.T[tets[moved]], Q[moved])
+        cols[moved] = cage.T[tets[moved]]
     q = Q.shape[0]
-    W = sp.csr_matrix((B.ravel(), (np.repeat(np.arange(q), 4), cage.T[tets].ravel())),
-                      shape=(q, cage.X.shape[0]))
+    W = sp.csr_matrix((B.ravel(), (np.repeat(np.arange(q), 4), cols.ravel())), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned

@@ -101,7 +101,6 @@ class HairBinding:
         timings["untangle"] = time.perf_counter() - t
         t = time.perf_counter()
         P = self.W @ X
-        P_deformed = P.copy()
         residual = np.linalg.norm(X[hv] - Vt, axis=1)
         timings["read_back"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -112,11 +111,13 @@ class HairBinding:
         inside_before = np.zeros(P.shape[0], bool)
         inside_before[cand] = skin_t.inside(P[cand])
         counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
+        seg_before = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
+        state = None
         if repair:
-            P, counts = self._repair(P, skin_t, scale, h, counts, repair_rounds)
+            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds)
         timings["repair"] = time.perf_counter() - t
         t = time.perf_counter()
-        report = self._report(P, P_deformed, skin_t, scale, h, info, residual, inside_before, counts)
+        report = self._report(P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state)
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return HairResult(self.hair.with_points(P), report, X)
@@ -155,54 +156,78 @@ class HairBinding:
                 direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
                 P[i] = C[deep] - direction * allowed[deep, None]
                 counts["depth_clamped"] = int(deep.sum())
-        # (c) points and (d) segments that were outside the source skin must be outside the target skin
+        # (c) points and (d) segments that were outside the source skin must be outside the target skin.
+        # The target skin does not move, so after a full first check only points that moved (and segments with a
+        # moved end) can change state: every later round re-tests just those, and the state stays exact.
         outside_src = ~self.inside_src
         check = self.candidates[outside_src[self.candidates] & ~pinned[self.candidates]]
         seg = s.segments
         seg_check = self.segments_to_check
+        point_in = np.zeros(P.shape[0], bool)
+        point_in[check] = skin_t.inside(P[check])
+        seg_in = self._segments_inside(P, skin_t, h, np.arange(seg_check.size))
         for k in range(rounds):
-            bad = check[skin_t.inside(P[check])]
-            moved = False
+            before = P.copy()
+            bad = check[point_in[check]]
             if k == rounds - 1 and bad.size:
                 # last round: move what is still inside on its own, with a larger gap
                 P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
                 counts["points_pushed"] += int(bad.size)
-                bad = bad[:0]
-            if bad.size:
+            elif bad.size:
                 P = spread.apply(P, bad, push_out(skin_t, P[bad], clearance))
                 counts["points_pushed"] += int(bad.size)
-                moved = True
-            Q, which, tpar = segment_samples(P, seg[seg_check], 0.5 * h)
-            ins = skin_t.inside(Q)
-            if ins.any():
-                push = push_out(skin_t, Q[ins], clearance)
-                segs = seg_check[which[ins]]
-                # per crossing segment, the largest push of its inside samples moves both of its ends
-                order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
-                uniq, first = np.unique(segs[order], return_index=True)
-                d = push[order][first]
-                ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
-                P = spread.apply(P, ends, np.concatenate([d, d]))
-                counts["segments_pushed"] += int(uniq.size)
-                moved = True
-            if not moved:
+            crossing = np.flatnonzero(seg_in)
+            if crossing.size:
+                Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
+                ins = skin_t.inside(Q)
+                if ins.any():
+                    push = push_out(skin_t, Q[ins], clearance)
+                    segs = seg_check[crossing[which[ins]]]
+                    # per crossing segment, the largest push of its inside samples moves both of its ends
+                    order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
+                    uniq, first = np.unique(segs[order], return_index=True)
+                    d = push[order][first]
+                    ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
+                    P = spread.apply(P, ends, np.concatenate([d, d]))
+                    counts["segments_pushed"] += int(uniq.size)
+            moved = np.flatnonzero((P != before).any(axis=1))
+            if moved.size == 0:
                 break
-        return P, counts
+            dirty = np.zeros(P.shape[0], bool)
+            dirty[moved] = True
+            recheck = check[dirty[check]]
+            point_in[recheck] = skin_t.inside(P[recheck])
+            sd = np.flatnonzero(dirty[seg[seg_check, 0]] | dirty[seg[seg_check, 1]])
+            seg_in[sd] = self._segments_inside(P, skin_t, h, sd)
+        state = {"point_in": point_in, "seg_in": seg_in}
+        return P, counts, state
+
+    def _segments_inside(self, P, skin_t, h, which_checked):
+        """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
+        out = np.zeros(which_checked.size, bool)
+        if which_checked.size == 0:
+            return out
+        seg = self.structure.segments[self.segments_to_check[which_checked]]
+        Q, which, _ = segment_samples(P, seg, 0.5 * h)
+        out[np.unique(which[skin_t.inside(Q)])] = True
+        return out
 
     # ------------------------------------------------------------------------------------------------
-    def _report(self, P, P_deformed, skin_t, scale, h, info, residual, inside_before, counts):
+    def _report(self, P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state):
         s = self.structure
         cand = self.candidates
         inside_after = np.zeros(P.shape[0], bool)
-        inside_after[cand] = skin_t.inside(P[cand])
+        if state is None:
+            inside_after[cand] = skin_t.inside(P[cand])
+            seg_after = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
+        else:
+            # the repair kept these exact for the points it checks; the rest (tucked points, pinned roots) here
+            inside_after = state["point_in"].copy()
+            rest = cand[self.inside_src[cand] | np.isin(cand, self.root_points)]
+            inside_after[rest] = skin_t.inside(P[rest])
+            seg_after = state["seg_in"]
         new = inside_after & ~self.inside_src
-        seg = s.segments
         seg_check = self.segments_to_check
-
-        def crossing(PP):
-            Q, which, _ = segment_samples(PP, seg[seg_check], 0.5 * h)
-            return int(np.unique(which[skin_t.inside(Q)]).size)
-
         tucked = np.flatnonzero(self.inside_src)
         deeper = 0
         if tucked.size:
@@ -240,8 +265,8 @@ class HairBinding:
             "head_scale": float(scale),
             "penetrating_points": {"source": int(self.inside_src.sum()), "before_repair": int(inside_before.sum()),
                                    "after_repair": int(inside_after.sum()), "new": int(new.sum())},
-            "crossing_segments": {"checked": int(seg_check.size), "before_repair": crossing(P_deformed),
-                                  "after_repair": crossing(P)},
+            "crossing_segments": {"checked": int(seg_check.size), "before_repair": int(seg_before.sum()),
+                                  "after_repair": int(seg_after.sum())},
             "deeper_than_proportional": deeper,
             "root_offset": roots,
             "length_ratio": {"p05": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),

@@ -44,6 +44,8 @@ class Spreader:
         P = P.copy()
         if len(idx) == 0:
             return P
+        if self.s.is_strands:
+            return P + self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
         best = np.zeros(P.shape[0])
         move = np.zeros_like(P)
         mag = np.linalg.norm(delta, axis=1)
@@ -58,6 +60,37 @@ class Spreader:
             best[j[take]] = strength[take]
             move[j[take]] = w[take, None] * d_i
         return P + move
+
+
+    def _strand_moves(self, k, idx, delta):
+        """Vectorized form for strands: neighbours are the points at index offsets -m..m on the same strand."""
+        piece, coords = self.s.piece, self.coords
+        mag = np.linalg.norm(delta, axis=1)
+        best = np.zeros(k)
+        move = np.zeros((k, 3))
+        longest = int(np.diff(self.s.offsets).max())
+        for off in range(-longest + 1, longest):
+            j = idx + off
+            ok = (j >= 0) & (j < k)
+            i2, j2, d2, m2 = idx[ok], j[ok], delta[ok], mag[ok]
+            same = piece[j2] == piece[i2]
+            i2, j2, d2, m2 = i2[same], j2[same], d2[same], m2[same]
+            if not j2.size:
+                continue
+            w = falloff(np.abs(coords[j2] - coords[i2]), self.radius)
+            if off == 0:
+                w = np.where(self.pinned[i2], 0.0, 1.0)
+            else:
+                w[self.pinned[j2]] = 0.0
+            strength = w * m2
+            # several offenders may reach one point in this pass: keep the strongest (sort, last wins)
+            order = np.argsort(strength, kind="stable")
+            j2, w, d2, strength = j2[order], w[order], d2[order], strength[order]
+            take = strength > best[j2]
+            j3 = j2[take]
+            best[j3] = strength[take]
+            move[j3] = w[take, None] * d2[take]
+        return move
 
 
 def segment_samples(P, segments, spacing, max_samples=8):
