@@ -94,6 +94,7 @@ def _cmd_hair(args):
     from . import io
     from .geometry import check_same_topology
     from .hair import bind_hair
+    from .io._common import refuse_overwriting_inputs
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")
@@ -108,10 +109,13 @@ def _cmd_hair(args):
             raise TopologyError(f"{path}: {e}; heads of different topology need a correspondence first") from None
     inputs = [args.source_head, args.hair, *args.target_head]
     outputs = _output_paths(args.output, args.hair, args.target_head)
-    for out in outputs:
-        io.format_for(out)
-        from .io._common import refuse_overwriting_inputs
+    for out in outputs:  # every output is checked before any work, so a bad one fails fast and writes nothing
+        fmt = io.format_for(out)
+        if io.kind_of(hair) not in fmt.kinds:
+            from .errors import UnsupportedError
 
+            raise UnsupportedError(f"{out}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {io.kind_of(hair)} "
+                                   f"(the hair read from {args.hair})")
         refuse_overwriting_inputs(out, inputs)
     binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group, levels=args.levels)
     results = [binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,

@@ -153,6 +153,8 @@ class ArapSolver:
             iterations, energies (per iteration), final_energy, scale, inverted_tets.
         """
         Xc = np.asarray(Xc, np.float64)
+        if not tol >= 0 or iterations < 0:
+            raise ValidationError(f"iterations must be >= 0 and tol >= 0, got {iterations} and {tol}")
         if Xc.shape != (self.fixed.size, 3):
             raise ValidationError(f"constraints have shape {Xc.shape}, expected ({self.fixed.size}, 3)")
         X, s, Q, t = self.initial(Xc)

@@ -82,13 +82,15 @@ class HairBinding:
         Xc = np.zeros((n_head, 3))
         np.add.at(Xc, hv, Vt)
         Xc /= np.bincount(hv, minlength=n_head)[:, None]
-        X, info = self.solver.solve(Xc, iterations=iterations, tol=energy_tol(tol), energy=_base(energy))
+        if energy not in ENERGIES:
+            raise ValidationError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
+        X, info = self.solver.solve(Xc, iterations=iterations, tol=tol, energy="laplacian" if energy == "laplacian"
+                                    else "arap")
         timings["deform"] = time.perf_counter() - t0
-        # inverted tets where the hair is would mirror hair points: untangle them (everywhere with 'flipfree')
+        # inverted tets near the hair would mirror hair points; 'flipfree' untangles every inverted tet
         t = time.perf_counter()
         inverted = np.linalg.det(self.solver.gradients(X)) <= 0
-        near_hair_inverted = inverted & self.hair_tets
-        info["inverted_tets_near_hair"] = int(near_hair_inverted.sum())
+        info["inverted_tets_near_hair"] = int((inverted & self.hair_tets).sum())
         if energy == "flipfree" and inverted.any():
             X, uinfo = untangle(self.solver, X, info["scale"])
             inverted = np.linalg.det(self.solver.gradients(X)) <= 0
@@ -278,18 +280,6 @@ class HairBinding:
 
 
 ENERGIES = ("arap", "laplacian", "flipfree")
-
-
-def _base(energy):
-    if energy not in ENERGIES:
-        raise ValidationError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
-    return "laplacian" if energy == "laplacian" else "arap"
-
-
-def energy_tol(tol):
-    if not (tol >= 0):
-        raise ValidationError(f"tolerance must be >= 0, got {tol}")
-    return tol
 
 
 def _triangle_frames(surface, tri):
