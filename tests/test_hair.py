@@ -185,3 +185,12 @@ def test_cli_hair_refuses_a_different_topology(data, tmp_path, capsys):
         bind_hair(io.read(data / "heads/mh_head_00_base.obj"),
                   io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj")).apply(
             io.read(data / "heads/ict_head_00_neutral.obj"))
+
+
+def test_same_inputs_give_the_same_bytes(data, tmp_path):
+    base = ["-q", "hair", "--source-head", str(data / "heads/mh_head_00_base.obj"),
+            "--target-head", str(data / "heads/mh_head_05_wide_fat.obj"),
+            "--hair", str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj")]
+    assert main(base + ["-o", str(tmp_path / "a.obj")]) == 0
+    assert main(base + ["-o", str(tmp_path / "b.obj")]) == 0
+    assert (tmp_path / "a.obj").read_bytes() == (tmp_path / "b.obj").read_bytes()

@@ -185,7 +185,10 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
     tet_of_simplex[kept] = np.arange(kept.size)
     T = T[kept]
     qk = q[kept]
+    near = (T < H.shape[0]).any(axis=1)
+    edges = np.concatenate([T[near][:, [i, j]] for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))])
     stats = {
+        "near_head_edge_median": float(np.median(np.linalg.norm(X[edges[:, 0]] - X[edges[:, 1]], axis=1))),
         "vertices": int(X.shape[0]),
         "head_vertices": int(H.shape[0]),
         "tets": int(T.shape[0]),
