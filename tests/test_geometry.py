@@ -69,3 +69,15 @@ def test_same_topology_says_what_differs(data):
     with pytest.raises(TopologyError, match="target and source differ in topology: 4244 vertices against 11248; "
                                             "register"):
         check_same_topology(mh, ict, hint="register the heads first")
+
+
+def test_skin_from_several_groups(data):
+    from dresser.geometry.surface import skin_face_mask
+
+    head = io.read(data / "hair/tressfx_head_max4/head_max4.obj")
+    one = skin_face_mask(head, "Head_head")
+    three = skin_face_mask(head, "Head_head, newUVs_normals_Head_head,normals_Head_head")
+    assert one.sum() == 3438 and three.sum() == 3438 + 4870 + 12
+    assert np.array_equal(three, skin_face_mask(head, ["Head_head", "newUVs_normals_Head_head", "normals_Head_head"]))
+    with pytest.raises(Exception, match="no group 'nose'"):
+        skin_face_mask(head, "Head_head,nose")

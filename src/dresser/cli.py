@@ -183,7 +183,9 @@ def build_parser():
     hair.add_argument("-o", "--output", required=True, metavar="OUT",
                       help="output file; with several targets a folder or a pattern with {target}")
     hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
-    hair.add_argument("--head-group", metavar="NAME", help="OBJ group that is the skin (default: largest piece)")
+    hair.add_argument("--head-group", metavar="NAME", action="append",
+                      help="OBJ group that is the skin; repeat (or separate by commas) for a skin split over groups "
+                           "(default: the largest connected piece)")
     hair.add_argument("--edge-length", type=float, help="cage edge length near the head (default: head's mean edge)")
     hair.add_argument("--levels", type=int, default=5, help="cage grading: doublings of the spacing (0: uniform)")
     hair.add_argument("--energy", choices=("arap", "laplacian", "flipfree"), default="arap",

@@ -20,11 +20,19 @@ from .topology import connected_pieces
 
 
 def skin_face_mask(mesh, group=None):
-    """(m,) bool mask of the polygons that make the skin of ``mesh``."""
+    """(m,) bool mask of the polygons that make the skin of ``mesh``.
+
+    ``group`` is one OBJ group name, several (a list, or names separated by commas: a skin split over groups),
+    or None for the largest connected piece.
+    """
     if group is not None:
-        mask = mesh.face_mask(group)
-        if not mask.any():
-            raise ValidationError(f"group {group!r} has no faces")
+        names = [g.strip() for g in group.split(",")] if isinstance(group, str) else list(group)
+        mask = np.zeros(mesh.n_faces, bool)
+        for name in names:
+            part = mesh.face_mask(name)
+            if not part.any():
+                raise ValidationError(f"group {name!r} has no faces")
+            mask |= part
         return mask
     n, labels = connected_pieces(mesh)
     if n == 0:
