@@ -148,3 +148,31 @@ def test_info_on_several_files_in_json(data, capsys):
     d = json.loads(capsys.readouterr().out)
     assert [x["kind"] for x in d] == ["mesh", "skeleton"]
     assert np.isclose(d[0]["bbox"]["diagonal"], np.linalg.norm(np.subtract(d[0]["bbox"]["max"], d[0]["bbox"]["min"])))
+
+
+def test_demo_writes_results_reports_and_page(tmp_path, capsys):
+    from html.parser import HTMLParser
+
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out)]) == 0
+    assert f"open {out.resolve() / 'index.html'}" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["results"]) == 3
+    for rec in summary["results"]:
+        hair = io.read(out / rec["output"])
+        report = json.loads((out / rec["report"]).read_text())
+        assert report["points"] == (hair.n_vertices if hasattr(hair, "n_vertices") else hair.n_points)
+        assert report["penetrating_points"]["new"] == 0 and rec["qa"]["new_penetrations"] == 0
+    page = (out / "index.html").read_text()
+
+    class Links(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.links = []
+
+        def handle_starttag(self, tag, attrs):
+            self.links += [v for k, v in attrs if k in ("href", "src")]
+
+    parser = Links()
+    parser.feed(page)
+    assert parser.links and all((out / link).exists() for link in parser.links)  # offline: only local files

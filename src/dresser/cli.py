@@ -149,6 +149,19 @@ def _cmd_hair(args):
     return 0
 
 
+def _cmd_demo(args):
+    from .demo import run_demo
+
+    out = args.output
+    progress = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    progress(f"dresser demo: retargeting the bundled sample hair into {out}/")
+    run_demo(out, progress=progress)
+    from pathlib import Path
+
+    print(f"open {Path(out).resolve() / 'index.html'}")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="dresser",
@@ -195,6 +208,10 @@ def build_parser():
     hair.add_argument("--tol", type=float, default=1e-4, help="stop when the relative energy change is below this")
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
     hair.set_defaults(func=_cmd_hair)
+
+    demo = sub.add_parser("demo", help="retarget the bundled sample grooms; write results, QA reports, index.html")
+    demo.add_argument("-o", "--output", default="dresser-demo", metavar="DIR", help="output folder (dresser-demo)")
+    demo.set_defaults(func=_cmd_demo)
     return p
 
 

@@ -1,0 +1,130 @@
+"""``dresser demo``: retarget the bundled sample grooms and write results, QA reports and an overview page.
+
+Today it runs the hair pipeline (the garment transfer joins it when it lands): the MakeHuman short02 hair cards
+from the base head onto the wide/fat and the child head, and the TressFX front groom from its head onto a
+copy of that head with a widened cranium (made here, deterministically, and written next to the results).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from . import io
+from .hair import bind_hair
+
+
+def sample_path(name):
+    """Path of a bundled sample file."""
+    return Path(resources.files("dresser") / "data" / "sample" / name)
+
+
+def widened_cranium(head, amount=0.12):
+    """A smooth deformation of a head: the upper half widens by up to ``amount`` (x) and half that (z)."""
+    V = head.V
+    c = V.mean(axis=0)
+    y = (V[:, 1] - V[:, 1].min()) / np.ptp(V[:, 1])
+    t = np.clip((y - 0.5) / 0.5, 0, 1)
+    g = t * t * (3 - 2 * t)
+    W = V.copy()
+    W[:, 0] = c[0] + (V[:, 0] - c[0]) * (1 + amount * g)
+    W[:, 2] = c[2] + (V[:, 2] - c[2]) * (1 + 0.5 * amount * g)
+    return head.with_points(W)
+
+
+def run_demo(out_dir, progress=print):
+    """Run the demo into ``out_dir``; returns the list of result records (also written as ``summary.json``)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    records = []
+    t0 = time.perf_counter()
+    cards_src = sample_path("short02_on_mh_head_00_base.obj")
+    head_src = sample_path("mh_head_00_base.obj")
+    head = io.read(head_src)
+    binding = bind_hair(head, io.read(cards_src))
+    for name in ("mh_head_05_wide_fat", "mh_head_07_child"):
+        target_path = sample_path(f"{name}.obj")
+        res = binding.apply(io.read(target_path))
+        records.append(_save(out, "short02 cards", head_src, target_path, cards_src, res, f"short02_on_{name}.obj"))
+        progress(f"  short02 cards -> {name}: new penetrations {res.report['penetrating_points']['new']}")
+    max4_path = sample_path("head_max4.obj")
+    groom_path = sample_path("hair_front_16_guide.tfx")
+    max4 = io.read(max4_path)
+    wide = widened_cranium(max4)
+    wide_path = out / "head_max4_wide_cranium.obj"
+    io.write(wide_path, wide)
+    res = bind_hair(max4, io.read(groom_path), head_group="Head_head").apply(wide)
+    records.append(_save(out, "TressFX front groom", max4_path, wide_path, groom_path, res,
+                         "hair_front_on_head_max4_wide_cranium.tfx"))
+    progress(f"  TressFX front groom -> widened head: new penetrations {res.report['penetrating_points']['new']}")
+    summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
+    _atomic_text(out / "summary.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    _atomic_text(out / "index.html", _page(records, summary["seconds"]))
+    return records
+
+
+def _save(out, label, source, target, hair, res, filename):
+    path = out / filename
+    lost = io.write(path, res.hair)
+    report_path = path.with_suffix(".report.json")
+    rep = dict(res.report, source_head=str(source), target_head=str(target), hair=str(hair), output=str(path))
+    _atomic_text(report_path, json.dumps(rep, indent=1, sort_keys=True) + "\n")
+    return {"label": label, "source_head": Path(source).name, "target_head": Path(target).name,
+            "hair": Path(hair).name, "output": path.name, "report": report_path.name, "lost": lost,
+            "qa": {"points": rep["points"], "new_penetrations": rep["penetrating_points"]["new"],
+                   "inside_on_purpose": rep["penetrating_points"]["source"],
+                   "crossing_segments": rep["crossing_segments"]["after_repair"],
+                   "roots_on_scalp": rep["root_offset"]["on_scalp"],
+                   "root_offset_max_rel": rep["root_offset"]["max_relative_to_diagonal"],
+                   "length_ratio_over_scale": rep["length_ratio"]["median_over_head_scale"],
+                   "inverted_tets": rep["inverted_tets"], "hair_points_in_inverted_tets":
+                       rep["hair_points_in_inverted_tets"],
+                   "seconds": round(sum(v for k, v in rep["timings_s"].items()), 2)}}
+
+
+def _atomic_text(path, text):
+    from .io._common import commit, discard, temp_path_beside
+
+    tmp = temp_path_beside(path)
+    try:
+        Path(tmp).write_text(text, encoding="utf-8")
+        commit(tmp, path)
+    except BaseException:
+        discard(tmp)
+        raise
+
+
+def _page(records, seconds):
+    rows = []
+    keys = ["points", "new_penetrations", "inside_on_purpose", "crossing_segments", "roots_on_scalp",
+            "root_offset_max_rel", "length_ratio_over_scale", "inverted_tets", "hair_points_in_inverted_tets", "seconds"]
+    head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in keys)
+    for r in records:
+        cells = "".join(f"<td>{_fmt(r['qa'][k])}</td>" for k in keys)
+        rows.append(f"<tr><td>{html.escape(r['label'])}</td><td>{html.escape(r['source_head'])} &rarr; "
+                    f"{html.escape(r['target_head'])}</td><td><a href=\"{html.escape(r['output'])}\">"
+                    f"{html.escape(r['output'])}</a></td>{cells}<td><a href=\"{html.escape(r['report'])}\">json</a></td></tr>")
+    return f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>dresser demo</title>
+<style>body{{font:14px system-ui,sans-serif;margin:2em}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}td:nth-child(-n+3){{text-align:left}}</style>
+</head><body>
+<h1>dresser demo</h1>
+<p>Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the scalp,
+no new penetration). Finished in {seconds} s. The 3D viewer and pictures arrive with the report issue; the numbers
+below are the QA reports' own.</p>
+<table><tr><th>groom</th><th>heads</th><th>result</th>{head}<th>report</th></tr>
+{''.join(rows)}
+</table></body></html>
+"""
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return html.escape(str(v))
