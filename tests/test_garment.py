@@ -69,3 +69,105 @@ def test_step1_onto_the_heavy_body_keeps_proportion_and_order(data, bodies):
     # the garment grows with the body: its girth at the waist is larger on the heavy body
     waist = np.abs(garment.V[:, 1] - np.median(garment.V[:, 1])) < 0.2
     assert np.ptp(P[waist, 0]) > np.ptp(garment.V[waist, 0])
+
+
+@pytest.fixture(scope="module")
+def suit_binding(data, bodies):
+    from dresser.garment import bind_garment
+
+    src, skel, _, _ = bodies
+    garment = io.read(data / "garments/neutral_default/male_casualsuit02.obj")
+    return garment, bind_garment(src, skel, garment)
+
+
+def test_transfer_onto_the_heavy_body_has_no_penetration_and_keeps_the_design(data, bodies, suit_binding):
+    src, skel, tgt, tgt_skel = bodies
+    garment, binding = suit_binding
+    res = binding.apply(tgt, tgt_skel)
+    rep = res.report
+    assert rep["penetrating_vertices"]["final"] == 0 and rep["crossing_edges"]["final"] == 0
+    assert rep["min_clearance"] > 0
+    assert rep["normal_deviation_deg"]["median"] < rep["normal_deviation_deg_step1"]["median"]
+    assert rep["normal_deviation_deg"]["p95"] < rep["normal_deviation_deg_step1"]["p95"]
+    assert np.array_equal(res.garment.face_vertices, garment.face_vertices)
+    assert np.array_equal(res.garment.face_sizes, garment.face_sizes)
+    # independent check with the exact winding number of the closed target body
+    w = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(res.garment.V))
+    assert int((w > 0.5).sum()) == 0
+    peer = io.read(data / "garments/male_heavy/male_casualsuit02.obj")
+    w_peer = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(peer.V))
+    print(f"\ncasualsuit02 -> male_heavy: inside the skin dresser {int((w > 0.5).sum())} (step 1 "
+          f"{rep['penetrating_vertices']['step1']}), MakeHuman's fit {int((w_peer > 0.5).sum())}; normal deviation "
+          f"median {rep['normal_deviation_deg']['median']:.2f} deg (step 1 {rep['normal_deviation_deg_step1']['median']:.2f})")
+
+
+def test_identity_body_gives_the_garment_back_within_the_margin_fix(bodies, suit_binding):
+    src, skel, _, _ = bodies
+    garment, binding = suit_binding
+    res = binding.apply(src, skel)
+    move = np.linalg.norm(res.garment.V - garment.V, axis=1)
+    clearance = igl.signed_distance(np.ascontiguousarray(garment.V), src.V, src.F)[0]
+    m = binding.margin
+    assert res.report["penetrating_vertices"]["final"] == 0
+    assert move.max() <= 2.0 * m  # vertices closer than the margin (or inside) are pushed out, neighbours follow
+    assert move[clearance >= 4 * m].max() < 0.15 * m and np.median(move) < 0.01 * m
+
+
+def test_cli_garment_two_bodies_and_a_tight_file(data, tmp_path, capsys):
+    from dresser.cli import main
+
+    tight = tmp_path / "tight.txt"
+    tight.write_text("0\n1\n2\n")
+    b = data / "bodies"
+    args = ["garment", "--source-body", str(b / "neutral_default/body_skin.obj"),
+            "--source-skeleton", str(b / "neutral_default/skeleton_default.json"),
+            "--target-body", str(b / "male_heavy/body_skin.obj"),
+            "--target-skeleton", str(b / "male_heavy/skeleton_default.json"),
+            "--target-body", str(b / "neutral_default/body_skin.obj"),
+            "--target-skeleton", str(b / "neutral_default/skeleton_default.json"),
+            "--garment", str(data / "garments/neutral_default/fedora.obj"), "--tight", str(tight),
+            "-o", str(tmp_path / "out") + "/", "--report", str(tmp_path / "qa.json")]
+    (tmp_path / "out").mkdir()
+    assert main(args) == 0
+    outs = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert outs == ["fedora_on_male_heavy_body_skin.obj", "fedora_on_neutral_default_body_skin.obj"]
+    import json
+
+    rep = json.loads((tmp_path / "qa.json").read_text())["targets"]
+    one = next(iter(rep.values()))
+    for key in ("vertices", "penetrating_vertices", "min_clearance", "normal_deviation_deg", "tight_fit_residual",
+                "edge_length_ratio", "energy", "timings_s"):
+        assert key in one
+    assert one["tight_vertices"] == 3
+    assert main(args[:8] + args[10:]) == 2  # an unpaired --target-body
+    assert "in pairs" in capsys.readouterr().err
+
+
+GARMENTS = ["male_casualsuit02", "female_elegantsuit01", "male_worksuit01", "fedora"]
+BODIES = ["female_avg", "male_avg", "male_heavy"]
+
+
+@pytest.fixture(scope="module")
+def all_bindings(data, bodies):
+    from dresser.garment import bind_garment
+
+    src, skel, _, _ = bodies
+    return {g: bind_garment(src, skel, io.read(data / f"garments/neutral_default/{g}.obj")) for g in GARMENTS}
+
+
+@pytest.mark.parametrize("body", BODIES)
+@pytest.mark.parametrize("garment", GARMENTS)
+def test_every_garment_onto_every_body(data, all_bindings, garment, body):
+    tgt = io.read(data / f"bodies/{body}/body_skin.obj")
+    res = all_bindings[garment].apply(tgt, io.read(data / f"bodies/{body}/skeleton_default.json"))
+    rep = res.report
+    w = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(res.garment.V))
+    peer = io.read(data / f"garments/{body}/{garment}.obj")
+    w_peer = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(peer.V))
+    print(f"\n{garment} -> {body}: inside the skin dresser {int((w > 0.5).sum())} (step 1 "
+          f"{rep['penetrating_vertices']['step1']}) vs MakeHuman's fit {int((w_peer > 0.5).sum())}; normal deviation "
+          f"median {rep['normal_deviation_deg']['median']:.2f} / p95 {rep['normal_deviation_deg']['p95']:.1f} deg "
+          f"(step 1 {rep['normal_deviation_deg_step1']['median']:.2f} / {rep['normal_deviation_deg_step1']['p95']:.1f})")
+    assert int((w > 0.5).sum()) == 0 and rep["crossing_edges"]["final"] == 0
+    assert rep["normal_deviation_deg"]["median"] < rep["normal_deviation_deg_step1"]["median"]
+    assert np.array_equal(res.garment.face_vertices, all_bindings[garment].garment.face_vertices)

@@ -58,10 +58,13 @@ def _output_paths(pattern, hair_path, targets):
 
     hair_path = Path(hair_path)
     out = Path(pattern)
+    names = [Path(t).stem for t in targets]
+    if len(set(names)) != len(names):  # body_skin.obj in one folder per body: name targets by their folder
+        names = [f"{Path(t).parent.name}_{Path(t).stem}" for t in targets]
     if "{target}" in pattern:
-        paths = [Path(pattern.replace("{target}", Path(t).stem)) for t in targets]
+        paths = [Path(pattern.replace("{target}", n)) for n in names]
     elif out.is_dir() or pattern.endswith(("/", "\\")):
-        paths = [out / f"{hair_path.stem}_on_{Path(t).stem}{hair_path.suffix}" for t in targets]
+        paths = [out / f"{hair_path.stem}_on_{n}{hair_path.suffix}" for n in names]
     elif len(targets) == 1:
         paths = [out]
     else:
@@ -136,17 +139,78 @@ def _cmd_hair(args):
                   f"max offset {rep['root_offset']['max']:.3g}; length ratio {rep['length_ratio']['median']:.3f} "
                   f"(head scale {rep['head_scale']:.3f})")
     if args.report:
-        if "{target}" in args.report:
-            from pathlib import Path
-
-            for path, rep in reports.items():
-                _write_json(args.report.replace("{target}", Path(path).stem), rep, inputs)
-        else:
-            data = next(iter(reports.values())) if len(reports) == 1 else {"targets": reports}
-            _write_json(args.report, data, inputs)
+        _write_reports(args.report, reports, args.target_head, inputs)
     if not args.quiet:
         print(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
+
+
+def _cmd_garment(args):
+    import time
+    from pathlib import Path
+
+    from . import io
+    from .garment import bind_garment, read_tight
+    from .geometry import check_same_topology
+    from .io._common import refuse_overwriting_inputs
+
+    t0 = time.perf_counter()
+    if len(args.target_body) != len(args.target_skeleton):
+        from .errors import ValidationError
+
+        raise ValidationError(f"{len(args.target_body)} --target-body but {len(args.target_skeleton)} "
+                              "--target-skeleton: give them in pairs")
+    source = io.read(args.source_body, kind="mesh")
+    source_skel = io.read(args.source_skeleton, kind="skeleton")
+    garment = io.read(args.garment, kind="mesh")
+    bodies = [io.read(b, kind="mesh") for b in args.target_body]
+    skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
+    for path, body in zip(args.target_body, bodies):
+        try:
+            check_same_topology(source, body, "source body", "target body")
+        except Exception as e:
+            from .errors import TopologyError
+
+            raise TopologyError(f"{path}: {e}") from None
+    inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
+    if args.tight:
+        inputs.append(args.tight)
+    outputs = _output_paths(args.output, args.garment, args.target_body)
+    for out in outputs:
+        io.format_for(out)
+        refuse_overwriting_inputs(out, inputs)
+    tight = read_tight(args.tight) if args.tight else None
+    binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
+    results = [binding.apply(b, s, iterations=args.iterations) for b, s in zip(bodies, skels)]
+    reports = {}
+    for path, out, res in zip(args.target_body, outputs, results):
+        lost = io.write(out, res.garment, inputs=inputs)
+        rep = dict(res.report, source_body=str(args.source_body), target_body=str(path), garment=str(args.garment),
+                   output=str(out))
+        reports[str(path)] = rep
+        if not args.quiet:
+            for item in lost:
+                print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
+            pen = rep["penetrating_vertices"]
+            dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
+            print(f"{out}: {rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
+                  f"{pen['source']}); edges crossing {rep['crossing_edges']['final']}; normal deviation median "
+                  f"{dev['median']:.1f} deg (step 1: {dev1['median']:.1f}); min clearance {rep['min_clearance']:.3g}")
+    if args.report:
+        _write_reports(args.report, reports, args.target_body, inputs)
+    if not args.quiet:
+        print(f"done in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def _write_reports(pattern, reports, targets, inputs):
+    """One JSON (a {target} pattern), or all targets in one file."""
+    if "{target}" in pattern:
+        for out, rep in zip(_output_paths(pattern, pattern, targets), reports.values()):
+            _write_json(out, rep, inputs)
+    else:
+        data = next(iter(reports.values())) if len(reports) == 1 else {"targets": reports}
+        _write_json(pattern, data, inputs)
 
 
 def _cmd_demo(args):
@@ -208,6 +272,23 @@ def build_parser():
     hair.add_argument("--tol", type=float, default=1e-4, help="stop when the relative energy change is below this")
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
     hair.set_defaults(func=_cmd_hair)
+
+    gar = sub.add_parser("garment", help="transfer a garment between bodies of the same topology and pose")
+    gar.add_argument("--source-body", required=True, metavar="SB")
+    gar.add_argument("--target-body", required=True, action="append", metavar="TB",
+                     help="target body; repeat with --target-skeleton for several")
+    gar.add_argument("--source-skeleton", required=True, metavar="SS")
+    gar.add_argument("--target-skeleton", required=True, action="append", metavar="TS")
+    gar.add_argument("--garment", required=True, metavar="G", help="garment fitted on the source body (a mesh)")
+    gar.add_argument("-o", "--output", required=True, metavar="OUT",
+                     help="output file; with several targets a folder or a pattern with {target}")
+    gar.add_argument("--tight", metavar="FILE", help="tight vertices: indices one a line, or a JSON list")
+    gar.add_argument("--tight-group", metavar="NAME", help="OBJ group of the garment that is tight")
+    gar.add_argument("--margin", type=float, help="minimum distance from the skin, body units "
+                                                  "(default 0.3 x the body's mean edge length)")
+    gar.add_argument("--iterations", type=int, default=10, help="local-global iterations of step 2")
+    gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
+    gar.set_defaults(func=_cmd_garment)
 
     demo = sub.add_parser("demo", help="retarget the bundled sample grooms; write results, QA reports, index.html")
     demo.add_argument("-o", "--output", default="dresser-demo", metavar="DIR", help="output folder (dresser-demo)")

@@ -61,8 +61,11 @@ class ProportionalScaling:
     frame_offset: np.ndarray  # (k, 3) for off-ray vertices: p_g - p_m in the frame of p_m's triangle
     source_body: object
 
-    def apply(self, target_body, target_skeleton):
-        """(k, 3) step-1 positions p_hat_g on ``target_body`` / ``target_skeleton``."""
+    def apply(self, target_body, target_skeleton, details=False):
+        """(k, 3) step-1 positions p_hat_g on ``target_body`` / ``target_skeleton``.
+
+        With ``details``, also the target surface points p_hat_m, bone directions d_b and offset directions d_q.
+        """
         check_same_topology(self.source_body, target_body, "source body", "target body")
         seg = self.refs.segments(target_skeleton)
         a, b = seg[self.ref_index, 0], seg[self.ref_index, 1]
@@ -79,7 +82,11 @@ class ProportionalScaling:
             k = np.flatnonzero(self.off_ray)
             frame = _frames(V, self.body_F, self.tri[k], N[k])
             P[k] = p_m[k] + np.einsum("kc,kcd->kd", self.frame_offset[k], frame)
-        return P
+        if not details:
+            return P
+        d_b = b - a
+        d_b = d_b / np.maximum(np.linalg.norm(d_b, axis=1, keepdims=True), 1e-300)
+        return P, p_m, d_b, u
 
 
 def bind_garment_scaling(source_body, source_skeleton, garment_V, *, margin):
