@@ -157,12 +157,13 @@ def test_demo_writes_results_reports_and_page(tmp_path, capsys):
     assert main(["demo", "-o", str(out)]) == 0
     assert f"open {out.resolve() / 'index.html'}" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
-    assert len(summary["results"]) == 3
+    assert len(summary["results"]) == 4
     for rec in summary["results"]:
         hair = io.read(out / rec["output"])
         report = json.loads((out / rec["report"]).read_text())
-        assert report["points"] == (hair.n_vertices if hasattr(hair, "n_vertices") else hair.n_points)
-        assert report["penetrating_points"]["new"] == 0 and rec["qa"]["new_penetrations"] == 0
+        count = report.get("points", report.get("vertices"))
+        assert count == (hair.n_vertices if hasattr(hair, "n_vertices") else hair.n_points)
+        assert rec["qa"]["new_penetrations"] == 0
     page = (out / "index.html").read_text()
 
     class Links(HTMLParser):

@@ -1,8 +1,8 @@
-"""``dresser demo``: retarget the bundled sample grooms and write results, QA reports and an overview page.
+"""``dresser demo``: retarget the bundled sample grooms and garment; write results, QA reports and an overview page.
 
-Today it runs the hair pipeline (the garment transfer joins it when it lands): the MakeHuman short02 hair cards
-from the base head onto the wide/fat and the child head, and the TressFX front groom from its head onto a
-copy of that head with a widened cranium (made here, deterministically, and written next to the results).
+The MakeHuman short02 hair cards from the base head onto the wide/fat and the child head; the TressFX front groom
+from its head onto a copy of that head with a widened cranium (made here, deterministically, and written next to the
+results); the MakeHuman casual suit from the neutral body onto the heavy male body.
 """
 
 from __future__ import annotations
@@ -62,6 +62,15 @@ def run_demo(out_dir, progress=print):
     records.append(_save(out, "TressFX front groom", max4_path, wide_path, groom_path, res,
                          "hair_front_on_head_max4_wide_cranium.tfx"))
     progress(f"  TressFX front groom -> widened head: new penetrations {res.report['penetrating_points']['new']}")
+    from .garment import bind_garment
+
+    body_path, suit_path = sample_path("body_neutral_default.obj"), sample_path("male_casualsuit02.obj")
+    heavy_path = sample_path("body_male_heavy.obj")
+    garment_binding = bind_garment(io.read(body_path), io.read(sample_path("skeleton_neutral_default.json")),
+                                   io.read(suit_path))
+    gres = garment_binding.apply(io.read(heavy_path), io.read(sample_path("skeleton_male_heavy.json")))
+    records.append(_save_garment(out, body_path, heavy_path, suit_path, gres, "male_casualsuit02_on_male_heavy.obj"))
+    progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}")
     summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
     _atomic_text(out / "summary.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     _atomic_text(out / "index.html", _page(records, summary["seconds"]))
@@ -85,6 +94,22 @@ def _save(out, label, source, target, hair, res, filename):
                    "inverted_tets": rep["inverted_tets"], "hair_points_in_inverted_tets":
                        rep["hair_points_in_inverted_tets"],
                    "seconds": round(sum(v for k, v in rep["timings_s"].items()), 2)}}
+
+
+def _save_garment(out, source, target, garment, res, filename):
+    path = out / filename
+    lost = io.write(path, res.garment)
+    report_path = path.with_suffix(".report.json")
+    rep = dict(res.report, source_body=str(source), target_body=str(target), garment=str(garment), output=str(path))
+    _atomic_text(report_path, json.dumps(rep, indent=1, sort_keys=True) + "\n")
+    return {"label": "casual suit (garment)", "source_head": Path(source).name, "target_head": Path(target).name,
+            "hair": Path(garment).name, "output": path.name, "report": report_path.name, "lost": lost,
+            "qa": {"points": rep["vertices"], "new_penetrations": rep["penetrating_vertices"]["final"],
+                   "inside_on_purpose": rep["penetrating_vertices"]["source"],
+                   "crossing_segments": rep["crossing_edges"]["final"], "roots_on_scalp": "-",
+                   "root_offset_max_rel": "-", "length_ratio_over_scale": rep["edge_length_ratio"]["median"],
+                   "inverted_tets": "-", "hair_points_in_inverted_tets": "-",
+                   "seconds": round(sum(v for v in rep["timings_s"].values()), 2)}}
 
 
 def _atomic_text(path, text):
@@ -116,7 +141,9 @@ td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}td:nth-child(-n+3
 </head><body>
 <h1>dresser demo</h1>
 <p>Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the scalp,
-no new penetration). Finished in {seconds} s. The 3D viewer and pictures arrive with the report issue; the numbers
+no new penetration); a garment transferred by proportional scaling and shape-preserving optimization, never inside the
+skin. Finished in {seconds} s. For the garment, "new penetrations" counts vertices inside the target skin, "inside on
+purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The 3D viewer and pictures arrive with the report issue; the numbers
 below are the QA reports' own.</p>
 <table><tr><th>groom</th><th>heads</th><th>result</th>{head}<th>report</th></tr>
 {''.join(rows)}
