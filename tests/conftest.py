@@ -27,20 +27,26 @@ def data():
     return DATA
 
 
+def _close(x, y, rtol):
+    """Arrays (or Nones) equal: exactly, or to ``rtol`` of their magnitude; strings compared as text."""
+    if x is None or y is None:
+        return x is None and y is None
+    x, y = np.asarray(x), np.asarray(y)
+    if x.shape != y.shape:
+        return False
+    if x.dtype.kind in "US" or y.dtype.kind in "US":
+        return np.array_equal(x.astype(str), y.astype(str))
+    if rtol:
+        return np.allclose(x, y, rtol=rtol, atol=rtol * max(1.0, float(np.abs(x).max(initial=0))), equal_nan=True)
+    return np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+
+
 def mesh_differences(a, b, rtol=0.0):
     """Names of what differs between two meshes (empty when equal); ``rtol`` for float32 formats."""
     out = []
 
     def close(x, y):
-        if x is None or y is None:
-            return x is None and y is None
-        x, y = np.asarray(x), np.asarray(y)
-        if x.shape != y.shape:
-            return False
-        if rtol:
-            return np.allclose(x, y, rtol=rtol, atol=rtol * max(1.0, float(np.abs(x).max(initial=0))),
-                               equal_nan=True)
-        return np.array_equal(x, y, equal_nan=True)
+        return _close(x, y, rtol)
 
     if not close(a.V, b.V):
         out.append("positions")
@@ -71,19 +77,11 @@ def mesh_differences(a, b, rtol=0.0):
 
 
 def curves_differences(a, b, rtol=0.0, attributes=True):
+    """Names of what differs between two curve sets (empty when equal)."""
     out = []
 
     def close(x, y):
-        if x is None or y is None:
-            return x is None and y is None
-        x, y = np.asarray(x), np.asarray(y)
-        if x.shape != y.shape:
-            return False
-        if x.dtype.kind in "US" or y.dtype.kind in "US":
-            return np.array_equal(x.astype(str), y.astype(str))
-        if rtol:
-            return np.allclose(x, y, rtol=rtol, atol=rtol * max(1.0, float(np.abs(x).max(initial=0))))
-        return np.array_equal(x, y)
+        return _close(x, y, rtol)
 
     if not close(a.P, b.P):
         out.append("positions")

@@ -74,6 +74,33 @@ def _output_paths(pattern, hair_path, targets):
     return paths
 
 
+def _check_targets(source, paths, meshes, what, hint=""):
+    """TopologyError naming the first target file whose topology differs from the source."""
+    from .errors import TopologyError
+    from .geometry import check_same_topology
+
+    for path, mesh in zip(paths, meshes):
+        try:
+            check_same_topology(source, mesh, f"source {what}", f"target {what}")
+        except TopologyError as e:
+            raise TopologyError(f"{path}: {e}{hint}") from None
+
+
+def _check_outputs(outputs, inputs, obj, obj_path):
+    """Before any work: every output has a known format that holds ``obj`` and is not an input."""
+    from . import io
+    from .errors import UnsupportedError
+    from .io._common import refuse_overwriting_inputs
+
+    kind = io.kind_of(obj)
+    for out in outputs:
+        fmt = io.format_for(out)
+        if kind not in fmt.kinds:
+            raise UnsupportedError(f"{out}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind} "
+                                   f"(read from {obj_path})")
+        refuse_overwriting_inputs(out, inputs)
+
+
 def _write_json(path, data, inputs):
     import os
     from pathlib import Path
@@ -95,31 +122,17 @@ def _cmd_hair(args):
     import time
 
     from . import io
-    from .geometry import check_same_topology
     from .hair import bind_hair
-    from .io._common import refuse_overwriting_inputs
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")
     hair = io.read(args.hair)
     targets = [io.read(t, kind="mesh") for t in args.target_head]
-    for path, head in zip(args.target_head, targets):
-        try:
-            check_same_topology(source, head, "source head", "target head")
-        except Exception as e:
-            from .errors import TopologyError
-
-            raise TopologyError(f"{path}: {e}; heads of different topology need a correspondence first") from None
+    _check_targets(source, args.target_head, targets, "head",
+                   "; heads of different topology need a correspondence first")
     inputs = [args.source_head, args.hair, *args.target_head]
     outputs = _output_paths(args.output, args.hair, args.target_head)
-    for out in outputs:  # every output is checked before any work, so a bad one fails fast and writes nothing
-        fmt = io.format_for(out)
-        if io.kind_of(hair) not in fmt.kinds:
-            from .errors import UnsupportedError
-
-            raise UnsupportedError(f"{out}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {io.kind_of(hair)} "
-                                   f"(the hair read from {args.hair})")
-        refuse_overwriting_inputs(out, inputs)
+    _check_outputs(outputs, inputs, hair, args.hair)
     binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group, levels=args.levels)
     results = [binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,
                              repair=not args.no_repair) for t in targets]
@@ -151,8 +164,6 @@ def _cmd_garment(args):
 
     from . import io
     from .garment import bind_garment, read_tight
-    from .geometry import check_same_topology
-    from .io._common import refuse_overwriting_inputs
 
     t0 = time.perf_counter()
     if len(args.target_body) != len(args.target_skeleton):
@@ -165,20 +176,12 @@ def _cmd_garment(args):
     garment = io.read(args.garment, kind="mesh")
     bodies = [io.read(b, kind="mesh") for b in args.target_body]
     skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
-    for path, body in zip(args.target_body, bodies):
-        try:
-            check_same_topology(source, body, "source body", "target body")
-        except Exception as e:
-            from .errors import TopologyError
-
-            raise TopologyError(f"{path}: {e}") from None
+    _check_targets(source, args.target_body, bodies, "body")
     inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
     if args.tight:
         inputs.append(args.tight)
     outputs = _output_paths(args.output, args.garment, args.target_body)
-    for out in outputs:
-        io.format_for(out)
-        refuse_overwriting_inputs(out, inputs)
+    _check_outputs(outputs, inputs, garment, args.garment)
     tight = read_tight(args.tight) if args.tight else None
     binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
     results = [binding.apply(b, s, iterations=args.iterations) for b, s in zip(bodies, skels)]
