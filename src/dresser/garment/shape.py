@@ -10,8 +10,9 @@ P~_t = (p~4 - p~1, p~4 - p~2, p~4 - p~3) is linear in them. With P_t the same fr
 
 Local step: T_t = (I - n n^T) D_t + s_t n n^T, the current gradient projected onto the plane of the *source* normal
 n_t (p' = p~ - <p~, n> n) plus the normal kept, scaled by the triangle's area change: a normal-preserving in-plane
-transform. Global step: one sparse solve of the 3(k + m) system, factored once per target (E_rl and E_fit couple the
-coordinates through d_b, d_t, d_q). Constraint <p~ - p^_m, d_q> >= eps: after every global step violating vertices are
+transform. Global step: one sparse solve, factored once per target (E_rl and E_fit couple the coordinates through d_b,
+d_t, d_q); the fourth vertices are eliminated exactly first (each appears in one triangle's term only), so the system
+has 3k unknowns, and recovered after each solve. Constraint <p~ - p^_m, d_q> >= eps: after every global step violating vertices are
 projected onto the half-space along d_q (projection inside the loop keeps one factorization; an active set would
 refactor whenever the set changes). d_b is the reference bone's direction, d_q = unit(p^_m - p^_b) the offset direction,
 d_t = d_b x d_q normalized.
@@ -56,11 +57,14 @@ def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin
     g[:, 3, :] = Minv.sum(axis=1)
     nodes = np.concatenate([F, (k + np.arange(m))[:, None]], axis=1)
     a = 0.5 * area2
-    n_u = k + m
-    # scalar Laplacian-like matrix of E_shape (same for x, y, z)
+    # scalar stiffness of E_shape per triangle over its 4 nodes (the same for x, y, z)
     Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
-    L = sp.csr_matrix((Kt.ravel(), (np.repeat(nodes, 4, axis=1).ravel(), np.tile(nodes, (1, 4)).ravel())),
-                      shape=(n_u, n_u))
+    # the fourth vertex of a triangle appears in that triangle's term only: eliminate it exactly (Schur complement),
+    # so the system is 3k instead of 3(k + m) unknowns; it is recovered after each solve
+    k44 = Kt[:, 3, 3]
+    k34 = Kt[:, :3, 3]
+    Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", k34, k34) / k44[:, None, None]
+    L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
     # per-vertex 3x3 blocks of E_rl and E_fit
     vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
     d_t = _unit(np.cross(d_b, d_q))
@@ -73,12 +77,13 @@ def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin
     rows = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, :, None]
     cols = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, None, :]
     Bm = sp.csr_matrix((B.ravel(), (np.broadcast_to(rows, B.shape).ravel(), np.broadcast_to(cols, B.shape).ravel())),
-                       shape=(3 * n_u, 3 * n_u))
+                       shape=(3 * k, 3 * k))
     # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
-    reg = 1e-9 * float(a.mean()) * sp.identity(3 * n_u, format="csr")
+    reg = 1e-9 * float(a.mean()) * sp.identity(3 * k, format="csr")
     chol = Cholesky(A + Bm + reg)
     rhs_fixed = np.einsum("kij,kj->ki", B, step1)  # B p^
-    scatter = sp.csr_matrix((np.ones(nodes.size), (nodes.ravel(), np.arange(nodes.size))), shape=(n_u, nodes.size))
+    scatter = sp.csr_matrix((np.ones(F.size), (F.ravel(), np.arange(F.size))), shape=(k, F.size))
+    n_u = k + m
     x = np.zeros((n_u, 3))
     x[:k] = step1
     # initial 4th vertices from the step-1 triangles
@@ -105,9 +110,10 @@ def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin
             break
         prev = e
         Mrhs = a[:, None, None] * np.einsum("taj,tij->tai", g, T)  # (t, 4, 3): a_t g_a T^T rows
-        rhs = scatter @ Mrhs.reshape(-1, 3)
-        rhs[:k] += rhs_fixed
-        x = chol.solve(rhs.reshape(-1)).reshape(n_u, 3)
+        reduced = Mrhs[:, :3, :] - (k34 / k44[:, None])[:, :, None] * Mrhs[:, 3:4, :]
+        rhs = scatter @ reduced.reshape(-1, 3) + rhs_fixed
+        x[:k] = chol.solve(rhs.reshape(-1)).reshape(k, 3)
+        x[k:] = (Mrhs[:, 3, :] - np.einsum("tj,tjd->td", k34, x[F])) / k44[:, None]
         # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
         gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
         low = gap < 0
