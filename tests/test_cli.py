@@ -177,3 +177,30 @@ def test_demo_writes_results_reports_and_page(tmp_path, capsys):
     parser = Links()
     parser.feed(page)
     assert parser.links and all((out / link).exists() for link in parser.links)  # offline: only local files
+
+
+def test_progress_bars_only_on_a_terminal(data, tmp_path):
+    """Under a pseudo-terminal the hair command draws a bar on stderr; redirected or with -q it prints none."""
+    import os
+    import pty
+
+    args = [sys.executable, "-m", "dresser", "hair", "--source-head", str(data / "heads/mh_head_00_base.obj"),
+            "--target-head", str(data / "heads/mh_head_05_wide_fat.obj"), "--energy", "laplacian",
+            "--hair", str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"), "-o", str(tmp_path / "o.obj")]
+    r = subprocess.run(args, capture_output=True, text=True)
+    assert r.returncode == 0 and "binding the hair" not in r.stderr
+    master, slave = pty.openpty()
+    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    p.wait()
+    os.close(master)
+    assert p.returncode == 0 and b"binding the hair" in b"".join(chunks)

@@ -120,6 +120,7 @@ def _write_json(path, data, inputs):
 
 def _cmd_hair(args):
     import time
+    from pathlib import Path
 
     from . import io
     from .hair import bind_hair
@@ -133,9 +134,17 @@ def _cmd_hair(args):
     inputs = [args.source_head, args.hair, *args.target_head]
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
-    binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group, levels=args.levels)
-    results = [binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,
-                             repair=not args.no_repair) for t in targets]
+    from .progress import bar, enabled
+
+    show = enabled(args.quiet)
+    with bar(5, "binding the hair", show) as step:
+        binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
+                            levels=args.levels, progress=step)
+    results = []
+    for path, t in zip(args.target_head, targets):
+        with bar(args.iterations, f"retargeting onto {Path(path).name}", show) as step:
+            results.append(binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,
+                                         repair=not args.no_repair, progress=step))
     reports = {}
     for path, out, res in zip(args.target_head, outputs, results):
         lost = io.write(out, res.hair, inputs=inputs)
@@ -184,7 +193,13 @@ def _cmd_garment(args):
     _check_outputs(outputs, inputs, garment, args.garment)
     tight = read_tight(args.tight) if args.tight else None
     binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
-    results = [binding.apply(b, s, iterations=args.iterations) for b, s in zip(bodies, skels)]
+    from .progress import bar, enabled
+
+    results = []
+    with bar(len(bodies), "transferring the garment", enabled(args.quiet)) as step:
+        for path, b, s in zip(args.target_body, bodies, skels):
+            results.append(binding.apply(b, s, iterations=args.iterations))
+            step(Path(path).parent.name or Path(path).stem)
     reports = {}
     for path, out, res in zip(args.target_body, outputs, results):
         lost = io.write(out, res.garment, inputs=inputs)

@@ -70,7 +70,8 @@ class HairBinding:
     timings: dict
 
     # ------------------------------------------------------------------------------------------------
-    def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10):
+    def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10,
+              progress=None):
         """Retarget onto ``target_head`` (same topology as the source head). Returns :class:`HairResult`."""
         timings = {}
         t0 = time.perf_counter()
@@ -85,7 +86,7 @@ class HairBinding:
         if energy not in ENERGIES:
             raise ValidationError(f"unknown energy {energy!r}; use one of {', '.join(ENERGIES)}")
         X, info = self.solver.solve(Xc, iterations=iterations, tol=tol, energy="laplacian" if energy == "laplacian"
-                                    else "arap")
+                                    else "arap", callback=(lambda it, e: progress(f"ARAP {it + 1}")) if progress else None)
         timings["deform"] = time.perf_counter() - t0
         # inverted tets near the hair would mirror hair points; 'flipfree' untangles every inverted tet
         t = time.perf_counter()
@@ -313,7 +314,7 @@ def _near_points(cage, tets, rings=2):
 
 
 def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5, root_tolerance=1e-3,
-              falloff=3.0, clearance=0.1, min_quality=0.02):
+              falloff=3.0, clearance=0.1, min_quality=0.02, progress=None):
     """Bind a groom to its source head once; apply the binding to many targets.
 
     Parameters
@@ -335,6 +336,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     falloff, clearance : float
         In units of the edge length: the radius over which repairs fade along a strand or card; the gap left
         between a pushed-out point and the skin.
+    progress : callable(str), optional
+        Called after each step (skin, cage, embed, factorize, source queries) with the step's name.
     """
     timings = {}
     if not isinstance(source_head, Mesh):
@@ -348,15 +351,23 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     skin = Surface.from_mesh(source_head, mask=mask)
     structure = HairStructure.of(hair)
     timings["skin"] = time.perf_counter() - t
+    if progress is not None:
+        progress("skin")
     t = time.perf_counter()
     cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality)
     timings["cage"] = time.perf_counter() - t
+    if progress is not None:
+        progress("cage")
     t = time.perf_counter()
     W, tets, reassigned = embed(cage, P0)
     timings["embed"] = time.perf_counter() - t
+    if progress is not None:
+        progress("embed")
     t = time.perf_counter()
     solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
     timings["factorize"] = time.perf_counter() - t
+    if progress is not None:
+        progress("factorize")
     t = time.perf_counter()
     near = _near_points(cage, tets)
     hair_vertices = np.zeros(cage.X.shape[0], bool)
@@ -395,6 +406,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
         root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], _triangle_frames(skin, root_tri))
     timings["source_queries"] = time.perf_counter() - t
+    if progress is not None:
+        progress("source_queries")
     params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
               "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
     return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, hair_tets, candidates,
