@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..deform.sparse_cholesky import Cholesky
+from ..geometry.pushout import push_out
 
 
 def _frames(V, F, n):
@@ -120,8 +121,6 @@ def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin
         x[:k][low] -= gap[low, None] * d_q[low]
         if surface is not None:
             # and of the real skin: vertices inside go to the closest skin point plus the margin
-            from ..hair.repair import push_out
-
             ins = np.flatnonzero(surface.inside(x[:k]))
             if ins.size:
                 x[ins] += push_out(surface, x[ins], margin)

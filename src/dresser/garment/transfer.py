@@ -24,8 +24,8 @@ import numpy as np
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.surface import Surface
-from ..hair.repair import Spreader, push_out, segment_samples
-from ..hair.structure import HairStructure
+from ..geometry.pushout import Spreader, push_out, segment_samples
+from ..geometry.pieces import PieceStructure
 from ..model import Mesh
 from .scaling import bind_garment_scaling
 from .shape import shape_preserving_solve
@@ -45,7 +45,7 @@ class GarmentBinding:
     scaling: object
     tight: np.ndarray
     margin: float
-    structure: HairStructure
+    structure: PieceStructure
     body_edge: float
     timings: dict
 
@@ -175,7 +175,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         idx = np.union1d(idx, garment.face_vertices[corners])
     scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin)
     timings = {"references": time.perf_counter() - t0}
-    return GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, HairStructure.of(garment),
+    return GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, PieceStructure.of(garment),
                           body_edge, timings)
 
 

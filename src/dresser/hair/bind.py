@@ -30,8 +30,8 @@ from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.surface import Surface, skin_face_mask
 from ..model import Curves, Mesh, hair_points
-from .repair import Spreader, push_out, segment_samples
-from .structure import HairStructure
+from ..geometry.pushout import Spreader, push_out, segment_samples
+from ..geometry.pieces import PieceStructure
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +54,7 @@ class HairBinding:
     cage: object
     W: sp.csr_matrix
     solver: ArapSolver
-    structure: HairStructure
+    structure: PieceStructure
     tets: np.ndarray  # cage tet of every hair point
     hair_tets: np.ndarray  # (t,) bool: tets holding hair points and their 2-ring neighbours
     candidates: np.ndarray  # points close enough to the head to need inside tests
@@ -349,7 +349,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     h = float(edge_length) if edge_length is not None else mean_edge_length(source_head)
     mask = skin_face_mask(source_head, head_group)
     skin = Surface.from_mesh(source_head, mask=mask)
-    structure = HairStructure.of(hair)
+    structure = PieceStructure.of(hair)
     timings["skin"] = time.perf_counter() - t
     if progress is not None:
         progress("skin")

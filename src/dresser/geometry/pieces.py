@@ -1,4 +1,4 @@
-"""What rides along the points of a groom: which points form a strand or card, and its segments."""
+"""Which points of a groom or garment form one strand, card or piece, and the segments between them."""
 
 from __future__ import annotations
 
@@ -6,13 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import connected_pieces, unique_edges
+from .edges import unique_edges
+from .topology import connected_pieces
 from ..model import Curves, Mesh
 
 
 @dataclass(frozen=True, eq=False)
-class HairStructure:
-    """Pieces and segments of a groom's points.
+class PieceStructure:
+    """Pieces and segments of the points of curves (strands) or a mesh (cards, garment pieces).
 
     piece : (k,) int64      strand (Curves) or connected card (Mesh) of every point
     segments : (e, 2) int64 control-polygon segments of strands, or card edges
@@ -36,7 +37,7 @@ class HairStructure:
         if isinstance(hair, Mesh):
             _, labels = connected_pieces(hair)
             return cls(labels, unique_edges(hair), np.zeros(0, np.int64), None)
-        raise TypeError(f"hair must be Curves or a Mesh of cards, got {type(hair).__name__}")
+        raise TypeError(f"expected Curves or a Mesh, got {type(hair).__name__}")
 
     def lengths(self, P):
         """Total segment length of every piece (strand length, or summed card edges)."""

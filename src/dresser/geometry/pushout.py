@@ -1,7 +1,7 @@
-"""Guarantees after read-back: roots on the scalp, no new penetration, tucked points no deeper than in proportion.
+"""Moving points out of a surface smoothly: the shared mechanics of the hair repair and the garment verification.
 
-Every correction is a displacement of some points spread to their neighbours on the same strand or card with
-a smooth (raised-cosine) falloff, so strands stay smooth; strand roots that sit on the scalp are pinned.
+Every correction is a displacement of some points spread to their neighbours on the same strand, card or garment
+piece with a smooth (raised-cosine) falloff, so curves and cloth stay smooth; pinned points (scalp roots) stay put.
 """
 
 from __future__ import annotations
