@@ -45,9 +45,14 @@ def _cmd_convert(args):
         options["ascii"] = False
     lost = io.write(args.output, obj, inputs=[args.input], on_loss="raise" if args.strict else "report", **options)
     if not args.quiet:
-        for item in lost:
-            print(f"dresser: note: {args.output} cannot hold {item}: left out", file=sys.stderr)
+        _print_lost(args.output, lost)
     return 0
+
+
+def _print_lost(out, lost):
+    """One note per thing the output format could not hold."""
+    for item in lost:
+        print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
 
 
 def _output_paths(pattern, hair_path, targets):
@@ -153,8 +158,7 @@ def _cmd_hair(args):
                                                                            str(args.hair), str(out))
         reports[str(path)] = rep
         if not args.quiet:
-            for item in lost:
-                print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
+            _print_lost(out, lost)
             pen = rep["penetrating_points"]
             print(f"{out}: {rep['points']} points; new penetrations {pen['new']} (source had {pen['source']} inside "
                   f"on purpose); inverted tets {rep['inverted_tets']}; roots on scalp {rep['root_offset']['on_scalp']}, "
@@ -207,8 +211,7 @@ def _cmd_garment(args):
                    output=str(out))
         reports[str(path)] = rep
         if not args.quiet:
-            for item in lost:
-                print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
+            _print_lost(out, lost)
             pen = rep["penetrating_vertices"]
             dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
             print(f"{out}: {rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
