@@ -106,23 +106,6 @@ def _check_outputs(outputs, inputs, obj, obj_path):
         refuse_overwriting_inputs(out, inputs)
 
 
-def _write_json(path, data, inputs):
-    import os
-    from pathlib import Path
-
-    from .io._common import commit, refuse_overwriting_inputs, temp_path_beside
-
-    refuse_overwriting_inputs(path, inputs)
-    tmp = temp_path_beside(path)
-    try:
-        Path(tmp).write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-        commit(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _cmd_hair(args):
     import time
     from pathlib import Path
@@ -226,12 +209,14 @@ def _cmd_garment(args):
 
 def _write_reports(pattern, reports, targets, inputs):
     """One JSON (a {target} pattern), or all targets in one file."""
+    from .io._common import write_json
+
     if "{target}" in pattern:
         for out, rep in zip(_output_paths(pattern, pattern, targets), reports.values()):
-            _write_json(out, rep, inputs)
+            write_json(out, rep, inputs)
     else:
         data = next(iter(reports.values())) if len(reports) == 1 else {"targets": reports}
-        _write_json(pattern, data, inputs)
+        write_json(pattern, data, inputs)
 
 
 def _cmd_demo(args):

@@ -8,7 +8,6 @@ results); the MakeHuman casual suit from the neutral body onto the heavy male bo
 from __future__ import annotations
 
 import html
-import json
 import time
 from importlib import resources
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 
 from . import io
 from .hair import bind_hair
+from .io._common import write_json, write_text
 
 
 def sample_path(name):
@@ -72,56 +72,48 @@ def run_demo(out_dir, progress=print):
     records.append(_save_garment(out, body_path, heavy_path, suit_path, gres, "male_casualsuit02_on_male_heavy.obj"))
     progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}")
     summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
-    _atomic_text(out / "summary.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
-    _atomic_text(out / "index.html", _page(records, summary["seconds"]))
+    write_json(out / "summary.json", summary)
+    write_text(out / "index.html", _page(records, summary["seconds"]))
     return records
 
 
-def _save(out, label, source, target, hair, res, filename):
+def _record(out, filename, obj, report, label, inputs, qa):
+    """Write one result and its report; return the summary row for the page.
+
+    ``inputs`` names the source, the target and the moved asset, in that order (report keys -> paths).
+    """
     path = out / filename
-    lost = io.write(path, res.hair)
+    lost = io.write(path, obj)
     report_path = path.with_suffix(".report.json")
-    rep = dict(res.report, source_head=str(source), target_head=str(target), hair=str(hair), output=str(path))
-    _atomic_text(report_path, json.dumps(rep, indent=1, sort_keys=True) + "\n")
+    write_json(report_path, dict(report, output=str(path), **{k: str(v) for k, v in inputs.items()}))
+    qa["seconds"] = round(sum(report["timings_s"].values()), 2)
+    source, target, item = inputs.values()
     return {"label": label, "source_head": Path(source).name, "target_head": Path(target).name,
-            "hair": Path(hair).name, "output": path.name, "report": report_path.name, "lost": lost,
-            "qa": {"points": rep["points"], "new_penetrations": rep["penetrating_points"]["new"],
-                   "inside_on_purpose": rep["penetrating_points"]["source"],
-                   "crossing_segments": rep["crossing_segments"]["after_repair"],
-                   "roots_on_scalp": rep["root_offset"]["on_scalp"],
-                   "root_offset_max_rel": rep["root_offset"]["max_relative_to_diagonal"],
-                   "length_ratio_over_scale": rep["length_ratio"]["median_over_head_scale"],
-                   "inverted_tets": rep["inverted_tets"], "hair_points_in_inverted_tets":
-                       rep["hair_points_in_inverted_tets"],
-                   "seconds": round(sum(v for k, v in rep["timings_s"].items()), 2)}}
+            "hair": Path(item).name, "output": path.name, "report": report_path.name, "lost": lost, "qa": qa}
+
+
+def _save(out, label, source, target, hair, res, filename):
+    rep = res.report
+    qa = {"points": rep["points"], "new_penetrations": rep["penetrating_points"]["new"],
+          "inside_on_purpose": rep["penetrating_points"]["source"],
+          "crossing_segments": rep["crossing_segments"]["after_repair"],
+          "roots_on_scalp": rep["root_offset"]["on_scalp"],
+          "root_offset_max_rel": rep["root_offset"]["max_relative_to_diagonal"],
+          "length_ratio_over_scale": rep["length_ratio"]["median_over_head_scale"],
+          "inverted_tets": rep["inverted_tets"], "hair_points_in_inverted_tets": rep["hair_points_in_inverted_tets"]}
+    return _record(out, filename, res.hair, rep, label,
+                   {"source_head": source, "target_head": target, "hair": hair}, qa)
 
 
 def _save_garment(out, source, target, garment, res, filename):
-    path = out / filename
-    lost = io.write(path, res.garment)
-    report_path = path.with_suffix(".report.json")
-    rep = dict(res.report, source_body=str(source), target_body=str(target), garment=str(garment), output=str(path))
-    _atomic_text(report_path, json.dumps(rep, indent=1, sort_keys=True) + "\n")
-    return {"label": "casual suit (garment)", "source_head": Path(source).name, "target_head": Path(target).name,
-            "hair": Path(garment).name, "output": path.name, "report": report_path.name, "lost": lost,
-            "qa": {"points": rep["vertices"], "new_penetrations": rep["penetrating_vertices"]["final"],
-                   "inside_on_purpose": rep["penetrating_vertices"]["source"],
-                   "crossing_segments": rep["crossing_edges"]["final"], "roots_on_scalp": "-",
-                   "root_offset_max_rel": "-", "length_ratio_over_scale": rep["edge_length_ratio"]["median"],
-                   "inverted_tets": "-", "hair_points_in_inverted_tets": "-",
-                   "seconds": round(sum(v for v in rep["timings_s"].values()), 2)}}
-
-
-def _atomic_text(path, text):
-    from .io._common import commit, discard, temp_path_beside
-
-    tmp = temp_path_beside(path)
-    try:
-        Path(tmp).write_text(text, encoding="utf-8")
-        commit(tmp, path)
-    except BaseException:
-        discard(tmp)
-        raise
+    rep = res.report
+    qa = {"points": rep["vertices"], "new_penetrations": rep["penetrating_vertices"]["final"],
+          "inside_on_purpose": rep["penetrating_vertices"]["source"],
+          "crossing_segments": rep["crossing_edges"]["final"], "roots_on_scalp": "-", "root_offset_max_rel": "-",
+          "length_ratio_over_scale": rep["edge_length_ratio"]["median"], "inverted_tets": "-",
+          "hair_points_in_inverted_tets": "-"}
+    return _record(out, filename, res.garment, rep, "casual suit (garment)",
+                   {"source_body": source, "target_body": target, "garment": garment}, qa)
 
 
 def _page(records, seconds):

@@ -2,6 +2,6 @@
 
 from .build_cage import Cage, build_cage
 from .embed import barycentric, embed, locate
-from .quality import mean_ratio, tet_volumes
+from .quality import grow_rings, mean_ratio, tet_volumes
 
-__all__ = ["Cage", "build_cage", "embed", "locate", "barycentric", "mean_ratio", "tet_volumes"]
+__all__ = ["Cage", "build_cage", "embed", "locate", "barycentric", "mean_ratio", "tet_volumes", "grow_rings"]

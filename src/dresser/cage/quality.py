@@ -1,8 +1,9 @@
-"""Tetrahedron measures: signed volumes and a normalized quality."""
+"""Tetrahedron measures (signed volumes, a normalized quality) and vertex neighbourhoods."""
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 
 def tet_volumes(X, T):
@@ -29,3 +30,14 @@ def mean_ratio(X, T):
     with np.errstate(divide="ignore", invalid="ignore"):
         q = 12.0 * np.cbrt(3.0 * vol) ** 2 / l2
     return np.nan_to_num(q)
+
+
+def grow_rings(T, mark, rings):
+    """(n,) bool: the marked vertices ``mark (n,)`` and every vertex within ``rings`` tet-edge steps of them."""
+    n = mark.size
+    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
+                      shape=(n, n))
+    mark = mark.copy()
+    for _ in range(rings):
+        mark |= A @ mark.astype(np.float64) > 0
+    return mark

@@ -17,6 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
+from ..cage.quality import grow_rings
+
 
 def _energy_grad(J, eps, lam):
     j00, j01, j02, j10, j11, j12, j20, j21, j22 = (J[:, i, k] for i in range(3) for k in range(3))
@@ -70,12 +72,9 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
         return X, info
     is_fixed = np.zeros(n, bool)
     is_fixed[solver.fixed] = True
-    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
-                      shape=(n, n))
     region = np.zeros(n, bool)
     region[T[inverted].ravel()] = True
-    for _ in range(rings):
-        region |= A @ region.astype(np.float64) > 0
+    region = grow_rings(T, region, rings)
     var = np.flatnonzero(region & ~is_fixed)
     if var.size == 0:
         return X, info

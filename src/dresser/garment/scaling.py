@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
-from ..geometry.surface import Surface
+from ..geometry.surface import Surface, triangle_frames
 from .reference import reference_bones
 
 
@@ -80,7 +80,7 @@ class ProportionalScaling:
         P = p_m + self.offset[:, None] * u
         if self.off_ray.any():
             k = np.flatnonzero(self.off_ray)
-            frame = _frames(V, self.body_F, self.tri[k], N[k])
+            frame = triangle_frames(V, self.body_F, self.tri[k], N[k])
             P[k] = p_m[k] + np.einsum("kc,kcd->kd", self.frame_offset[k], frame)
         if not details:
             return P
@@ -130,13 +130,7 @@ def bind_garment_scaling(source_body, source_skeleton, garment_V, *, margin):
     off_ray[miss] = True
     frame_offset = np.zeros_like(garment_V)
     if miss.size:
-        frame = _frames(body.V, body.F, tri[miss], body.N[tri[miss]])
+        frame = body.frames(tri[miss])
         frame_offset[miss] = np.einsum("kd,kcd->kc", garment_V[miss] - hit_point[miss], frame)
     return ProportionalScaling(body.F, refs, idx, t, tri, bary, offset, inside, off_ray, frame_offset, source_body)
 
-
-def _frames(V, F, tri, N):
-    """(q, 3, 3) orthonormal frames (first edge, in-plane perpendicular, normal) of triangles ``tri``."""
-    e1 = V[F[tri, 1]] - V[F[tri, 0]]
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return np.stack([e1, np.cross(N, e1), N], axis=1)

@@ -72,13 +72,14 @@ class GarmentBinding:
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(G.with_points(V), report)
 
-    def _crossing(self, V, skin, which=None):
-        seg = self.structure.segments if which is None else self.structure.segments[which]
+    def _crossing(self, V, skin):
+        """Edges with a sample inside the skin: (edge of each inside sample, the inside samples)."""
+        seg = self.structure.segments
         if seg.shape[0] == 0:
-            return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64)
+            return np.zeros(0, np.int64), np.zeros((0, 3))
         Q, s, _ = segment_samples(V, seg, 0.5 * self.body_edge)
         ins = skin.inside(Q)
-        return s[ins], Q[ins], ins
+        return s[ins], Q[ins]
 
     def _verify(self, V, skin, rounds=10):
         spread = Spreader(self.structure, self.garment.V, 3.0 * self.body_edge)
@@ -88,7 +89,7 @@ class GarmentBinding:
             if bad.size:
                 V = spread.apply(V, bad, push_out(skin, V[bad], self.margin))
                 pushed_v += bad.size
-            segs, Q, _ = self._crossing(V, skin)
+            segs, Q = self._crossing(V, skin)
             if segs.size:
                 push = push_out(skin, Q, self.margin)
                 order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
@@ -103,7 +104,6 @@ class GarmentBinding:
 
     def _report(self, V, step1, skin, d_q, energies, fixes):
         G = self.garment
-        src_skin = Surface.from_mesh(self.source_body, mask=np.ones(self.source_body.n_faces, bool))
 
         def normals(P):
             return igl.per_face_normals(np.ascontiguousarray(P), G.F, np.zeros(0))
@@ -125,7 +125,8 @@ class GarmentBinding:
             tight_res = float(np.sqrt(np.mean(r * r)))
         return {
             "vertices": int(V.shape[0]),
-            "penetrating_vertices": {"source": int(src_skin.inside(G.V).sum()), "step1": int(skin.inside(step1).sum()),
+            "penetrating_vertices": {"source": int(self.scaling.inside_source.sum()),
+                                     "step1": int(skin.inside(step1).sum()),
                                      "final": int(skin.inside(V).sum())},
             "crossing_edges": {"step1": int(np.unique(self._crossing(step1, skin)[0]).size),
                                "final": int(np.unique(self._crossing(V, skin)[0]).size)},

@@ -19,6 +19,16 @@ from .fill_holes import fill_holes
 from .topology import connected_pieces
 
 
+def triangle_frames(V, F, tri, N):
+    """(q, 3, 3) orthonormal frames (first edge, in-plane perpendicular, normal ``N (q, 3)``) of triangles ``tri``.
+
+    Offsets stored in such a frame follow the triangle through any similarity of the surface.
+    """
+    e1 = V[F[tri, 1]] - V[F[tri, 0]]
+    e1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    return np.stack([e1, np.cross(N, e1), N], axis=1)
+
+
 def skin_face_mask(mesh, group=None):
     """(m,) bool mask of the polygons that make the skin of ``mesh``.
 
@@ -94,6 +104,10 @@ class Surface:
         A, B, Cc = (np.ascontiguousarray(self.V[self.F[tri, k]]) for k in range(3))
         bary = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
         return np.sqrt(d2), tri.astype(np.int64), C, bary
+
+    def frames(self, tri):
+        """(q, 3, 3) :func:`triangle_frames` of skin triangles ``tri``."""
+        return triangle_frames(self.V, self.F, tri, self.N[tri])
 
     def at(self, tri, bary):
         """Points (q, 3) at triangle ``tri`` and barycentric coordinates ``bary`` (a stored surface location)."""

@@ -4,17 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import TopologyError, ValidationError
-
-
-def check_finite(name, a):
-    """ValidationError naming ``name`` and the first non-finite row of ``a``."""
-    a = np.asarray(a, dtype=np.float64)
-    ok = np.isfinite(a).reshape(a.shape[0], -1).all(axis=1) if a.size else np.ones(0, bool)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        raise ValidationError(f"{name}: row {i} is not finite ({a[i].tolist()})")
-    return a
+from ..errors import TopologyError
 
 
 def same_topology(a, b):

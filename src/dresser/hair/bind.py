@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..cage import build_cage, embed
+from ..cage import build_cage, embed, grow_rings
 from ..deform import ArapSolver
 from ..deform.untangle import untangle
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.surface import Surface, skin_face_mask
-from ..model import Curves, Mesh, hair_points
+from ..model import Mesh, hair_points
 from ..geometry.pushout import Spreader, push_out, segment_samples
 from ..geometry.pieces import PieceStructure
 
@@ -117,7 +117,7 @@ class HairBinding:
         seg_before = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
         state = None
         if repair:
-            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds)
+            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds, inside_before, seg_before)
         timings["repair"] = time.perf_counter() - t
         t = time.perf_counter()
         report = self._report(P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state)
@@ -126,8 +126,11 @@ class HairBinding:
         return HairResult(self.hair.with_points(P), report, X)
 
     # ------------------------------------------------------------------------------------------------
-    def _repair(self, P, skin_t, scale, h, counts, rounds):
+    def _repair(self, P, skin_t, scale, h, counts, rounds, inside_before, seg_before):
+        """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
+        the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
         s = self.structure
+        P_read = P
         pinned = np.zeros(P.shape[0], bool)
         pinned[self.root_points] = True
         coords = s.arc_length(self.W @ self.cage.X) * scale if s.is_strands else P.copy()
@@ -135,7 +138,7 @@ class HairBinding:
         clearance = self.params["clearance"] * h
         # (a) roots back onto the target scalp at the same surface location and proportional offset
         if self.root_points.size:
-            frame = _triangle_frames(skin_t, self.root_tri)
+            frame = skin_t.frames(self.root_tri)
             target = skin_t.at(self.root_tri, self.root_bary) + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
             # a root that was outside the source skin and lands inside a concave bit of the target: onto it
             was_out = ~self.inside_src[self.root_points]
@@ -160,15 +163,15 @@ class HairBinding:
                 P[i] = C[deep] - direction * allowed[deep, None]
                 counts["depth_clamped"] = int(deep.sum())
         # (c) points and (d) segments that were outside the source skin must be outside the target skin.
-        # The target skin does not move, so after a full first check only points that moved (and segments with a
-        # moved end) can change state: every later round re-tests just those, and the state stays exact.
+        # The target skin does not move, so only points that moved (and segments with a moved end) can change
+        # state: starting from the read-back's tests, every step re-tests just those, and the state stays exact.
         outside_src = ~self.inside_src
         check = self.candidates[outside_src[self.candidates] & ~pinned[self.candidates]]
         seg = s.segments
         seg_check = self.segments_to_check
-        point_in = np.zeros(P.shape[0], bool)
-        point_in[check] = skin_t.inside(P[check])
-        seg_in = self._segments_inside(P, skin_t, h, np.arange(seg_check.size))
+        point_in = inside_before.copy()
+        seg_in = seg_before.copy()
+        self._retest(P, P_read, skin_t, h, check, point_in, seg_in)
         for k in range(rounds):
             before = P.copy()
             bad = check[point_in[check]]
@@ -193,17 +196,25 @@ class HairBinding:
                     ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
                     P = spread.apply(P, ends, np.concatenate([d, d]))
                     counts["segments_pushed"] += int(uniq.size)
-            moved = np.flatnonzero((P != before).any(axis=1))
-            if moved.size == 0:
+            if not self._retest(P, before, skin_t, h, check, point_in, seg_in):
                 break
-            dirty = np.zeros(P.shape[0], bool)
-            dirty[moved] = True
-            recheck = check[dirty[check]]
-            point_in[recheck] = skin_t.inside(P[recheck])
-            sd = np.flatnonzero(dirty[seg[seg_check, 0]] | dirty[seg[seg_check, 1]])
-            seg_in[sd] = self._segments_inside(P, skin_t, h, sd)
         state = {"point_in": point_in, "seg_in": seg_in}
         return P, counts, state
+
+    def _retest(self, P, P_old, skin_t, h, check, point_in, seg_in):
+        """Update, in place, the inside state of checked points and segments that moved since ``P_old``.
+
+        Returns whether anything moved.
+        """
+        dirty = (P != P_old).any(axis=1)
+        if not dirty.any():
+            return False
+        recheck = check[dirty[check]]
+        point_in[recheck] = skin_t.inside(P[recheck])
+        seg = self.structure.segments[self.segments_to_check]
+        sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
+        seg_in[sd] = self._segments_inside(P, skin_t, h, sd)
+        return True
 
     def _segments_inside(self, P, skin_t, h, which_checked):
         """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
@@ -284,26 +295,9 @@ class HairBinding:
 ENERGIES = ("arap", "laplacian", "flipfree")
 
 
-def _triangle_frames(surface, tri):
-    """(q, 3, 3) orthonormal frames (edge direction, in-plane normal to it, face normal) of skin triangles."""
-    P = surface.V[surface.F[tri]]
-    e1 = P[:, 1] - P[:, 0]
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    n = surface.N[tri]
-    e2 = np.cross(n, e1)
-    return np.stack([e1, e2, n], axis=1)
-
-
 def _grow_tets(cage, seed_vertices, rings):
     """(t,) bool: tets with a vertex within ``rings`` vertex rings of the marked vertices."""
-    n = cage.X.shape[0]
-    T = cage.T
-    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
-                      shape=(n, n))
-    mark = seed_vertices.copy()
-    for _ in range(rings):
-        mark = mark | (A @ mark.astype(np.float64) > 0)
-    return mark[T].any(axis=1)
+    return grow_rings(cage.T, seed_vertices, rings)[cage.T].any(axis=1)
 
 
 def _near_points(cage, tets, rings=2):
@@ -404,7 +398,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         root_points = roots[on]
         root_tri, root_bary = tri[on], bary[on]
         # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
-        root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], _triangle_frames(skin, root_tri))
+        root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
     timings["source_queries"] = time.perf_counter() - t
     if progress is not None:
         progress("source_queries")

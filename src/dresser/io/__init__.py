@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
-from ._common import commit, discard, read_bytes, refuse_overwriting_inputs, temp_path_beside
+from ._common import atomic_path
 
 __all__ = ["read", "write", "register_format", "formats", "format_for", "kind_of"]
 
@@ -148,16 +148,10 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
     kind = kind_of(obj)
     if kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
-    refuse_overwriting_inputs(path, inputs)
-    tmp = temp_path_beside(path)
-    try:
+    with atomic_path(path, inputs) as tmp:
         lost = list(fmt.writer(tmp, obj, **options) or [])
         if lost and on_loss == "raise":
             raise UnsupportedError(f"{path}: {fmt.name} cannot hold {'; '.join(lost)}")
-        commit(tmp, path)
-    except BaseException:
-        discard(tmp)
-        raise
     return lost
 
 

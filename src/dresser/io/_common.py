@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -59,16 +61,6 @@ def check_count(path, name, count, item_bytes, available, offset):
             f"{name} = {count} needs {need} bytes but only {available} remain: file truncated or count wrong",
             offset=offset,
         )
-
-
-def finite_or_fail(path, arr, what, line_of=None):
-    """Raise FormatError naming the first non-finite row of ``arr``."""
-    arr = np.asarray(arr)
-    ok = np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1) if arr.size else np.ones(0, bool)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        line = line_of(i) if line_of is not None else None
-        raise FormatError(path, f"{what} {i} is not finite ({arr[i].tolist()})", line=line)
 
 
 def number_text(x):
@@ -137,3 +129,30 @@ def discard(tmp):
         os.unlink(tmp)
     except FileNotFoundError:
         pass
+
+
+@contextmanager
+def atomic_path(path, inputs=()):
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` in one rename, on failure it goes.
+
+    Writing onto one of ``inputs`` is refused before anything is created.
+    """
+    refuse_overwriting_inputs(path, inputs)
+    tmp = temp_path_beside(path)
+    try:
+        yield tmp
+        commit(tmp, path)
+    except BaseException:
+        discard(tmp)
+        raise
+
+
+def write_text(path, text, inputs=()):
+    """Write UTF-8 text atomically (see :func:`atomic_path`)."""
+    with atomic_path(path, inputs) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+
+
+def write_json(path, data, inputs=()):
+    """Write a report as sorted, indented JSON, atomically and byte-stable."""
+    write_text(path, json.dumps(data, indent=1, sort_keys=True) + "\n", inputs)
