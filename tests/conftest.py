@@ -99,3 +99,18 @@ def curves_differences(a, b, rtol=0.0, attributes=True):
                 if key not in da or key not in db or not close(da[key], db[key]):
                     out.append(f"{d[:-11]} attribute {key}")
     return out
+
+
+@pytest.fixture(scope="session")
+def demo_dir(tmp_path_factory):
+    """``dresser demo`` run once for the session: (output folder, what it printed)."""
+    import contextlib
+    import io as _io
+
+    from dresser.cli import main
+
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    buf = _io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["demo", "-o", str(out)]) == 0
+    return out, buf.getvalue()

@@ -150,12 +150,11 @@ def test_info_on_several_files_in_json(data, capsys):
     assert np.isclose(d[0]["bbox"]["diagonal"], np.linalg.norm(np.subtract(d[0]["bbox"]["max"], d[0]["bbox"]["min"])))
 
 
-def test_demo_writes_results_reports_and_page(tmp_path, capsys):
+def test_demo_writes_results_reports_and_page(demo_dir):
     from html.parser import HTMLParser
 
-    out = tmp_path / "demo"
-    assert main(["demo", "-o", str(out)]) == 0
-    assert f"open {out.resolve() / 'index.html'}" in capsys.readouterr().out
+    out, printed = demo_dir
+    assert f"open {out.resolve() / 'index.html'}" in printed
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["results"]) == 4
     for rec in summary["results"]:
@@ -177,6 +176,8 @@ def test_demo_writes_results_reports_and_page(tmp_path, capsys):
     parser = Links()
     parser.feed(page)
     assert parser.links and all((out / link).exists() for link in parser.links)  # offline: only local files
+    assert {r["page"] for r in summary["results"]} == {"short02_cards.html", "tressfx_front.html", "casualsuit.html"}
+    assert all(p in parser.links for p in ("short02_cards.html", "tressfx_front.html", "casualsuit.html"))
 
 
 def test_progress_bars_only_on_a_terminal(data, tmp_path):

@@ -63,9 +63,7 @@ def _output_paths(pattern, hair_path, targets):
 
     hair_path = Path(hair_path)
     out = Path(pattern)
-    names = [Path(t).stem for t in targets]
-    if len(set(names)) != len(names):  # body_skin.obj in one folder per body: name targets by their folder
-        names = [f"{Path(t).parent.name}_{Path(t).stem}" for t in targets]
+    names = _target_names(targets)
     if "{target}" in pattern:
         paths = [Path(pattern.replace("{target}", n)) for n in names]
     elif out.is_dir() or pattern.endswith(("/", "\\")):
@@ -77,6 +75,16 @@ def _output_paths(pattern, hair_path, targets):
     if len(set(paths)) != len(paths):
         raise OutputError(f"-o {pattern}: several targets map to the same output file")
     return paths
+
+
+def _target_names(targets):
+    """A short unique name per target file: its stem, or folder_stem when stems repeat (one folder per body)."""
+    from pathlib import Path
+
+    names = [Path(t).stem for t in targets]
+    if len(set(names)) != len(names):
+        names = [f"{Path(t).parent.name}_{Path(t).stem}" for t in targets]
+    return names
 
 
 def _check_targets(source, paths, meshes, what, hint=""):
@@ -95,7 +103,7 @@ def _check_outputs(outputs, inputs, obj, obj_path):
     """Before any work: every output has a known format that holds ``obj`` and is not an input."""
     from . import io
     from .errors import UnsupportedError
-    from .io._common import refuse_overwriting_inputs
+    from .io._common import check_output
 
     kind = io.kind_of(obj)
     for out in outputs:
@@ -103,7 +111,7 @@ def _check_outputs(outputs, inputs, obj, obj_path):
         if kind not in fmt.kinds:
             raise UnsupportedError(f"{out}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind} "
                                    f"(read from {obj_path})")
-        refuse_overwriting_inputs(out, inputs)
+        check_output(out, inputs)
 
 
 def _cmd_hair(args):
@@ -122,6 +130,7 @@ def _cmd_hair(args):
     inputs = [args.source_head, args.hair, *args.target_head]
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
+    _check_reports((args.report, args.report_html), args.target_head, inputs)
     from .progress import bar, enabled
 
     show = enabled(args.quiet)
@@ -149,9 +158,42 @@ def _cmd_hair(args):
                   f"(head scale {rep['head_scale']:.3f})")
     if args.report:
         _write_reports(args.report, reports, args.target_head, inputs)
+    if args.report_html:
+        from .report import hair_page
+
+        _write_pages(args.report_html, lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: "
+                                                                                       "hair retarget"),
+                     args.target_head, targets, results, inputs, args.quiet)
     if not args.quiet:
         print(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
+
+
+def _check_reports(patterns, targets, inputs):
+    """Before any work: report paths (JSON or HTML, maybe {target} patterns) can be written and are no input."""
+    from .io._common import check_output
+
+    for pattern in patterns:
+        if pattern:
+            for out in (_output_paths(pattern, pattern, targets) if "{target}" in pattern else [pattern]):
+                check_output(out, inputs)
+
+
+def _write_pages(pattern, make_page, paths, targets, results, inputs, quiet):
+    """HTML reports: one page per target (a {target} pattern) or one page holding every target."""
+    from .report import write_page
+
+    items = list(zip(_target_names(paths), targets, results))
+    if "{target}" in pattern:
+        outs = _output_paths(pattern, pattern, paths)
+        for out, item in zip(outs, items):
+            write_page(out, make_page([item]), inputs)
+    else:
+        outs = [pattern]
+        write_page(pattern, make_page(items), inputs)
+    if not quiet:
+        for out in outs:
+            print(f"report page: {out}")
 
 
 def _cmd_garment(args):
@@ -178,6 +220,7 @@ def _cmd_garment(args):
         inputs.append(args.tight)
     outputs = _output_paths(args.output, args.garment, args.target_body)
     _check_outputs(outputs, inputs, garment, args.garment)
+    _check_reports((args.report, args.report_html), args.target_body, inputs)
     tight = read_tight(args.tight) if args.tight else None
     binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
     from .progress import bar, enabled
@@ -202,6 +245,12 @@ def _cmd_garment(args):
                   f"{dev['median']:.1f} deg (step 1: {dev1['median']:.1f}); min clearance {rep['min_clearance']:.3g}")
     if args.report:
         _write_reports(args.report, reports, args.target_body, inputs)
+    if args.report_html:
+        from .report import garment_page
+
+        _write_pages(args.report_html, lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: "
+                                                                                          "garment transfer"),
+                     args.target_body, bodies, results, inputs, args.quiet)
     if not args.quiet:
         print(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
@@ -217,6 +266,43 @@ def _write_reports(pattern, reports, targets, inputs):
     else:
         data = next(iter(reports.values())) if len(reports) == 1 else {"targets": reports}
         write_json(pattern, data, inputs)
+
+
+def _cmd_render(args):
+    import re
+    import tempfile
+    from pathlib import Path
+
+    from .errors import ValidationError
+    from .io._common import check_output
+    from .render import render_page
+
+    m = re.fullmatch(r"(\d+)x(\d+)", args.size)
+    if not m or not (16 <= int(m[1]) <= 8192 and 16 <= int(m[2]) <= 8192):
+        raise ValidationError(f"--size {args.size}: expected WIDTHxHEIGHT in pixels, 16 to 8192 each")
+    if Path(args.output).suffix.lower() != ".png":
+        raise ValidationError(f"-o {args.output}: the picture is a PNG; name it .png")
+    check_output(args.output, args.inputs)
+    pages = [p for p in args.inputs if Path(p).suffix.lower() in (".html", ".htm")]
+    kw = dict(view=args.view, mode=args.layout, layers_off=args.hide, layers_on=args.show, color=args.color,
+              result=args.result, xray=args.xray, size=(int(m[1]), int(m[2])))
+    if pages:
+        if len(args.inputs) > 1:
+            raise ValidationError("give one report page, or mesh / hair files, not both")
+        if not Path(pages[0]).is_file():
+            raise FileNotFoundError(2, "No such file", pages[0])
+        render_page(pages[0], args.output, **kw)
+    else:
+        from .report import files_page, write_page
+
+        page = files_page(args.inputs)
+        with tempfile.TemporaryDirectory(prefix="dresser-render-") as tmp:
+            path = Path(tmp) / "scene.html"
+            write_page(path, page)
+            render_page(path, args.output, **kw)
+    if not args.quiet:
+        print(args.output)
+    return 0
 
 
 def _cmd_demo(args):
@@ -266,6 +352,8 @@ def build_parser():
     hair.add_argument("-o", "--output", required=True, metavar="OUT",
                       help="output file; with several targets a folder or a pattern with {target}")
     hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
+    hair.add_argument("--report-html", metavar="R.html",
+                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
     hair.add_argument("--head-group", metavar="NAME", action="append",
                       help="OBJ group that is the skin; repeat (or separate by commas) for a skin split over groups "
                            "(default: the largest connected piece)")
@@ -294,7 +382,23 @@ def build_parser():
                                                   "(default 0.3 x the body's mean edge length)")
     gar.add_argument("--iterations", type=int, default=10, help="local-global iterations of step 2")
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
+    gar.add_argument("--report-html", metavar="R.html",
+                     help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
     gar.set_defaults(func=_cmd_garment)
+
+    ren = sub.add_parser("render", help="a still picture (PNG) of a report page or of result files (headless Chromium)")
+    ren.add_argument("inputs", nargs="+", metavar="RESULT",
+                     help="a report page (.html) written by dresser, or mesh / hair files to show together")
+    ren.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    ren.add_argument("--view", choices=("front", "side", "back"), default="front")
+    ren.add_argument("--layout", choices=("side", "overlay"), help="source and result side by side or overlaid")
+    ren.add_argument("--color", metavar="NAME", help="colour by a QA measure of the page: clearance, length, deviation")
+    ren.add_argument("--hide", action="append", default=[], metavar="LAYER", help="layer id to hide (repeat)")
+    ren.add_argument("--show", action="append", default=[], metavar="LAYER", help="layer id to show (repeat)")
+    ren.add_argument("--result", type=int, metavar="N", help="which target of a page with several (0-based)")
+    ren.add_argument("--xray", action="store_true", help="see-through skin")
+    ren.add_argument("--size", default="1280x800", metavar="WxH", help="picture size in pixels (1280x800)")
+    ren.set_defaults(func=_cmd_render)
 
     demo = sub.add_parser("demo", help="retarget the bundled sample grooms; write results, QA reports, index.html")
     demo.add_argument("-o", "--output", default="dresser-demo", metavar="DIR", help="output folder (dresser-demo)")

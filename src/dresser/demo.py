@@ -16,6 +16,7 @@ import numpy as np
 
 from . import io
 from .hair import bind_hair
+from .report import hair_page, write_page
 from .io._common import write_json, write_text
 
 
@@ -47,34 +48,53 @@ def run_demo(out_dir, progress=print):
     head_src = sample_path("mh_head_00_base.obj")
     head = io.read(head_src)
     binding = bind_hair(head, io.read(cards_src))
+    shown = []
     for name in ("mh_head_05_wide_fat", "mh_head_07_child"):
         target_path = sample_path(f"{name}.obj")
-        res = binding.apply(io.read(target_path))
+        target = io.read(target_path)
+        res = binding.apply(target)
+        shown.append((name, target, res))
         records.append(_save(out, "short02 cards", head_src, target_path, cards_src, res, f"short02_on_{name}.obj"))
         progress(f"  short02 cards -> {name}: new penetrations {res.report['penetrating_points']['new']}")
+    pages = [_page_file(out, "short02_cards.html", hair_page(binding, shown, title="short02 hair cards: MakeHuman "
+                                                                                  "base head onto two heads"))]
+    for r in records:
+        r["page"] = pages[0]
     max4_path = sample_path("head_max4.obj")
     groom_path = sample_path("hair_front_16_guide.tfx")
     max4 = io.read(max4_path)
     wide = widened_cranium(max4)
     wide_path = out / "head_max4_wide_cranium.obj"
     io.write(wide_path, wide)
-    res = bind_hair(max4, io.read(groom_path), head_group="Head_head").apply(wide)
+    tfx_binding = bind_hair(max4, io.read(groom_path), head_group="Head_head")
+    res = tfx_binding.apply(wide)
     records.append(_save(out, "TressFX front groom", max4_path, wide_path, groom_path, res,
                          "hair_front_on_head_max4_wide_cranium.tfx"))
+    records[-1]["page"] = _page_file(out, "tressfx_front.html", hair_page(
+        tfx_binding, [("head_max4_wide_cranium", wide, res)], title="TressFX front groom onto a widened head"))
     progress(f"  TressFX front groom -> widened head: new penetrations {res.report['penetrating_points']['new']}")
     from .garment import bind_garment
+    from .report import garment_page
 
     body_path, suit_path = sample_path("body_neutral_default.obj"), sample_path("male_casualsuit02.obj")
     heavy_path = sample_path("body_male_heavy.obj")
     garment_binding = bind_garment(io.read(body_path), io.read(sample_path("skeleton_neutral_default.json")),
                                    io.read(suit_path))
-    gres = garment_binding.apply(io.read(heavy_path), io.read(sample_path("skeleton_male_heavy.json")))
+    heavy = io.read(heavy_path)
+    gres = garment_binding.apply(heavy, io.read(sample_path("skeleton_male_heavy.json")))
     records.append(_save_garment(out, body_path, heavy_path, suit_path, gres, "male_casualsuit02_on_male_heavy.obj"))
+    records[-1]["page"] = _page_file(out, "casualsuit.html", garment_page(
+        garment_binding, [("body_male_heavy", heavy, gres)], title="MakeHuman casual suit onto the heavy male body"))
     progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}")
     summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
     write_json(out / "summary.json", summary)
     write_text(out / "index.html", _page(records, summary["seconds"]))
     return records
+
+
+def _page_file(out, name, page):
+    write_page(out / name, page)
+    return name
 
 
 def _record(out, filename, obj, report, label, inputs, qa):
@@ -121,11 +141,14 @@ def _page(records, seconds):
     keys = ["points", "new_penetrations", "inside_on_purpose", "crossing_segments", "roots_on_scalp",
             "root_offset_max_rel", "length_ratio_over_scale", "inverted_tets", "hair_points_in_inverted_tets", "seconds"]
     head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in keys)
+    pages = list(dict.fromkeys(r["page"] for r in records))
+    links = "".join(f'<li><a href="{html.escape(p)}">{html.escape(p)}</a></li>' for p in pages)
     for r in records:
         cells = "".join(f"<td>{_fmt(r['qa'][k])}</td>" for k in keys)
         rows.append(f"<tr><td>{html.escape(r['label'])}</td><td>{html.escape(r['source_head'])} &rarr; "
                     f"{html.escape(r['target_head'])}</td><td><a href=\"{html.escape(r['output'])}\">"
-                    f"{html.escape(r['output'])}</a></td>{cells}<td><a href=\"{html.escape(r['report'])}\">json</a></td></tr>")
+                    f"{html.escape(r['output'])}</a></td>{cells}<td><a href=\"{html.escape(r['report'])}\">json</a> &middot; "
+                    f"<a href=\"{html.escape(r['page'])}\">3D</a></td></tr>")
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>dresser demo</title>
 <style>body{{font:14px system-ui,sans-serif;margin:2em}}table{{border-collapse:collapse}}
@@ -135,8 +158,10 @@ td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}td:nth-child(-n+3
 <p>Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the scalp,
 no new penetration); a garment transferred by proportional scaling and shape-preserving optimization, never inside the
 skin. Finished in {seconds} s. For the garment, "new penetrations" counts vertices inside the target skin, "inside on
-purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The 3D viewer and pictures arrive with the report issue; the numbers
-below are the QA reports' own.</p>
+purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The numbers below are
+the QA reports' own.</p>
+<p>Interactive reports (3D view of source, target and result, QA tables, histograms; they work offline):</p>
+<ul>{links}</ul>
 <table><tr><th>groom</th><th>heads</th><th>result</th>{head}<th>report</th></tr>
 {''.join(rows)}
 </table></body></html>

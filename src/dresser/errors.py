@@ -14,6 +14,7 @@ __all__ = [
     "UnsupportedError",
     "MissingDependencyError",
     "OutputError",
+    "ExternalToolError",
 ]
 
 
@@ -67,3 +68,7 @@ class MissingDependencyError(DresserError, ImportError):
 
 class OutputError(DresserError):
     """An output cannot be written where asked (it would overwrite an input, or its folder is missing)."""
+
+
+class ExternalToolError(DresserError):
+    """A program dresser drives (headless Chromium for pictures) is missing, failed or did not answer."""

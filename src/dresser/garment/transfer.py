@@ -16,7 +16,7 @@ Data flow::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import igl
 import numpy as np
@@ -35,6 +35,7 @@ from .shape import shape_preserving_solve
 class GarmentResult:
     garment: Mesh
     report: dict
+    step1: np.ndarray | None = field(default=None, repr=False)  # step 1 (proportional scaling) positions
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +71,7 @@ class GarmentBinding:
         report = self._report(V, step1, skin, d_q, energies, fixes)
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
-        return GarmentResult(G.with_points(V), report)
+        return GarmentResult(G.with_points(V), report, step1)
 
     def _crossing(self, V, skin):
         """Edges with a sample inside the skin: (edge of each inside sample, the inside samples)."""

@@ -96,6 +96,14 @@ def refuse_overwriting_inputs(output, inputs):
             raise OutputError(f"output {output} is the input {inp}: refusing to overwrite an input")
 
 
+def check_output(path, inputs=()):
+    """Before any work: ``path`` can be written (its folder exists) and is none of ``inputs``."""
+    refuse_overwriting_inputs(path, inputs)
+    parent = resolve(path).parent
+    if not parent.is_dir():
+        raise OutputError(f"output folder {parent} does not exist (writing {path})")
+
+
 def temp_path_beside(path):
     """A fresh temporary path in the output's folder that keeps its extension (USD picks format by it)."""
     out = resolve(path)
