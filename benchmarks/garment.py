@@ -2,8 +2,9 @@
 
     python benchmarks/garment.py
 
-Prints the time of every step (bind, step 1, step 2, verification, QA), the same for a second target body (bind
-once, apply many), and in the same run the step-1-only baseline.
+Prints the median over REPEATS runs of: bind, the first apply (male_heavy) and the next one (female_avg), the time of
+every apply step, and in the same run the step-1-only baseline, with the issue's targets (30k-vertex garment: bind +
+first apply within 3 s, each further body within 1.5 s, on 2 cores).
 """
 
 from __future__ import annotations
@@ -36,29 +37,46 @@ def subdivide(mesh):
     return Mesh(newV, quads.reshape(-1), np.full(fv.size, 4))
 
 
-def run(label, garment, src, src_skel, targets):
-    t = time.perf_counter()
-    binding = bind_garment(src, src_skel, garment)
-    bind_s = time.perf_counter() - t
-    times = []
-    for body, skel in targets:
+REPEATS = 3
+
+
+def run(label, garment, src, src_skel, targets, target=None):
+    binds, firsts, nexts, steps_all, b1s, a1s = [], [], [], [], [], []
+    for _ in range(REPEATS):
         t = time.perf_counter()
-        res = binding.apply(body, skel)
-        times.append(time.perf_counter() - t)
+        binding = bind_garment(src, src_skel, garment)
+        binds.append(time.perf_counter() - t)
+        times = []
+        for body, skel in targets:
+            t = time.perf_counter()
+            res = binding.apply(body, skel)
+            times.append(time.perf_counter() - t)
+        firsts.append(times[0])
+        nexts.append(times[1])
         rep = res.report
-    steps = {k: round(v, 2) for k, v in rep["timings_s"].items() if not k.startswith("bind_")}
-    print(f"{label}: {garment.n_vertices} vertices; bind {bind_s:.2f} s; apply {times[0]:.2f} s, next body "
-          f"{times[1]:.2f} s; last apply by step {steps}")
+        steps_all.append({k: v for k, v in rep["timings_s"].items() if not k.startswith("bind_")})
+        t = time.perf_counter()
+        scaling = bind_garment_scaling(src, src_skel, garment.V, margin=binding.margin)
+        b1s.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        scaling.apply(*targets[0])
+        a1s.append(time.perf_counter() - t)
+    med = float(np.median(binds)), float(np.median(firsts)), float(np.median(nexts))
+    steps = {k: round(float(np.median([s[k] for s in steps_all])), 2) for k in steps_all[0]}
+    print(f"{label}: {garment.n_vertices} vertices; median of {REPEATS}: bind {med[0]:.2f} s, first apply "
+          f"{med[1]:.2f} s (bind + first {med[0] + med[1]:.2f} s), next body {med[2]:.2f} s; steps of the last "
+          f"target {steps}")
     print(f"  final: inside {rep['penetrating_vertices']['final']}, crossing edges {rep['crossing_edges']['final']}, "
           f"normal deviation median {rep['normal_deviation_deg']['median']:.2f} deg "
           f"(step 1 {rep['normal_deviation_deg_step1']['median']:.2f})")
-    t = time.perf_counter()
-    scaling = bind_garment_scaling(src, src_skel, garment.V, margin=binding.margin)
-    b1 = time.perf_counter() - t
-    t = time.perf_counter()
-    scaling.apply(*targets[0])
-    a1 = time.perf_counter() - t
-    print(f"  step-1-only baseline: bind {b1:.2f} s, apply {a1:.3f} s")
+    b1, a1 = float(np.median(b1s)), float(np.median(a1s))
+    print(f"  step-1-only baseline: bind {b1:.2f} s, apply {a1:.3f} s; full transfer / step 1 only: "
+          f"bind {med[0] / b1:.1f}x, apply {med[2] / a1:.0f}x")
+    if target:
+        total, each = target
+        print(f"  target: bind + first apply <= {total} s: {'met' if med[0] + med[1] <= total else 'MISSED'} "
+              f"({med[0] + med[1]:.2f} s); each further body <= {each} s: "
+              f"{'met' if med[2] <= each else 'MISSED'} ({med[2]:.2f} s)")
 
 
 def main():
@@ -68,7 +86,7 @@ def main():
                for b in ("male_heavy", "female_avg")]
     suit = io.read(ROOT / "garments/neutral_default/male_casualsuit02.obj")
     run("male_casualsuit02", suit, src, src_skel, targets)
-    run("male_casualsuit02 subdivided twice", subdivide(subdivide(suit)), src, src_skel, targets)
+    run("male_casualsuit02 subdivided twice", subdivide(subdivide(suit)), src, src_skel, targets, target=(3.0, 1.5))
 
 
 if __name__ == "__main__":

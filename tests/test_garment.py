@@ -170,4 +170,40 @@ def test_every_garment_onto_every_body(data, all_bindings, garment, body):
           f"(step 1 {rep['normal_deviation_deg_step1']['median']:.2f} / {rep['normal_deviation_deg_step1']['p95']:.1f})")
     assert int((w > 0.5).sum()) == 0 and rep["crossing_edges"]["final"] == 0
     assert rep["normal_deviation_deg"]["median"] < rep["normal_deviation_deg_step1"]["median"]
+    assert rep["normal_deviation_deg"]["p95"] < rep["normal_deviation_deg_step1"]["p95"]
     assert np.array_equal(res.garment.face_vertices, all_bindings[garment].garment.face_vertices)
+
+
+def test_step2_lagged_global_step_converges_to_the_exact_anisotropic_solve(data):
+    """The binding factors L + diag(trace(B)/3) once; iterating with (b I - B) x on the right-hand side must reach
+    the solution of the exact 3k x 3k system (L (x) I + B) x = rhs, whatever the target's directions."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from dresser.garment.shape import ShapeSystem
+
+    g = io.read(data / "garments/neutral_default/fedora.obj")
+    rng = np.random.default_rng(0)
+    tight = np.arange(0, g.n_vertices, 5)
+    system = ShapeSystem(g.V, g.F, tight=tight, w_rl=0.05, w_fit=10.0)
+    k = g.n_vertices
+    d_b = rng.normal(size=(k, 3))
+    d_b /= np.linalg.norm(d_b, axis=1, keepdims=True)
+    d_q = np.cross(d_b, rng.normal(size=(k, 3)))
+    d_q /= np.linalg.norm(d_q, axis=1, keepdims=True)
+    B = system.blocks(d_b, d_q)
+    rows = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, :, None]
+    cols = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, None, :]
+    Bm = sp.csr_matrix((B.ravel(), (np.broadcast_to(rows, B.shape).ravel(), np.broadcast_to(cols, B.shape).ravel())),
+                       shape=(3 * k, 3 * k))
+    exact_A = sp.kron(system.L, sp.identity(3)) + Bm + system.reg * sp.identity(3 * k)
+    rhs = rng.normal(size=(k, 3)) * system.vert_area[:, None]
+    exact = spsolve(exact_A.tocsc(), rhs.reshape(-1)).reshape(k, 3)
+    lag = system.b[:, None, None] * np.eye(3)[None] - B
+    x = np.zeros((k, 3))
+    errors = []
+    for _ in range(30):
+        x = system.chol.solve(rhs + np.einsum("kij,kj->ki", lag, x))
+        errors.append(np.abs(x - exact).max() / np.abs(exact).max())
+    assert errors[-1] < 1e-8
+    assert errors[5] < 1e-2  # and fast: a few local-global iterations carry it

@@ -81,3 +81,57 @@ def test_skin_from_several_groups(data):
     assert np.array_equal(three, skin_face_mask(head, ["Head_head", "newUVs_normals_Head_head", "normals_Head_head"]))
     with pytest.raises(Exception, match="no group 'nose'"):
         skin_face_mask(head, "Head_head,nose")
+
+
+@pytest.fixture(scope="module")
+def heavy_body(data):
+    from dresser.geometry.surface import Surface
+
+    body = io.read(data / "bodies/male_heavy/body_skin.obj")
+    return Surface.from_mesh(body, mask=np.ones(body.n_faces, bool))
+
+
+def test_winding_change_along_segments_matches_fresh_winding_numbers(heavy_body):
+    s = heavy_body
+    rng = np.random.default_rng(1)
+    for scale in (0.05, 0.5):  # near the skin (many crossings, grazing) and across the body
+        A = s.Vc[rng.integers(0, s.V.shape[0], 5000)] + rng.normal(size=(5000, 3)) * scale
+        B = A + rng.normal(size=(5000, 3)) * scale
+        err = s.winding(B) - s.winding(A) - s.winding_change(A, B)
+        assert np.mean(np.abs(err) > 0.5) < 1e-3
+    assert s.winding_change(A[:0], B[:0]).shape == (0,)
+
+
+def test_inside_tracker_retests_only_what_may_have_crossed(heavy_body):
+    from dresser.geometry.tracking import InsideTracker
+
+    s = heavy_body
+    rng = np.random.default_rng(2)
+    X = s.V[rng.integers(0, s.V.shape[0], 4000)] + rng.normal(size=(4000, 3)) * 0.05
+    tr = InsideTracker(s, X)
+    for step in range(6):
+        X = X + rng.normal(size=X.shape) * (0.002 if step % 2 else 0.02)
+        ins = tr(X)
+        assert np.mean(ins != s.inside(X)) < 2e-3
+    assert tr.tested < 4000 * 7  # fewer tests than recomputing every time
+    assert np.array_equal(tr.refresh(), s.inside(X))  # refresh re-evaluates every point a crossing touched
+    lb = tr.lower_bound(X)
+    assert np.all(lb <= s.distance(X, filled=True) + 1e-12)
+
+
+def test_crossing_edges_are_exact_where_samples_are_not(heavy_body):
+    from dresser.geometry.tracking import InsideTracker, crossing_edges
+
+    s = heavy_body
+    rng = np.random.default_rng(3)
+    out = s.V + igl.per_vertex_normals(s.V, s.F) * 0.03  # just outside the skin
+    P = out[rng.integers(0, s.V.shape[0], 3000)]
+    E = rng.integers(0, 3000, size=(6000, 2))
+    tr = InsideTracker(s, P)
+    crossing, idx, mid = crossing_edges(tr, P, E)
+    t = np.linspace(0.0, 1.0, 201)[1:-1]
+    Q = P[E[:, 0], None] + t[None, :, None] * (P[E[:, 1]] - P[E[:, 0]])[:, None]
+    sampled = s.inside(Q.reshape(-1, 3)).reshape(E.shape[0], -1).any(axis=1) | tr.ins[E[:, 0]] | tr.ins[E[:, 1]]
+    assert np.all(crossing[sampled])  # every edge dense samples find inside is found
+    assert crossing.sum() >= sampled.sum() > 100
+    assert np.mean(s.inside(mid)) > 0.95  # the returned points lie inside (for the push-out)

@@ -60,6 +60,7 @@ class ProportionalScaling:
     off_ray: np.ndarray  # (k,) bool: the segment [p_b, p_g] does not cross the skin (p_m = closest point to p_g)
     frame_offset: np.ndarray  # (k, 3) for off-ray vertices: p_g - p_m in the frame of p_m's triangle
     source_body: object
+    body: Surface  # the source body as a surface (all faces)
 
     def apply(self, target_body, target_skeleton, details=False):
         """(k, 3) step-1 positions p_hat_g on ``target_body`` / ``target_skeleton``.
@@ -132,5 +133,6 @@ def bind_garment_scaling(source_body, source_skeleton, garment_V, *, margin):
     if miss.size:
         frame = body.frames(tri[miss])
         frame_offset[miss] = np.einsum("kd,kcd->kc", garment_V[miss] - hit_point[miss], frame)
-    return ProportionalScaling(body.F, refs, idx, t, tri, bary, offset, inside, off_ray, frame_offset, source_body)
+    return ProportionalScaling(body.F, refs, idx, t, tri, bary, offset, inside, off_ray, frame_offset, source_body,
+                               body)
 

@@ -10,9 +10,15 @@ P~_t = (p~4 - p~1, p~4 - p~2, p~4 - p~3) is linear in them. With P_t the same fr
 
 Local step: T_t = (I - n n^T) D_t + s_t n n^T, the current gradient projected onto the plane of the *source* normal
 n_t (p' = p~ - <p~, n> n) plus the normal kept, scaled by the triangle's area change: a normal-preserving in-plane
-transform. Global step: one sparse solve, factored once per target (E_rl and E_fit couple the coordinates through d_b,
-d_t, d_q); the fourth vertices are eliminated exactly first (each appears in one triangle's term only), so the system
-has 3k unknowns, and recovered after each solve. Constraint <p~ - p^_m, d_q> >= eps: after every global step violating vertices are
+transform. Global step: one sparse solve. The fourth vertices are eliminated exactly first (each appears in one
+triangle's term only), so the shape term is a k x k stiffness L acting on x, y and z alike. E_rl and E_fit add a 3x3
+block B_p per vertex that depends on the *target* directions and couples the coordinates; instead of factoring the
+3k x 3k matrix L (x) I + B per target, the binding factors the k x k matrix L + diag(b) once, b_p = trace(B_p) / 3
+(which does not depend on the directions: d_b, d_t, d_q are unit vectors), and every global step solves
+(L + diag b) x_new = rhs + (b_p I - B_p) x_old for the three coordinates at once. Its fixed point is the exact minimizer
+of the target's quadratic problem; the lag converges fast because B is a small part of the system (measured: the
+results match the per-target factorization to a small fraction of the margin, see tests), and it rides along the
+local-global iterations at no extra cost. Constraint <p~ - p^_m, d_q> >= eps: after every global step violating vertices are
 projected onto the half-space along d_q (projection inside the loop keeps one factorization; an active set would
 refactor whenever the set changes). d_b is the reference bone's direction, d_q = unit(p^_m - p^_b) the offset direction,
 d_t = d_b x d_q normalized.
@@ -40,88 +46,136 @@ def _unit(v):
     return v / np.maximum(n, 1e-300)
 
 
+class ShapeSystem:
+    """The target-independent part of step 2 for one garment: frames, the eliminated shape stiffness and its
+    factorization (built once per binding and per weights; :meth:`solve` per target)."""
+
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0):
+        k = src_V.shape[0]
+        m = F.shape[0]
+        self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
+        P = src_V[F]
+        self.n_src = _unit(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
+        M, self.area2 = _frames(src_V, F, self.n_src)
+        Minv = np.linalg.inv(M)
+        # D_t = sum_a x_a g_a^T over the 4 nodes (3 vertices, then the 4th vertex, index k + t)
+        g = np.empty((m, 4, 3))
+        g[:, :3, :] = -Minv  # row j of M^-1 multiplies -(p~_j)
+        g[:, 3, :] = Minv.sum(axis=1)
+        self.g = g
+        a = 0.5 * self.area2
+        self.a = a
+        Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
+        # the fourth vertex of a triangle appears in that triangle's term only: eliminate it (Schur complement)
+        self.k44 = Kt[:, 3, 3]
+        self.k34 = Kt[:, :3, 3]
+        Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", self.k34, self.k34) / self.k44[:, None, None]
+        L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
+        self.vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
+        self.is_tight = np.zeros(k, bool)
+        if tight is not None and len(tight):
+            self.is_tight[np.asarray(tight)] = True
+        # trace(B_p) / 3: E_rl has two unit directions, E_fit one
+        self.b = self.vert_area * (2.0 * w_rl + w_fit * self.is_tight) / 3.0
+        # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
+        self.reg = 1e-9 * float(a.mean())
+        self.L = L
+        self.chol = Cholesky(L + sp.diags(self.b + self.reg))
+        # the shape term's right-hand side per global step is G_t T_t^T (three vertices, fourth eliminated) and the
+        # fourth vertex is recovered from a_t T_t g_4
+        ratio = self.k34 / self.k44[:, None]
+        G = a[:, None, None] * (g[:, :3, :] - ratio[:, :, None] * g[:, 3:4, :])
+        self.ag4 = a[:, None] * g[:, 3, :]
+        # the per-triangle products as sparse matrices over the vertices (t x k and k x t)
+        rows = np.repeat(np.arange(m), 3)
+        cols = F.ravel()
+
+        def tk(values):
+            return sp.csr_matrix((values.ravel(), (rows, cols)), shape=(m, k))
+
+        self.S3 = [tk(g[:, :3, j]) for j in range(3)]
+        self.GT = [tk(G[:, :, j]).T.tocsr() for j in range(3)]
+        self.K34 = tk(self.k34)
+        one = np.ones(m)
+        self.E1 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 1], F[:, 0]]))),
+                                shape=(m, k))
+        self.E2 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 2], F[:, 0]]))),
+                                shape=(m, k))
+
+    def blocks(self, d_b, d_q):
+        """Per-vertex 3x3 blocks B_p of E_rl + E_fit for the target directions."""
+        d_t = _unit(np.cross(d_b, d_q))
+        B = self.w_rl * self.vert_area[:, None, None] * (np.einsum("ki,kj->kij", d_b, d_b)
+                                                         + np.einsum("ki,kj->kij", d_t, d_t))
+        t = self.is_tight
+        if t.any():
+            B[t] += self.w_fit * self.vert_area[t, None, None] * np.einsum("ki,kj->kij", d_q[t], d_q[t])
+        return B
+
+    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None):
+        """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` (see module docstring).
+
+        ``inside(x) -> (k,) bool`` and ``push(x, idx) -> (len(idx), 3)`` keep vertices out of the real skin after
+        each global step. Returns (V (k, 3), energies per iteration).
+        """
+        k, F, g, a = self.k, self.F, self.g, self.a
+        B = self.blocks(d_b, d_q)
+        rhs_fixed = np.einsum("kij,kj->ki", B, step1)  # B p^
+        lag = self.b[:, None, None] * np.eye(3)[None] - B  # (b I - B): moved to the right-hand side
+        x = np.zeros((k + F.shape[0], 3))
+        x[:k] = step1
+        # initial 4th vertices from the step-1 triangles
+        Q = step1[F]
+        c = np.cross(Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0])
+        x[k:] = Q[:, 0] + _unit(c) * np.sqrt(np.linalg.norm(c, axis=1))[:, None]
+        n = self.n_src
+        x4 = x[k:]
+        energies = []
+        prev = None
+        for it in range(iterations):
+            X = x[:k]
+            # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
+            D = [self.S3[j] @ X + x4 * g[:, 3, j, None] for j in range(3)]
+            area_now = np.linalg.norm(np.cross(self.E1 @ X, self.E2 @ X), axis=1)
+            s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(self.area2, 1e-300))
+            # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
+            r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
+            T = [D[j] - n * r[:, j, None] for j in range(3)]
+            e_shape = float(a @ np.einsum("tj,tj->t", r, r))
+            dv = X - step1
+            e_rest = float(np.einsum("ki,kij,kj->", dv, B, dv, optimize=True))
+            e = e_shape + e_rest
+            energies.append(e)
+            if prev is not None and abs(prev - e) <= tol * max(prev, 1e-300):
+                break
+            prev = e
+            # right-hand side of the three vertices with the fourth eliminated: sum_j G_j^T T[:, :, j]
+            rhs = rhs_fixed + np.einsum("kij,kj->ki", lag, X, optimize=True)
+            for j in range(3):
+                rhs += self.GT[j] @ T[j]
+            x[:k] = self.chol.solve(rhs)
+            # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
+            x4[:] = (sum(T[j] * self.ag4[:, j, None] for j in range(3)) - self.K34 @ x[:k]) / self.k44[:, None]
+            # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
+            gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
+            low = gap < 0
+            x[:k][low] -= gap[low, None] * d_q[low]
+            if inside is not None and it in (iterations // 2, iterations - 1):
+                # and of the real skin, half-way and at the end (the verification after the loop catches the rest): vertices inside go to the closest skin point plus the margin
+                ins = np.flatnonzero(inside(x[:k]))
+                if ins.size:
+                    x[ins] += push(x[:k], ins)
+        return x[:k], energies
+
+
 def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin=0.0, w_rl=0.05, w_fit=10.0,
                            iterations=10, tol=1e-5, surface=None):
-    """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` (see module docstring).
+    """One-shot :class:`ShapeSystem` solve (binds and solves; a binding keeps the system instead)."""
+    system = ShapeSystem(src_V, F, tight=tight, w_rl=w_rl, w_fit=w_fit)
+    inside = push = None
+    if surface is not None:
+        inside = surface.inside
 
-    Returns (V (k, 3), energies per iteration).
-    """
-    k = src_V.shape[0]
-    m = F.shape[0]
-    P = src_V[F]
-    n_src = _unit(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
-    M, area2 = _frames(src_V, F, n_src)
-    Minv = np.linalg.inv(M)
-    # D_t = sum_a x_a g_a^T over the 4 nodes (3 vertices, then the 4th vertex, index k + t)
-    g = np.empty((m, 4, 3))
-    g[:, :3, :] = -Minv  # row j of M^-1 multiplies -(p~_j)
-    g[:, 3, :] = Minv.sum(axis=1)
-    nodes = np.concatenate([F, (k + np.arange(m))[:, None]], axis=1)
-    a = 0.5 * area2
-    # scalar stiffness of E_shape per triangle over its 4 nodes (the same for x, y, z)
-    Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
-    # the fourth vertex of a triangle appears in that triangle's term only: eliminate it exactly (Schur complement),
-    # so the system is 3k instead of 3(k + m) unknowns; it is recovered after each solve
-    k44 = Kt[:, 3, 3]
-    k34 = Kt[:, :3, 3]
-    Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", k34, k34) / k44[:, None, None]
-    L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
-    # per-vertex 3x3 blocks of E_rl and E_fit
-    vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
-    d_t = _unit(np.cross(d_b, d_q))
-    B = w_rl * vert_area[:, None, None] * (np.einsum("ki,kj->kij", d_b, d_b) + np.einsum("ki,kj->kij", d_t, d_t))
-    if tight is not None and len(tight):
-        is_t = np.zeros(k, bool)
-        is_t[np.asarray(tight)] = True
-        B[is_t] += w_fit * vert_area[is_t, None, None] * np.einsum("ki,kj->kij", d_q[is_t], d_q[is_t])
-    A = sp.kron(L, sp.identity(3), format="csr")
-    rows = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, :, None]
-    cols = (3 * np.arange(k))[:, None, None] + np.arange(3)[None, None, :]
-    Bm = sp.csr_matrix((B.ravel(), (np.broadcast_to(rows, B.shape).ravel(), np.broadcast_to(cols, B.shape).ravel())),
-                       shape=(3 * k, 3 * k))
-    # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
-    reg = 1e-9 * float(a.mean()) * sp.identity(3 * k, format="csr")
-    chol = Cholesky(A + Bm + reg)
-    rhs_fixed = np.einsum("kij,kj->ki", B, step1)  # B p^
-    scatter = sp.csr_matrix((np.ones(F.size), (F.ravel(), np.arange(F.size))), shape=(k, F.size))
-    n_u = k + m
-    x = np.zeros((n_u, 3))
-    x[:k] = step1
-    # initial 4th vertices from the step-1 triangles
-    Q = step1[F]
-    nq = _unit(np.cross(Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]))
-    x[k:] = Q[:, 0] + nq * np.sqrt(np.linalg.norm(np.cross(Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]), axis=1))[:, None]
-    energies = []
-    prev = None
-    for _ in range(iterations):
-        D = np.einsum("tai,taj->tij", x[nodes], g)
-        nn = np.einsum("ti,tj->tij", n_src, n_src)
-        Pn = np.eye(3)[None] - nn
-        Dq = x[nodes[:, :3]]
-        area_now = np.linalg.norm(np.cross(Dq[:, 1] - Dq[:, 0], Dq[:, 2] - Dq[:, 0]), axis=1)
-        s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(area2, 1e-300))
-        T = Pn @ D + s_t[:, None, None] * nn
-        R = D - T
-        e_shape = float((a * np.einsum("tij,tij->t", R, R)).sum())
-        dv = x[:k] - step1
-        e_rest = float(np.einsum("ki,kij,kj->", dv, B, dv))
-        e = e_shape + e_rest
-        energies.append(e)
-        if prev is not None and abs(prev - e) <= tol * max(prev, 1e-300):
-            break
-        prev = e
-        Mrhs = a[:, None, None] * np.einsum("taj,tij->tai", g, T)  # (t, 4, 3): a_t g_a T^T rows
-        reduced = Mrhs[:, :3, :] - (k34 / k44[:, None])[:, :, None] * Mrhs[:, 3:4, :]
-        rhs = scatter @ reduced.reshape(-1, 3) + rhs_fixed
-        x[:k] = chol.solve(rhs.reshape(-1)).reshape(k, 3)
-        x[k:] = (Mrhs[:, 3, :] - np.einsum("tj,tjd->td", k34, x[F])) / k44[:, None]
-        # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
-        gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
-        low = gap < 0
-        x[:k][low] -= gap[low, None] * d_q[low]
-        if surface is not None:
-            # and of the real skin: vertices inside go to the closest skin point plus the margin
-            ins = np.flatnonzero(surface.inside(x[:k]))
-            if ins.size:
-                x[ins] += push_out(surface, x[ins], margin)
-    return x[:k], energies
+        def push(x, idx):
+            return push_out(surface, x[idx], margin)
+    return system.solve(step1, p_m, d_b, d_q, margin=margin, iterations=iterations, tol=tol, inside=inside, push=push)

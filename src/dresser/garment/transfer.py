@@ -8,9 +8,14 @@ Data flow::
       p^  = step 1 (proportional scaling)
       p~  = step 2: local-global E_shape + E_rl + E_fit with <p~ - p^_m, d_q> >= eps and the real target skin
             projected inside the loop, so both hold when it ends
-      verify against the real skin: no vertex inside (winding number), no edge crossing it (edges sampled at
-      half the body's mean edge length); offenders are pushed out with a smooth falloff over their piece
+      verify against the real skin: no vertex inside (winding number), no edge crossing it (exact: rays along
+      the edges that are not certified clear, see geometry/tracking.py); offenders are pushed out with a smooth
+      falloff over their piece
       report = QA figures
+
+The step-2 system (shape stiffness, factorization) is built at bind time; per body only the right-hand sides, the
+directions and the inside tests change. Inside tests go through one :class:`InsideTracker` per body, which re-tests
+only vertices that moved farther than their distance to the skin since their last test.
 """
 
 from __future__ import annotations
@@ -24,11 +29,15 @@ import numpy as np
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.surface import Surface
-from ..geometry.pushout import Spreader, push_out, segment_samples
+from ..geometry.pushout import Spreader, push_out
 from ..geometry.pieces import PieceStructure
+from ..geometry.tracking import EdgeChecker, InsideTracker, crossing_edges
 from ..model import Mesh
 from .scaling import bind_garment_scaling
-from .shape import shape_preserving_solve
+from .shape import ShapeSystem
+
+
+W_RL, W_FIT = 0.05, 10.0  # default weights of E_rl and E_fit (E_shape has weight 1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,62 +57,86 @@ class GarmentBinding:
     margin: float
     structure: PieceStructure
     body_edge: float
+    skin: Surface  # the source body's surface (targets reuse its topology and hole loops)
     timings: dict
+    systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
 
-    def apply(self, target_body, target_skeleton, *, iterations=10, w_rl=0.05, w_fit=10.0):
+    def system(self, w_rl, w_fit):
+        """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
+        key = (float(w_rl), float(w_fit))
+        if key not in self.systems:
+            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit)
+        return self.systems[key]
+
+    def apply(self, target_body, target_skeleton, *, iterations=10, w_rl=W_RL, w_fit=W_FIT):
         timings = {}
         t = time.perf_counter()
         check_same_topology(self.source_body, target_body, "source body", "target body")
         if tuple(target_skeleton.names) != tuple(self.source_skeleton.names):
             raise ValidationError("target skeleton's bones differ from the source skeleton's (names or order)")
-        skin = Surface.from_mesh(target_body, mask=np.ones(target_body.n_faces, bool))
+        system = self.system(w_rl, w_fit)
         step1, p_m, d_b, d_q = self.scaling.apply(target_body, target_skeleton, details=True)
         timings["step1"] = time.perf_counter() - t
         t = time.perf_counter()
-        G = self.garment
-        V, energies = shape_preserving_solve(G.V, G.F, step1, p_m, d_b, d_q, tight=self.tight, margin=self.margin,
-                                             w_rl=w_rl, w_fit=w_fit, iterations=iterations, surface=skin)
+        skin = self.skin.with_positions(target_body.V)
+        tracker = InsideTracker(skin, step1)
+        step1_inside = int(tracker.ins.sum())
+        step1_crossing = int(crossing_edges(tracker, step1, self.structure.segments)[0].sum())
+        timings["skin_index"] = time.perf_counter() - t
+        t = time.perf_counter()
+
+        def push(x, idx):
+            return push_out(skin, x[idx], self.margin)
+
+        V, energies = system.solve(step1, p_m, d_b, d_q, margin=self.margin, iterations=iterations, inside=tracker,
+                                   push=push)
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
-        V, fixes = self._verify(V, skin)
+        V, fixes, crossing = self._verify(V, skin, tracker)
         timings["verify"] = time.perf_counter() - t
         t = time.perf_counter()
-        report = self._report(V, step1, skin, d_q, energies, fixes)
+        report = self._report(V, step1, skin, d_q, energies, fixes,
+                              {"step1_inside": step1_inside, "step1_crossing": step1_crossing,
+                               "final_inside": int(tracker(V).sum()), "final_crossing": crossing,
+                               "inside_tests": tracker.tested})
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
-        return GarmentResult(G.with_points(V), report, step1)
+        return GarmentResult(self.garment.with_points(V), report, step1)
 
-    def _crossing(self, V, skin):
-        """Edges with a sample inside the skin: (edge of each inside sample, the inside samples)."""
-        seg = self.structure.segments
-        if seg.shape[0] == 0:
-            return np.zeros(0, np.int64), np.zeros((0, 3))
-        Q, s, _ = segment_samples(V, seg, 0.5 * self.body_edge)
-        ins = skin.inside(Q)
-        return s[ins], Q[ins]
+    def _verify(self, V, skin, tracker, rounds=10):
+        """Push out vertices inside the skin and edges through it until none is left (or ``rounds`` run out); the
+        last check recomputes every vertex's winding number from scratch, so the tracker's bookkeeping is checked too.
 
-    def _verify(self, V, skin, rounds=10):
+        Returns (V, counts, number of crossing edges left)."""
         spread = Spreader(self.structure, self.garment.V, 3.0 * self.body_edge)
+        E = self.structure.segments
+        edges = EdgeChecker(tracker, E)
         pushed_v = pushed_e = 0
+        fresh = False
         for r in range(rounds):
-            bad = np.flatnonzero(skin.inside(V))
+            if fresh:
+                tracker(V)
+                ins = tracker.refresh()
+            else:
+                ins = tracker(V)
+            bad = np.flatnonzero(ins)
             if bad.size:
                 V = spread.apply(V, bad, push_out(skin, V[bad], self.margin))
                 pushed_v += bad.size
-            segs, Q = self._crossing(V, skin)
+            crossing, segs, Q = edges(V)
             if segs.size:
-                push = push_out(skin, Q, self.margin)
-                order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
-                uniq, first = np.unique(segs[order], return_index=True)
-                d = push[order][first]
-                seg = self.structure.segments[uniq]
+                d = push_out(skin, Q, self.margin)
+                seg = E[segs]
                 V = spread.apply(V, np.concatenate([seg[:, 0], seg[:, 1]]), np.concatenate([d, d]))
-                pushed_e += uniq.size
+                pushed_e += segs.size
             if not bad.size and not segs.size:
-                break
-        return V, {"vertices_pushed": int(pushed_v), "edges_pushed": int(pushed_e), "rounds": r + 1}
+                if fresh:
+                    break
+                fresh = True  # clean by the tracker: confirm with a full winding-number pass
+        left = int(edges(V)[0].sum())
+        return V, {"vertices_pushed": int(pushed_v), "edges_pushed": int(pushed_e), "rounds": r + 1}, left
 
-    def _report(self, V, step1, skin, d_q, energies, fixes):
+    def _report(self, V, step1, skin, d_q, energies, fixes, checks):
         G = self.garment
 
         def normals(P):
@@ -115,7 +148,11 @@ class GarmentBinding:
             a = np.degrees(np.arccos(np.clip((normals(P) * n0).sum(axis=1), -1.0, 1.0)))
             return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
 
-        sd = igl.signed_distance(np.ascontiguousarray(V), skin.V, skin.F)[0]
+        sd = skin.distance(V)
+        final_in = np.zeros(V.shape[0], bool)
+        if checks["final_inside"]:
+            final_in = skin.inside(V)
+        sd[final_in] *= -1.0
         E = self.structure.segments
         l0 = np.linalg.norm(G.V[E[:, 1]] - G.V[E[:, 0]], axis=1)
         l1 = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
@@ -127,10 +164,10 @@ class GarmentBinding:
         return {
             "vertices": int(V.shape[0]),
             "penetrating_vertices": {"source": int(self.scaling.inside_source.sum()),
-                                     "step1": int(skin.inside(step1).sum()),
-                                     "final": int(skin.inside(V).sum())},
-            "crossing_edges": {"step1": int(np.unique(self._crossing(step1, skin)[0]).size),
-                               "final": int(np.unique(self._crossing(V, skin)[0]).size)},
+                                     "step1": checks["step1_inside"],
+                                     "final": checks["final_inside"]},
+            "crossing_edges": {"step1": checks["step1_crossing"], "final": checks["final_crossing"]},
+            "inside_tests": {"vertex_tests": checks["inside_tests"], "vertices": int(V.shape[0])},
             "min_clearance": float(sd.min()),
             "margin": self.margin,
             "normal_deviation_deg": deviation(V),
@@ -177,8 +214,12 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         idx = np.union1d(idx, garment.face_vertices[corners])
     scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin)
     timings = {"references": time.perf_counter() - t0}
-    return GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, PieceStructure.of(garment),
-                          body_edge, timings)
+    t = time.perf_counter()
+    binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, PieceStructure.of(garment),
+                             body_edge, scaling.body, timings)
+    binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
+    timings["step2_system"] = time.perf_counter() - t
+    return binding
 
 
 def read_tight(path):

@@ -19,10 +19,22 @@ def polygon_edges(mesh):
     return np.stack([fv, fv[nxt]], axis=1) if fv.size else np.zeros((0, 2), np.int64)
 
 
+def unique_pairs(E, return_inverse=False, return_counts=False):
+    """``np.unique(E, axis=0)`` for non-negative integer pairs ``E (e, 2)`` (same order and outputs), through one
+    int64 key per row, which is several times faster than numpy's row-wise unique."""
+    E = np.asarray(E, np.int64)
+    base = int(E.max()) + 1 if E.size else 1
+    key = E[:, 0] * base + E[:, 1]
+    out = np.unique(key, return_inverse=return_inverse, return_counts=return_counts)
+    keys = out[0] if isinstance(out, tuple) else out
+    rows = np.stack([keys // base, keys % base], axis=1)
+    return (rows, *out[1:]) if isinstance(out, tuple) else rows
+
+
 def unique_edges(mesh):
     """(e, 2) int64 undirected polygon edges, each once, sorted (smaller index first)."""
     E = np.sort(polygon_edges(mesh), axis=1)
-    return np.unique(E, axis=0) if E.size else E
+    return unique_pairs(E) if E.size else E
 
 
 def edge_lengths(V, E):

@@ -27,20 +27,29 @@ def fill_holes(mesh, max_loop=None):
     filled : int
         Number of loops closed.
     """
-    V = np.asarray(mesh.V, dtype=np.float64)
-    F = np.asarray(mesh.F)
+    loops = hole_loops(mesh, max_loop)
+    V, F = fill_with(mesh.V, mesh.F, loops)
+    return V, F, len(loops)
+
+
+def hole_loops(mesh, max_loop=None):
+    """The boundary loops :func:`fill_holes` closes (3 to ``max_loop`` vertices)."""
+    return [loop for loop in boundary_loops(mesh)
+            if loop.size >= 3 and (max_loop is None or loop.size <= max_loop)]
+
+
+def fill_with(V, F, loops):
+    """Close ``loops`` of the triangles ``F`` over ``V`` with centroid fans (see :func:`fill_holes`); cheap to redo
+    for new positions of the same topology."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
     new_v, new_f = [V], [F]
     count = V.shape[0]
-    filled = 0
-    for loop in boundary_loops(mesh):
-        if loop.size < 3 or (max_loop is not None and loop.size > max_loop):
-            continue
-        centroid = V[loop].mean(axis=0)
-        new_v.append(centroid[None])
+    for loop in loops:
+        new_v.append(V[loop].mean(axis=0)[None])
         a = loop
         b = np.roll(loop, -1)
         # boundary side a->b lies on an existing face; the filling face uses b->a
         new_f.append(np.stack([b, a, np.full(loop.size, count, np.int64)], axis=1))
         count += 1
-        filled += 1
-    return np.concatenate(new_v), np.concatenate(new_f).astype(np.int64), filled
+    return np.concatenate(new_v), np.concatenate(new_f).astype(np.int64)

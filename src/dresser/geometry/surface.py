@@ -8,14 +8,14 @@ topology share faces, a target skin is the source skin's faces over the target's
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import igl
 import numpy as np
 
 from ..errors import ValidationError
 from ..model import Mesh
-from .fill_holes import fill_holes
+from .fill_holes import fill_with, hole_loops
 from .topology import connected_pieces
 
 
@@ -53,13 +53,16 @@ def skin_face_mask(mesh, group=None):
 @dataclass(frozen=True, eq=False)
 class Surface:
     """Skin triangles ``F (f, 3)`` over vertices ``V (n, 3)`` (indices into the whole head), hole-filled copy
-    ``Vc, Fc`` for inside tests, and per-triangle unit normals ``N (f, 3)``."""
+    ``Vc, Fc`` for inside tests, and per-triangle unit normals ``N (f, 3)``. The AABB trees of the skin and of the
+    filled copy are built on first use and kept (a surface is immutable)."""
 
     V: np.ndarray
     F: np.ndarray
     Vc: np.ndarray
     Fc: np.ndarray
     N: np.ndarray
+    loops: tuple = ()  # the boundary loops the filled copy closes
+    _trees: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_mesh(cls, mesh, group=None, mask=None):
@@ -69,16 +72,26 @@ class Surface:
         return cls.build(mesh.V, mesh.F[tri])
 
     @classmethod
-    def build(cls, V, F):
+    def build(cls, V, F, loops=None):
         V = np.ascontiguousarray(V, np.float64)
         F = np.ascontiguousarray(F, np.int64)
-        Vc, Fc, _ = fill_holes(Mesh.from_triangles(V, F))
+        if loops is None:
+            loops = tuple(hole_loops(Mesh.from_triangles(V, F)))
+        Vc, Fc = fill_with(V, F, loops)
         N = igl.per_face_normals(V, F, np.zeros(0))
-        return cls(V, F, np.ascontiguousarray(Vc), np.ascontiguousarray(Fc), N)
+        return cls(V, F, np.ascontiguousarray(Vc), np.ascontiguousarray(Fc), N, loops)
 
     def with_positions(self, V):
-        """The same skin over new vertex positions (a head of the same topology)."""
-        return Surface.build(V, self.F)
+        """The same skin over new vertex positions (a head of the same topology): no topology work is redone."""
+        return Surface.build(V, self.F, self.loops)
+
+    def _tree(self, filled):
+        key = "filled" if filled else "skin"
+        if key not in self._trees:
+            tree = igl.AABB()
+            tree.init(*((self.Vc, self.Fc) if filled else (self.V, self.F)))
+            self._trees[key] = tree
+        return self._trees[key]
 
     @property
     def diagonal(self):
@@ -100,10 +113,120 @@ class Surface:
         Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
         if Q.shape[0] == 0:
             return np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
-        d2, tri, C = igl.point_mesh_squared_distance(Q, self.V, self.F)
+        d2, tri, C = self._tree(False).squared_distance(self.V, self.F, Q)
         A, B, Cc = (np.ascontiguousarray(self.V[self.F[tri, k]]) for k in range(3))
         bary = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
         return np.sqrt(d2), tri.astype(np.int64), C, bary
+
+    def distance(self, Q, filled=False):
+        """(q,) distance to the skin, or to its hole-filled copy (the surface the inside test is about)."""
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        if Q.shape[0] == 0:
+            return np.zeros(0)
+        V, F = (self.Vc, self.Fc) if filled else (self.V, self.F)
+        return np.sqrt(self._tree(filled).squared_distance(V, F, Q)[0])
+
+    def _triangle_index(self):
+        """k-d trees of the filled surface's triangle centroids, one per size class (radii within a factor of
+        two), each with the radius that bounds its triangles around their centroids."""
+        if "triangles" not in self._trees:
+            from scipy.spatial import cKDTree
+
+            P = self.Vc[self.Fc]
+            c = P.mean(axis=1)
+            r = np.linalg.norm(P - c[:, None], axis=2).max(axis=1)
+            lo = max(float(r.min()), 1e-12 * (float(r.max()) or 1.0))
+            level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
+            classes = []
+            for lv in np.unique(level):
+                members = np.flatnonzero(level == lv)
+                classes.append((cKDTree(c[members]), members, float(r[members].max())))
+            self._trees["triangles"] = classes
+        return self._trees["triangles"]
+
+    def segment_hits(self, A, B):
+        """Every crossing of the segments ``A -> B`` with the filled surface, exact in double precision.
+
+        Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)): sign +1 where the segment enters
+        (against the outward normal), -1 where it leaves. Candidates come from a k-d tree of triangle centroids;
+        the test is Moller-Trumbore with closed bounds (libigl's ray casts, measured, miss some crossings here).
+        """
+        A = np.asarray(A, np.float64).reshape(-1, 3)
+        B = np.asarray(B, np.float64).reshape(-1, 3)
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+        if A.shape[0] == 0:
+            return empty
+        classes = self._triangle_index()
+        # long segments are cut into pieces about as long as a typical triangle, so each piece's candidate ball
+        # stays small; the pieces' hits map back to their segment
+        typical = float(np.median([rmax for _, _, rmax in classes]))
+        length = np.linalg.norm(B - A, axis=1)
+        m = np.clip(np.ceil(length / (2.0 * typical)).astype(np.int64), 1, 256)
+        parent = np.repeat(np.arange(A.shape[0]), m)
+        j = np.arange(parent.size) - np.repeat(np.cumsum(m) - m, m)
+        t0, t1 = j / m[parent], (j + 1) / m[parent]
+        dAB = B - A
+        mid = A[parent] + (0.5 * (t0 + t1))[:, None] * dAB[parent]
+        half = 0.5 * length[parent] / m[parent]
+        segs, tris = [], []
+        K = 16
+        for tree, members, rmax in classes:
+            radius = half + rmax * (1 + 1e-9) + 1e-12
+            k = min(K, members.size)
+            dist, nb = tree.query(mid, k=k, distance_upper_bound=float(radius.max()))
+            dist, nb = dist.reshape(mid.shape[0], k), nb.reshape(mid.shape[0], k)
+            ok = dist <= radius[:, None]
+            rows, cols = np.nonzero(ok)
+            segs.append(rows)
+            tris.append(members[nb[rows, cols]])
+            full = np.flatnonzero(ok[:, -1]) if k < members.size else np.zeros(0, np.int64)
+            if full.size:  # more than k candidates: all of them, by radius
+                lists = tree.query_ball_point(mid[full], radius[full])
+                counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+                extra = np.fromiter((i for x in lists for i in x), np.int64, int(counts.sum()))
+                rep = np.repeat(full, counts)
+                # drop the ones the k nearest already gave
+                keep = ~np.isin(rep * members.size + extra, rows * members.size + nb[rows, cols])
+                segs.append(rep[keep])
+                tris.append(members[extra[keep]])
+        if not sum(x.size for x in segs):
+            return empty
+        seg, tri = parent[np.concatenate(segs)], np.concatenate(tris)
+        # a triangle near two pieces of one segment is tested once
+        pair = np.unique(seg * self.Fc.shape[0] + tri)
+        seg, tri = pair // self.Fc.shape[0], pair % self.Fc.shape[0]
+        P = self.Vc[self.Fc[tri]]
+        o, d = A[seg], B[seg] - A[seg]
+        e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+        p = np.cross(d, e2)
+        det = np.einsum("qd,qd->q", e1, p)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tv = o - P[:, 0]
+        u = np.einsum("qd,qd->q", tv, p) * inv
+        q = np.cross(tv, e1)
+        v = np.einsum("qd,qd->q", d, q) * inv
+        t = np.einsum("qd,qd->q", e2, q) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        normal = np.cross(e1[hit], e2[hit])
+        sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
+        return seg[hit], tri[hit], t[hit], sign
+
+    def winding_change(self, A, B):
+        """(q,) exact change of the winding number from ``A (q, 3)`` to ``B (q, 3)``: +1 for every crossing of the
+        filled surface against its outward normal, -1 along it."""
+        seg, _, _, sign = self.segment_hits(A, B)
+        return np.bincount(seg, weights=sign, minlength=np.asarray(A).reshape(-1, 3).shape[0])
+
+    def first_hit(self, origin, direction):
+        """(t (q,), hit (q,) bool): first crossing of the rays ``origin + t direction`` (t >= 0) with the filled
+        surface."""
+        origin = np.ascontiguousarray(origin, np.float64).reshape(-1, 3)
+        if origin.shape[0] == 0:
+            return np.zeros(0), np.zeros(0, bool)
+        f, t, _ = self._tree(True).intersect_ray_first(self.Vc, self.Fc, origin,
+                                                       np.ascontiguousarray(direction, np.float64).reshape(-1, 3))
+        return t, f >= 0
 
     def frames(self, tri):
         """(q, 3, 3) :func:`triangle_frames` of skin triangles ``tri``."""

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .edges import polygon_edges
+from .edges import polygon_edges, unique_pairs
 
 
 def _edge_use(mesh):
@@ -17,7 +17,7 @@ def _edge_use(mesh):
     if D.shape[0] == 0:
         return np.zeros((0, 2), np.int64), np.zeros(0, np.int64), D, np.zeros(0, np.int64)
     U = np.sort(D, axis=1)
-    uniq, inverse, counts = np.unique(U, axis=0, return_inverse=True, return_counts=True)
+    uniq, inverse, counts = unique_pairs(U, return_inverse=True, return_counts=True)
     return uniq, counts, D, inverse.reshape(-1)
 
 

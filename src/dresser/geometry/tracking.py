@@ -1,0 +1,140 @@
+"""Inside tests of a moving point set and exact edge-crossing tests against one skin, without repeating work.
+
+The garment's optimization and verification ask "which vertices are inside the target body?" after every step, and
+"which edges pass through it?" after every push. Most vertices move far less than their distance to the skin between
+two asks, so their answer cannot have changed: a point that moved less than its distance to the (hole-filled) surface
+since it was last tested is on the same side (the ball of that radius around it holds no surface).
+:class:`InsideTracker` re-tests only the points that may have crossed (the surface keeps its AABB trees).
+
+Edges: both ends outside and ``lb0 + lb1 >= |p1 - p0|`` (lb = a lower bound of each end's distance to the surface)
+means the two empty balls cover the edge, so it cannot cross; a third ball at the middle covers most of the rest. The other edges are tested exactly by casting a ray
+along them against the hole-filled surface (a hit strictly inside the edge means it enters the body); the point
+halfway through its first inside stretch is returned for the push-out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class EdgeChecker:
+    """:func:`crossing_edges` for one edge set over many rounds: an edge found clear keeps that answer while
+    neither of its ends moves (the push-outs of a verification round move only the vertices near offenders)."""
+
+    def __init__(self, tracker, E):
+        self.tracker, self.E = tracker, E
+        self.clear_at = None  # (e, 2, 3) end positions at which each edge was found clear (nan: not clear)
+
+    def __call__(self, V):
+        E = self.E
+        ends = np.stack([V[E[:, 0]], V[E[:, 1]]], axis=1)
+        todo = np.ones(E.shape[0], bool) if self.clear_at is None else ~np.all(ends == self.clear_at, axis=(1, 2))
+        crossing = np.zeros(E.shape[0], bool)
+        idx = np.flatnonzero(todo)
+        c, segs, Q = crossing_edges(self.tracker, V, E[idx])
+        crossing[idx] = c
+        if self.clear_at is None:
+            self.clear_at = np.full(ends.shape, np.nan)
+        self.clear_at[idx] = np.where(c[:, None, None], np.nan, ends[idx])
+        return crossing, idx[segs], Q
+
+
+def crossing_edges(tracker, V, E):
+    """Edges of ``E (e, 2)`` over points ``V`` (the points an :class:`InsideTracker` follows) that pass through the
+    body of its surface.
+
+    Returns (crossing (e,) bool, the crossing edges whose both ends are outside (c,), a point inside each (c, 3)).
+    """
+    surface = tracker.surface
+    inside = tracker(V)
+    e0, e1 = E[:, 0], E[:, 1]
+    crossing = inside[e0] | inside[e1]
+    p0, p1 = V[e0], V[e1]
+    length = np.linalg.norm(p1 - p0, axis=1)
+    lower_bound = tracker.lower_bound(V)
+    maybe = ~crossing & (lower_bound[e0] + lower_bound[e1] < length)
+    if maybe.any():  # the bounds of points that moved are loose: measure those ends afresh, then decide
+        ends = np.unique(np.concatenate([e0[maybe], e1[maybe]]))
+        tracker.anchor(V, ends)
+        lower_bound = tracker.lower_bound(V)
+    maybe = np.flatnonzero(~crossing & (lower_bound[e0] + lower_bound[e1] < length))
+    if maybe.size:  # a third ball, at the middle, covers most edges that run along the skin at a small height
+        dm = surface.distance(0.5 * (p0[maybe] + p1[maybe]), filled=True)
+        half = 0.5 * length[maybe]
+        covered = (lower_bound[e0[maybe]] + dm >= half) & (dm + lower_bound[e1[maybe]] >= half)
+        maybe = maybe[~covered]
+    if maybe.size == 0:
+        return crossing, np.zeros(0, np.int64), np.zeros((0, 3))
+    seg, _, t, _ = surface.segment_hits(p0[maybe], p1[maybe])
+    if seg.size == 0:
+        return crossing, np.zeros(0, np.int64), np.zeros((0, 3))
+    # the first inside stretch of each crossing edge: from its first hit to the next one (or the far end)
+    order = np.lexsort((t, seg))
+    seg, t = seg[order], t[order]
+    first = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    t_in = t[first]
+    has_next = np.r_[first[1:], seg.size] - first > 1
+    t_out = np.where(has_next, t[np.minimum(first + 1, seg.size - 1)], 1.0)
+    idx = maybe[seg[first]]
+    crossing[idx] = True
+    a, d = p0[idx], p1[idx] - p0[idx]
+    return crossing, idx, a + (0.5 * (t_in + t_out))[:, None] * d
+
+
+class InsideTracker:
+    """Inside status of ``k`` moving points, re-tested only where a point may have crossed the surface.
+
+    The generalized winding number of every point is computed once; afterwards a point that moved farther than its
+    distance to the filled surface gets its winding number updated by the signed crossings of the segment it moved
+    along (exact for a closed surface, including self-intersecting ones, where the winding number counts shells),
+    which costs a ray cast instead of a fresh winding-number evaluation (whose set-up alone is the cost of ~10k
+    queries). :meth:`refresh` re-evaluates the winding number of every point whose status came from crossings
+    (a ray through an edge or vertex of the surface could count a crossing twice; this catches it).
+    """
+
+    def __init__(self, surface, X):
+        self.surface = surface
+        self.tested = 0
+        self.refresh(X)
+
+    def refresh(self, X=None):
+        """Recompute from scratch (all points when ``X`` is given, else those whose status came from crossings)."""
+        if X is not None:
+            self.X = np.array(X, np.float64)
+            self.d = self.surface.distance(self.X, filled=True)
+            self.w = self.surface.winding(self.X)
+            self.touched = np.zeros(self.X.shape[0], bool)
+            self.tested += self.X.shape[0]
+        else:
+            idx = np.flatnonzero(self.touched)
+            self.w[idx] = self.surface.winding(self.X[idx])
+            self.touched[idx] = False
+            self.tested += idx.size
+        self.ins = self.w >= 0.5
+        return self.ins.copy()
+
+    def __call__(self, X):
+        """(k,) bool: which of the points ``X (k, 3)`` are inside."""
+        moved = np.linalg.norm(X - self.X, axis=1)
+        stale = np.flatnonzero(moved >= self.d)
+        if stale.size:
+            Q = np.ascontiguousarray(X[stale])
+            self.w[stale] += self.surface.winding_change(self.X[stale], Q)
+            self.touched[stale] = True
+            self.ins[stale] = self.w[stale] >= 0.5
+            self.d[stale] = self.surface.distance(Q, filled=True)
+            self.X[stale] = Q
+            self.tested += stale.size
+        return self.ins.copy()
+
+    def anchor(self, X, idx):
+        """Measure the distances of points ``idx`` at their current positions ``X[idx]`` (their status is current
+        after a call), so their bounds become exact."""
+        if idx.size:
+            Q = np.ascontiguousarray(X[idx])
+            self.d[idx] = self.surface.distance(Q, filled=True)
+            self.X[idx] = Q
+
+    def lower_bound(self, X):
+        """(k,) lower bounds of the points' distances to the filled surface (call after ``self(X)``)."""
+        return np.maximum(self.d - np.linalg.norm(X - self.X, axis=1), 0.0)
