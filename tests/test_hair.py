@@ -173,13 +173,18 @@ def test_cli_hair_with_two_targets_and_reports(data, tmp_path, capsys):
     assert io.read(tmp_path / "mh_head_05_wide_fat.ply").n_vertices == 1755
 
 
-def test_cli_hair_refuses_a_different_topology(data, tmp_path, capsys):
+def test_cli_hair_checks_correspondences_and_the_library_refuses_another_topology(data, tmp_path, capsys):
+    """Heads of another topology are registered by the CLI (tests/test_register.py); a correspondence that is not
+    the source head's topology is refused in one line before any work, and HairBinding.apply itself wants the
+    source topology."""
     args = ["hair", "--source-head", str(data / "heads/mh_head_00_base.obj"),
             "--target-head", str(data / "heads/ict_head_00_neutral.obj"),
-            "--hair", str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"), "-o", str(tmp_path / "o.obj")]
+            "--hair", str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"), "-o", str(tmp_path / "o.obj"),
+            "--correspondence", str(data / "heads/ict_head_00_neutral.obj")]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "ict_head_00_neutral.obj" in err and "4244 vertices against 11248" in err and err.count("\n") == 1
+    assert "dresser register" in err
     assert not list(tmp_path.iterdir())
     with pytest.raises(TopologyError):
         bind_hair(io.read(data / "heads/mh_head_00_base.obj"),

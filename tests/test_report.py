@@ -27,7 +27,7 @@ def scene_of(text):
 
 
 def decode(scene, layer):
-    lo, hi = np.array(scene["bbox"][0]), np.array(scene["bbox"][1])
+    lo, hi = np.array(layer["box"][0]), np.array(layer["box"][1])
     q = np.frombuffer(base64.b64decode(layer["pos"]), "<u2").reshape(-1, 3)
     P = lo + q * (hi - lo) / 65535
     idx = None
@@ -82,7 +82,7 @@ def test_demo_pages_are_self_contained_and_carry_the_reported_numbers(demo_dir, 
         main_layer = layers.get("res-hair", layers.get("res-garment"))
         P, idx = decode(scene, main_layer)
         full = result.P if hasattr(result, "P") else result.V
-        span = np.subtract(scene["bbox"][1], scene["bbox"][0])
+        span = np.subtract(main_layer["box"][1], main_layer["box"][0])
         assert P.shape == full.shape  # the demo grooms are small enough to show every point
         assert np.abs(P - full).max() <= span.max() / 65535  # quantized for display: within half a step
         if "res-garment" in layers:
@@ -115,8 +115,9 @@ def test_page_is_byte_deterministic_and_quantization_is_bounded(tmp_path):
     write_page(tmp_path / "b.html", page())
     assert (tmp_path / "a.html").read_bytes() == (tmp_path / "b.html").read_bytes()
     scene = scene_of((tmp_path / "a.html").read_text())
-    P, idx = decode(scene, scene["source"]["layers"][0])
-    step = np.subtract(scene["bbox"][1], scene["bbox"][0]) / 65535
+    layer = scene["source"]["layers"][0]
+    P, idx = decode(scene, layer)
+    step = np.subtract(layer["box"][1], layer["box"][0]) / 65535
     assert np.all(np.abs(P - V) <= step / 2 + 1e-12)
     assert np.array_equal(idx.reshape(-1, 3), F)
 

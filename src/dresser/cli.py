@@ -125,9 +125,11 @@ def _cmd_hair(args):
     source = io.read(args.source_head, kind="mesh")
     hair = io.read(args.hair)
     targets = [io.read(t, kind="mesh") for t in args.target_head]
-    _check_targets(source, args.target_head, targets, "head",
-                   "; heads of different topology need a correspondence first")
-    inputs = [args.source_head, args.hair, *args.target_head]
+    from .geometry import same_topology
+
+    other = [same_topology(source, t) is not None for t in targets]
+    stand_ins = _correspondences(args, source, targets, other)
+    inputs = [args.source_head, args.hair, *args.target_head, *(args.correspondence or [])]
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
     _check_reports((args.report, args.report_html), args.target_head, inputs)
@@ -137,15 +139,32 @@ def _cmd_hair(args):
     with bar(5, "binding the hair", show) as step:
         binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
                             levels=args.levels, progress=step)
-    results = []
-    for path, t in zip(args.target_head, targets):
+    results, registrations = [], []
+    for path, t, is_other, stand_in in zip(args.target_head, targets, other, stand_ins):
+        reg_report = None
+        if is_other and stand_in is None:
+            from .register import register
+
+            with bar(6, f"registering the source head onto {Path(path).name}", show) as step:
+                reg = register(source, t, source_group=args.head_group, target_group=args.target_group,
+                               progress=step)
+            stand_in, reg_report = reg.mesh, reg.report
+        skin = None
+        if is_other:
+            from .geometry.surface import Surface
+
+            skin = Surface.from_mesh(t, group=args.target_group)
         with bar(args.iterations, f"retargeting onto {Path(path).name}", show) as step:
-            results.append(binding.apply(t, energy=args.energy, iterations=args.iterations, tol=args.tol,
-                                         repair=not args.no_repair, progress=step))
+            results.append(binding.apply(t if not is_other else stand_in, energy=args.energy,
+                                         iterations=args.iterations, tol=args.tol, repair=not args.no_repair,
+                                         progress=step, target_skin=skin))
+        registrations.append(reg_report)
     reports = {}
-    for path, out, res in zip(args.target_head, outputs, results):
+    for path, out, res, reg_report in zip(args.target_head, outputs, results, registrations):
         lost = io.write(out, res.hair, inputs=inputs)
         rep = dict(res.report)
+        if reg_report is not None:
+            rep["registration"] = reg_report
         rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
                                                                            str(args.hair), str(out))
         reports[str(path)] = rep
@@ -162,11 +181,32 @@ def _cmd_hair(args):
         from .report import hair_page
 
         _write_pages(args.report_html, lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: "
-                                                                                       "hair retarget"),
+                                                                                       "hair retarget",
+                                                               target_group=args.target_group),
                      args.target_head, targets, results, inputs, args.quiet)
     if not args.quiet:
         print(f"done in {time.perf_counter() - t0:.2f} s")
     return 0
+
+
+def _correspondences(args, source, targets, other):
+    """Per target: None (same topology, or registered later) or the source head already registered onto it
+    (``--correspondence``, one file per target in order; it must have the source head's topology)."""
+    from . import io
+    from .errors import ValidationError
+
+    if not args.correspondence:
+        return [None] * len(targets)
+    if len(args.correspondence) != len(targets):
+        raise ValidationError(f"{len(args.correspondence)} --correspondence files for {len(targets)} target heads: "
+                              "give one per target, in the same order")
+    out = []
+    for path, is_other in zip(args.correspondence, other):
+        mesh = io.read(path, kind="mesh")
+        _check_targets(source, [path], [mesh], "head", " (a correspondence is the source head registered onto a "
+                                                       "target: dresser register)")
+        out.append(mesh if is_other else None)
+    return out
 
 
 def _check_reports(patterns, targets, inputs):
@@ -268,6 +308,44 @@ def _write_reports(pattern, reports, targets, inputs):
         write_json(pattern, data, inputs)
 
 
+def _cmd_register(args):
+    import time
+
+    from . import io
+    from .io._common import check_output, write_json
+    from .progress import bar, enabled
+
+    t0 = time.perf_counter()
+    source = io.read(args.source, kind="mesh")
+    target = io.read(args.target, kind="mesh")
+    inputs = [args.source, args.target, args.landmarks]
+    _check_outputs([args.output], inputs, source, args.source)
+    if args.report:
+        check_output(args.report, inputs)
+    landmarks = None
+    if args.landmarks:
+        from .register import read_landmarks
+
+        landmarks = read_landmarks(args.landmarks)
+    from .register import register
+
+    with bar(6, "registering", enabled(args.quiet)) as step:
+        reg = register(source, target, source_group=args.source_group, target_group=args.target_group,
+                       landmarks=landmarks, progress=step)
+    lost = io.write(args.output, reg.mesh, inputs=inputs)
+    rep = dict(reg.report, source=str(args.source), target=str(args.target), output=str(args.output))
+    if args.report:
+        write_json(args.report, rep, inputs)
+    if not args.quiet:
+        _print_lost(args.output, lost)
+        d = rep["distance"]
+        print(f"{args.output}: {rep['source_vertices']} vertices; distance to the target median "
+              f"{100 * d['median_relative']:.3f} % / p95 {100 * d['p95_relative']:.3f} % of its diagonal over "
+              f"{rep['overlap_faces']} overlapping faces; flipped triangles {rep['flipped_triangles']}; "
+              f"scale {rep['similarity']['scale']:.4g}; {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _cmd_render(args):
     import re
     import tempfile
@@ -347,7 +425,8 @@ def build_parser():
 
     hair = sub.add_parser("hair", help="retarget hair (strands or cards) from a source head onto target heads")
     hair.add_argument("--source-head", required=True, metavar="S", help="head the hair was authored on")
-    hair.add_argument("--target-head", required=True, nargs="+", metavar="T", help="heads of the same topology")
+    hair.add_argument("--target-head", required=True, nargs="+", metavar="T",
+                      help="target heads: the same topology as the source, or another (registered first)")
     hair.add_argument("--hair", required=True, metavar="H", help="strands (.tfx .hair .obj .usd) or hair cards (mesh)")
     hair.add_argument("-o", "--output", required=True, metavar="OUT",
                       help="output file; with several targets a folder or a pattern with {target}")
@@ -357,6 +436,11 @@ def build_parser():
     hair.add_argument("--head-group", metavar="NAME", action="append",
                       help="OBJ group that is the skin; repeat (or separate by commas) for a skin split over groups "
                            "(default: the largest connected piece)")
+    hair.add_argument("--target-group", metavar="NAME",
+                      help="skin group of target heads of another topology (default: their largest connected piece)")
+    hair.add_argument("--correspondence", nargs="+", metavar="S_ON_T",
+                      help="for targets of another topology: the source head registered onto each (dresser register); "
+                           "without it they are registered automatically")
     hair.add_argument("--edge-length", type=float, help="cage edge length near the head (default: head's mean edge)")
     hair.add_argument("--levels", type=int, default=5, help="cage grading: doublings of the spacing (0: uniform)")
     hair.add_argument("--energy", choices=("arap", "laplacian", "flipfree"), default="arap",
@@ -385,6 +469,20 @@ def build_parser():
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
     gar.set_defaults(func=_cmd_garment)
+
+    reg = sub.add_parser("register", help="register a source head onto a target head of another topology "
+                                          "(non-rigid ICP); writes the source head on the target")
+    reg.add_argument("--source", required=True, metavar="S")
+    reg.add_argument("--target", required=True, metavar="T")
+    reg.add_argument("-o", "--output", required=True, metavar="S_ON_T", help="the source head on the target (any mesh format)")
+    reg.add_argument("--landmarks", metavar="L.json", help="pairs [source, target]: vertex index, "
+                                                           "{triangle, barycentric} or [x, y, z]")
+    reg.add_argument("--source-group", metavar="NAME", action="append",
+                     help="skin group(s) of the source (default: its largest connected piece)")
+    reg.add_argument("--target-group", metavar="NAME", action="append",
+                     help="skin group(s) of the target (default: its largest connected piece)")
+    reg.add_argument("--report", metavar="R.json", help="registration report (distances, flipped triangles, time)")
+    reg.set_defaults(func=_cmd_register)
 
     ren = sub.add_parser("render", help="a still picture (PNG) of a report page or of result files (headless Chromium)")
     ren.add_argument("inputs", nargs="+", metavar="RESULT",

@@ -104,8 +104,17 @@ def segment_samples(P, segments, spacing, max_samples=8):
     return a[seg] + t[:, None] * (b[seg] - a[seg]), seg, t
 
 
-def push_out(surface, Q, clearance):
-    """Displacements that move inside points ``Q`` to the surface plus ``clearance`` along the way out."""
+def push_out(surface, Q, clearance, filled=False):
+    """Displacements that move inside points ``Q`` to the surface plus ``clearance`` along the way out.
+
+    ``filled``: leave through the hole-filled copy (the surface the inside test is about), for points whose
+    closest skin point does not lead out (inside near a filled hole)."""
+    if filled:
+        C, N = surface.closest_filled(Q)
+        out = C - Q
+        n = np.linalg.norm(out, axis=1, keepdims=True)
+        direction = np.where(n > 1e-12, out / np.maximum(n, 1e-300), N)
+        return C + clearance * direction - Q
     dist, tri, C, _ = surface.closest(Q)
     out = C - Q
     n = np.linalg.norm(out, axis=1, keepdims=True)

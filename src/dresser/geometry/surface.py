@@ -36,7 +36,8 @@ def skin_face_mask(mesh, group=None):
     or None for the largest connected piece.
     """
     if group is not None:
-        names = [g.strip() for g in group.split(",")] if isinstance(group, str) else list(group)
+        items = [group] if isinstance(group, str) else list(group)
+        names = [g.strip() for item in items for g in item.split(",") if g.strip()]
         mask = np.zeros(mesh.n_faces, bool)
         for name in names:
             part = mesh.face_mask(name)
@@ -117,6 +118,16 @@ class Surface:
         A, B, Cc = (np.ascontiguousarray(self.V[self.F[tri, k]]) for k in range(3))
         bary = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
         return np.sqrt(d2), tri.astype(np.int64), C, bary
+
+    def closest_filled(self, Q):
+        """Closest points on the hole-filled copy and the normals of their triangles: ((q, 3), (q, 3))."""
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        if Q.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        _, tri, C = self._tree(True).squared_distance(self.Vc, self.Fc, Q)
+        if "filled_normals" not in self._trees:
+            self._trees["filled_normals"] = igl.per_face_normals(self.Vc, self.Fc, np.zeros(0))
+        return C, self._trees["filled_normals"][tri]
 
     def distance(self, Q, filled=False):
         """(q,) distance to the skin, or to its hole-filled copy (the surface the inside test is about)."""

@@ -71,8 +71,13 @@ class HairBinding:
 
     # ------------------------------------------------------------------------------------------------
     def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10,
-              progress=None):
-        """Retarget onto ``target_head`` (same topology as the source head). Returns :class:`HairResult`."""
+              progress=None, target_skin=None):
+        """Retarget onto ``target_head`` (same topology as the source head). Returns :class:`HairResult`.
+
+        ``target_skin``: the surface the guarantees are about when ``target_head`` stands in for a head of another
+        topology (the source head registered onto it): roots keep their place on the stand-in and go onto the real
+        skin; inside tests, push-outs and the QA use the real skin.
+        """
         timings = {}
         t0 = time.perf_counter()
         check_same_topology(self.source_head, target_head, "source head", "target head",
@@ -107,7 +112,8 @@ class HairBinding:
         residual = np.linalg.norm(X[hv] - Vt, axis=1)
         timings["read_back"] = time.perf_counter() - t
         t = time.perf_counter()
-        skin_t = self.skin.with_positions(Vt)
+        skin_frame = self.skin.with_positions(Vt)
+        skin_t = skin_frame if target_skin is None else target_skin
         scale = info["scale"]
         h = self.params["edge_length"] * scale
         cand = self.candidates
@@ -117,7 +123,8 @@ class HairBinding:
         seg_before = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
         state = None
         if repair:
-            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds, inside_before, seg_before)
+            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds, inside_before, seg_before,
+                                            skin_frame)
         timings["repair"] = time.perf_counter() - t
         t = time.perf_counter()
         report = self._report(P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state)
@@ -126,7 +133,7 @@ class HairBinding:
         return HairResult(self.hair.with_points(P), report, X)
 
     # ------------------------------------------------------------------------------------------------
-    def _repair(self, P, skin_t, scale, h, counts, rounds, inside_before, seg_before):
+    def _repair(self, P, skin_t, scale, h, counts, rounds, inside_before, seg_before, skin_frame):
         """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
         the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
         s = self.structure
@@ -138,13 +145,20 @@ class HairBinding:
         clearance = self.params["clearance"] * h
         # (a) roots back onto the target scalp at the same surface location and proportional offset
         if self.root_points.size:
-            frame = skin_t.frames(self.root_tri)
-            target = skin_t.at(self.root_tri, self.root_bary) + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
+            frame = skin_frame.frames(self.root_tri)
+            base = skin_frame.at(self.root_tri, self.root_bary)
+            if skin_t is not skin_frame:  # the stand-in's scalp point, onto the real scalp
+                base = skin_t.closest(base)[2]
+            target = base + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
             # a root that was outside the source skin and lands inside a concave bit of the target: onto it
             was_out = ~self.inside_src[self.root_points]
             ins = was_out & skin_t.inside(target)
             if ins.any():
                 target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
+                # near a filled hole the closest skin point may not lead out: leave through the filled surface
+                again = np.flatnonzero(ins)[skin_t.inside(target[ins])]
+                if again.size:
+                    target[again] += push_out(skin_t, target[again], 1e-4 * skin_t.diagonal, filled=True)
             delta = target - P[self.root_points]
             free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
             P = free_roots.apply(P, self.root_points, delta)

@@ -70,8 +70,13 @@ def _display_strands(structure, n_points, max_points):
     return np.flatnonzero(keep), counts[::k], k
 
 
-def hair_page(binding, results, *, title="dresser hair retarget", max_points=300_000):
-    """Page for one groom on its source head and its retargets ``results`` = [(label, target_head, HairResult)]."""
+def hair_page(binding, results, *, title="dresser hair retarget", max_points=300_000, target_group=None):
+    """Page for one groom on its source head and its retargets ``results`` = [(label, target_head, HairResult)].
+
+    A target head of another topology than the source is measured on its own skin (``target_group``, or its
+    largest connected piece)."""
+    from ..geometry import same_topology
+
     s = binding.structure
     hair = binding.hair
     P0 = np.asarray(hair.P if isinstance(hair, Curves) else hair.V, np.float64)
@@ -98,7 +103,10 @@ def hair_page(binding, results, *, title="dresser hair retarget", max_points=300
     for label, target, res in results:
         P = np.asarray(res.hair.P if isinstance(res.hair, Curves) else res.hair.V, np.float64)
         rep = res.report
-        skin_t = binding.skin.with_positions(np.asarray(target.V, np.float64))
+        if same_topology(binding.source_head, target) is None:
+            skin_t = binding.skin.with_positions(np.asarray(target.V, np.float64))
+        else:
+            skin_t = Surface.from_mesh(target, group=target_group)
         scale = rep["head_scale"]
         inside = np.zeros(P.shape[0], bool)
         cand = binding.candidates

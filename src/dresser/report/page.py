@@ -110,18 +110,22 @@ class Page:
 
     # ------------------------------------------------------------------------------------------------------
     def _scene(self):
-        every = self.source + [L for r in self.results for L in r.layers]
-        pts = [np.asarray(L.P, np.float64).reshape(-1, 3) for L in every if len(L.P)]
-        allp = np.concatenate(pts) if pts else np.zeros((1, 3))
-        lo, hi = allp.min(axis=0), allp.max(axis=0)
-        span = np.where(hi > lo, hi - lo, 1.0)
-        hi = lo + span
+        def box(layers):
+            pts = [np.asarray(L.P, np.float64).reshape(-1, 3) for L in layers if len(L.P)]
+            if not pts:
+                return None
+            allp = np.concatenate(pts)
+            return allp.min(axis=0), allp.max(axis=0)
 
         def enc(L):
             P = np.asarray(L.P, np.float64).reshape(-1, 3)
+            # each layer is quantized over its own box: a small head next to a big one keeps its precision
+            lo = P.min(axis=0) if P.size else np.zeros(3)
+            hi = P.max(axis=0) if P.size else np.ones(3)
+            span = np.where(hi > lo, hi - lo, 1.0)
             q = np.rint((P - lo) / span * 65535).clip(0, 65535).astype("<u2")
             d = {"id": L.id, "label": L.label, "kind": L.kind, "pos": _b64(q), "n": int(P.shape[0]),
-                 "color": L.color, "visible": bool(L.visible)}
+                 "box": [lo.tolist(), (lo + span).tolist()], "color": L.color, "visible": bool(L.visible)}
             if L.opacity < 1:
                 d["opacity"] = L.opacity
             if L.skin:
@@ -142,8 +146,14 @@ class Page:
                 d["colors"] = cols
             return d
 
+        boxes = [b for b in [box(self.source)] + [box(r.layers) for r in self.results] if b is not None]
+        lo = np.min([b[0] for b in boxes], axis=0) if boxes else np.zeros(3)
+        hi = np.max([b[1] for b in boxes], axis=0) if boxes else np.ones(3)
+        diags = [float(np.linalg.norm(b[1] - b[0])) for b in boxes]
+        # panels in other units (a head in centimetres next to one in decimetres) are shown at one size
+        normalize = len(diags) > 1 and min(diags) > 0 and max(diags) / min(diags) > 3.0
         return {"title": self.title, "up": self.up, "front": self.front,
-                "bbox": [lo.tolist(), hi.tolist()],
+                "bbox": [lo.tolist(), hi.tolist()], "normalize_panels": normalize,
                 "source": {"label": self.source_label, "layers": [enc(L) for L in self.source]},
                 "results": [{"label": r.label, "layers": [enc(L) for L in r.layers]} for r in self.results],
                 "colorings": {k: c.legend() for k, c in self.colorings.items()},

@@ -16,9 +16,9 @@
     return u;
   }
 
-  function positions(b64) {
+  function positions(b64, box) {
     const q = new Uint16Array(bytes(b64).buffer);
-    const lo = S.bbox[0], hi = S.bbox[1];
+    const lo = box[0], hi = box[1];
     const step = [0, 1, 2].map((a) => (hi[a] - lo[a]) / 65535);
     const out = new Float32Array(q.length);
     for (let i = 0; i < q.length; i++) out[i] = lo[i % 3] + q[i] * step[i % 3];
@@ -29,7 +29,7 @@
 
   function build(L) {
     const g = new T.BufferGeometry();
-    g.setAttribute('position', new T.BufferAttribute(positions(L.pos), 3));
+    g.setAttribute('position', new T.BufferAttribute(positions(L.pos, L.box), 3));
     if (L.index) {
       const u = bytes(L.index);
       g.setIndex(new T.BufferAttribute(L.index_type === 'u16' ? new Uint16Array(u.buffer) : new Uint32Array(u.buffer), 1));
@@ -122,6 +122,26 @@
   }
   panels.push(panel(S.source.layers));
   for (const R of S.results) panels.push(panel(R.layers));
+  // panels in different units: each scaled to the size of the first result's panel, about its own centre
+  const inner = panels.map((p) => {
+    const g = new T.Group();
+    while (p.group.children.length) g.add(p.group.children[0]);
+    p.group.add(g);
+    return g;
+  });
+  if (S.normalize_panels) {
+    const sizes = inner.map((g) => new T.Box3().setFromObject(g));
+    const ref = sizes[Math.min(1, sizes.length - 1)];
+    const refSize = ref.getSize(new T.Vector3()).length();
+    const refCenter = ref.getCenter(new T.Vector3());
+    inner.forEach((g, i) => {
+      if (sizes[i].isEmpty()) return;
+      const k = refSize / Math.max(sizes[i].getSize(new T.Vector3()).length(), 1e-30);
+      const c = sizes[i].getCenter(new T.Vector3());
+      g.scale.setScalar(k);
+      g.position.copy(refCenter).addScaledVector(c, -k);
+    });
+  }
 
   let currentView = hash.get('view') || 'front';
   const state = {
@@ -147,14 +167,22 @@
   }
 
   function extent(axis) {
-    const lo = S.bbox[0], hi = S.bbox[1];
-    let a = Infinity, b = -Infinity;
-    for (let c = 0; c < 8; c++) {
-      const d = (c & 1 ? hi[0] : lo[0]) * axis.x + (c & 2 ? hi[1] : lo[1]) * axis.y + (c & 4 ? hi[2] : lo[2]) * axis.z;
-      a = Math.min(a, d);
-      b = Math.max(b, d);
+    // width of the widest panel along the picture's right axis
+    let w = 0;
+    scene.updateMatrixWorld(true);
+    for (const p of panels) {
+      const b = new T.Box3().setFromObject(p.group.children[0]);
+      if (b.isEmpty()) continue;
+      let a = Infinity, z = -Infinity;
+      for (let c = 0; c < 8; c++) {
+        const v = new T.Vector3(c & 1 ? b.max.x : b.min.x, c & 2 ? b.max.y : b.min.y, c & 4 ? b.max.z : b.min.z);
+        const d = v.dot(axis) - p.group.position.dot(axis);
+        a = Math.min(a, d);
+        z = Math.max(z, d);
+      }
+      w = Math.max(w, z - a);
     }
-    return b - a;
+    return w || 1;
   }
 
   function apply() {
