@@ -205,8 +205,10 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=3, gamma=1.0, la
         Dl = D[li]
     steps = 0
     valid = np.zeros(n, bool)
+    chol, chol_alpha = None, None
     for alpha in alphas:
-        chol = None
+        if chol is not None and alpha < chol_alpha / 4:  # a factorization serves stiffness within a factor of 4
+            chol = None
         for _ in range(inner):
             P = D @ X
             Nv = _vertex_normals(P, F)
@@ -228,12 +230,12 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=3, gamma=1.0, la
             A = (A + 1e-4 * sp.identity(4 * n)).tocsr()
             b = b + 1e-4 * X
             Xn = None
-            if chol is not None:
-                Xn = _pcg(A, b, X, chol)
-                if not np.isfinite(Xn).all():
+            if chol is not None:  # the factorization of a nearby system preconditions conjugate gradients
+                Xn, converged = _pcg(A, b, X, chol)
+                if not converged:
                     Xn = None
-            if Xn is None:  # one factorization per stiffness; the inner steps only change which pairs count
-                chol = Cholesky(A.tocsc())
+            if Xn is None:
+                chol, chol_alpha = Cholesky(A.tocsc()), alpha
                 Xn = chol.solve(b)
             steps += 1
             change = float(np.abs(Xn - X).max())
@@ -247,9 +249,9 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=3, gamma=1.0, la
     return P, X, valid, {"steps": steps, "alphas": list(alphas)}
 
 
-def _pcg(A, b, x0, chol, tol=1e-8, maxiter=30):
+def _pcg(A, b, x0, chol, tol=1e-8, maxiter=60):
     """Conjugate gradients on A x = b (three right-hand sides at once), preconditioned by a factorization of a
-    nearby matrix (the same stiffness, other correspondence weights)."""
+    nearby matrix (a stiffness within a factor of 4, other correspondence weights). Returns (x, converged)."""
     x = x0.copy()
     r = b - A @ x
     z = chol.solve(r)
@@ -261,13 +263,15 @@ def _pcg(A, b, x0, chol, tol=1e-8, maxiter=30):
         a = rz / np.maximum((p * Ap).sum(axis=0), 1e-300)
         x += a * p
         r -= a * Ap
+        if not np.isfinite(x).all():
+            return x, False
         if np.all(np.linalg.norm(r, axis=0) <= tol * bn):
-            break
+            return x, True
         z = chol.solve(r)
         rz_new = (r * z).sum(axis=0)
         p = z + (rz_new / np.maximum(rz, 1e-300)) * p
         rz = rz_new
-    return x
+    return x, bool(np.all(np.linalg.norm(b - A @ x, axis=0) <= 1e-6 * bn))
 
 
 # ---------------------------------------------------------------------------------------------------------------
