@@ -180,7 +180,7 @@ def _boundary_triangles(V, F):
     return on[F].any(axis=1)
 
 
-def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=3, gamma=1.0, landmarks=None,
+def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, landmarks=None,
          beta=10.0, reject_factor=4.0, cos_min=0.5, progress=None):
     """Optimal-step non-rigid ICP of the mesh ``V, F`` (already similarity-aligned) onto ``target``.
 
