@@ -86,8 +86,8 @@ def test_nose_tip_lands_on_the_targets_nose_tip(registrations, features, heads, 
     assert err["nose_tip"] <= 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="measured 1.4-1.7 % (chin) and 2.1-2.3 % (ear rims) of the diagonal without "
-                                       "landmarks; the acceptance asks for 1 % (see the notes of the registration issue)")
+@pytest.mark.xfail(strict=True, reason="measured without landmarks: ear rims 2.0-2.2 % of the diagonal (both pairs), "
+                                       "chin 1.3 % (head_max4 -> MH; 0.24 % MH -> ICT); the acceptance asks for 1 %")
 @pytest.mark.parametrize("pair", [("max4", "mh"), ("mh", "ict")])
 def test_every_marked_feature_within_one_percent_without_landmarks(registrations, features, heads, pair):
     err = _feature_errors(registrations[pair], *pair, features, heads)
