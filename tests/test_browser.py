@@ -5,7 +5,6 @@ Without a Chromium these tests skip, unless DRESSER_REQUIRE_BROWSER=1 (set by .c
 
 import io as _io
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest

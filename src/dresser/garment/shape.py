@@ -30,7 +30,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..deform.sparse_cholesky import Cholesky
-from ..geometry.pushout import push_out
 
 
 def _frames(V, F, n):
@@ -166,16 +165,3 @@ class ShapeSystem:
                 if ins.size:
                     x[ins] += push(x[:k], ins)
         return x[:k], energies
-
-
-def shape_preserving_solve(src_V, F, step1, p_m, d_b, d_q, *, tight=None, margin=0.0, w_rl=0.05, w_fit=10.0,
-                           iterations=10, tol=1e-5, surface=None):
-    """One-shot :class:`ShapeSystem` solve (binds and solves; a binding keeps the system instead)."""
-    system = ShapeSystem(src_V, F, tight=tight, w_rl=w_rl, w_fit=w_fit)
-    inside = push = None
-    if surface is not None:
-        inside = surface.inside
-
-        def push(x, idx):
-            return push_out(surface, x[idx], margin)
-    return system.solve(step1, p_m, d_b, d_q, margin=margin, iterations=iterations, tol=tol, inside=inside, push=push)

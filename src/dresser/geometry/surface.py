@@ -229,16 +229,6 @@ class Surface:
         seg, _, _, sign = self.segment_hits(A, B)
         return np.bincount(seg, weights=sign, minlength=np.asarray(A).reshape(-1, 3).shape[0])
 
-    def first_hit(self, origin, direction):
-        """(t (q,), hit (q,) bool): first crossing of the rays ``origin + t direction`` (t >= 0) with the filled
-        surface."""
-        origin = np.ascontiguousarray(origin, np.float64).reshape(-1, 3)
-        if origin.shape[0] == 0:
-            return np.zeros(0), np.zeros(0, bool)
-        f, t, _ = self._tree(True).intersect_ray_first(self.Vc, self.Fc, origin,
-                                                       np.ascontiguousarray(direction, np.float64).reshape(-1, 3))
-        return t, f >= 0
-
     def frames(self, tri):
         """(q, 3, 3) :func:`triangle_frames` of skin triangles ``tri``."""
         return triangle_frames(self.V, self.F, tri, self.N[tri])
