@@ -209,3 +209,13 @@ def test_big_grooms_show_whole_strands_and_say_so():
     assert np.array_equal(np.unique(s.piece[pts]), np.arange(0, 1000, 5))  # every 5th strand, all its points
     pts, shown, k = _display_strands(s, P.shape[0], P.shape[0])
     assert k == 1 and pts.size == P.shape[0] and np.array_equal(shown, counts)
+
+
+def test_files_page_leaves_unused_vertices_out_of_the_picture(tmp_path):
+    from dresser import Mesh
+
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [100.0, 100, 100]])  # the last vertex is in no face
+    path = tmp_path / "tri.obj"
+    io.write(path, Mesh.from_triangles(V, np.array([[0, 1, 2]])))
+    layer = files_page([path])._scene()["results"][0]["layers"][0]
+    assert layer["n"] == 3 and layer["box"][1][0] <= 1.0

@@ -235,7 +235,9 @@ def files_page(paths):
             layers.append(Layer(lid, name, "strands", obj.P, counts=obj.counts, color=HAIR if i == 0 else STEP1))
         elif hasattr(obj, "F"):
             color = (HAIR if "hair" in name.lower() else GARMENT) if i == 0 else HEAD
-            layers.append(Layer(lid, name, "mesh", obj.V, obj.F, color, skin=(i > 0)))
+            # vertices no face uses would only widen the picture's frame
+            used, F = np.unique(obj.F, return_inverse=True)
+            layers.append(Layer(lid, name, "mesh", np.asarray(obj.V)[used], F.reshape(-1, 3), color, skin=(i > 0)))
         else:
             raise UnsupportedError(f"{p}: holds a {type(obj).__name__}; only meshes and curves can be drawn")
     page.results.append(Result("files", layers, [], {}, []))
