@@ -175,17 +175,11 @@ def _cmd_hair(args):
                   f"on purpose); inverted tets {rep['inverted_tets']}; roots on scalp {rep['root_offset']['on_scalp']}, "
                   f"max offset {rep['root_offset']['max']:.3g}; length ratio {rep['length_ratio']['median']:.3f} "
                   f"(head scale {rep['head_scale']:.3f})")
-    if args.report:
-        _write_reports(args.report, reports, args.target_head, inputs)
-    if args.report_html:
-        from .report import hair_page
+    from .report import hair_page
 
-        _write_pages(args.report_html, lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: "
-                                                                                       "hair retarget",
-                                                               target_group=args.target_group),
-                     args.target_head, targets, results, inputs, args.quiet)
-    if not args.quiet:
-        print(f"done in {time.perf_counter() - t0:.2f} s")
+    _finish(args, reports, args.target_head, targets, results, inputs, t0,
+            lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
+                                    target_group=args.target_group))
     return 0
 
 
@@ -217,6 +211,18 @@ def _check_reports(patterns, targets, inputs):
         if pattern:
             for out in (_output_paths(pattern, pattern, targets) if "{target}" in pattern else [pattern]):
                 check_output(out, inputs)
+
+
+def _finish(args, reports, paths, targets, results, inputs, t0, make_page):
+    """The end of a transfer command: the JSON reports, the HTML report pages, the total time."""
+    import time
+
+    if args.report:
+        _write_reports(args.report, reports, paths, inputs)
+    if args.report_html:
+        _write_pages(args.report_html, make_page, paths, targets, results, inputs, args.quiet)
+    if not args.quiet:
+        print(f"done in {time.perf_counter() - t0:.2f} s")
 
 
 def _write_pages(pattern, make_page, paths, targets, results, inputs, quiet):
@@ -283,16 +289,10 @@ def _cmd_garment(args):
             print(f"{out}: {rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
                   f"{pen['source']}); edges crossing {rep['crossing_edges']['final']}; normal deviation median "
                   f"{dev['median']:.1f} deg (step 1: {dev1['median']:.1f}); min clearance {rep['min_clearance']:.3g}")
-    if args.report:
-        _write_reports(args.report, reports, args.target_body, inputs)
-    if args.report_html:
-        from .report import garment_page
+    from .report import garment_page
 
-        _write_pages(args.report_html, lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: "
-                                                                                          "garment transfer"),
-                     args.target_body, bodies, results, inputs, args.quiet)
-    if not args.quiet:
-        print(f"done in {time.perf_counter() - t0:.2f} s")
+    _finish(args, reports, args.target_body, bodies, results, inputs, t0,
+            lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: garment transfer"))
     return 0
 
 

@@ -38,6 +38,9 @@ def find_chromium():
     return None
 
 
+READY = "document.documentElement.dataset.ready === '1'"  # the viewer drew its first frame
+
+
 class Browser:
     """One headless Chromium with one page. Use as a context manager."""
 
@@ -145,7 +148,7 @@ class Browser:
         return answer.get("result", {})
 
     # -- page --------------------------------------------------------------------------------------------------
-    def open(self, path_or_url, fragment="", ready="document.documentElement.dataset.ready === '1'"):
+    def open(self, path_or_url, fragment="", ready=READY):
         """Load a file (or URL) and wait until the JavaScript expression ``ready`` is true."""
         url = str(path_or_url)
         if "://" not in url:
@@ -209,7 +212,6 @@ class Browser:
         self.close()
 
 
-READY = "document.documentElement.dataset.ready === '1'"
 READY_OR_FOREIGN = f"({READY}) || (document.readyState === 'complete' && !document.getElementById('dresser-scene'))"
 
 

@@ -95,10 +95,11 @@ class GarmentBinding:
         V, fixes, crossing = self._verify(V, skin, tracker)
         timings["verify"] = time.perf_counter() - t
         t = time.perf_counter()
+        tracker(V)
+        final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
         report = self._report(V, step1, skin, d_q, energies, fixes,
                               {"step1_inside": step1_inside, "step1_crossing": step1_crossing,
-                               "final_inside": int(tracker(V).sum()), "final_crossing": crossing,
-                               "inside_tests": tracker.tested})
+                               "final_in": final_in, "final_crossing": crossing, "inside_tests": tracker.tested})
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1)
@@ -149,10 +150,7 @@ class GarmentBinding:
             return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
 
         sd = skin.distance(V)
-        final_in = np.zeros(V.shape[0], bool)
-        if checks["final_inside"]:
-            final_in = skin.inside(V)
-        sd[final_in] *= -1.0
+        sd[checks["final_in"]] *= -1.0
         E = self.structure.segments
         l0 = np.linalg.norm(G.V[E[:, 1]] - G.V[E[:, 0]], axis=1)
         l1 = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
@@ -165,7 +163,7 @@ class GarmentBinding:
             "vertices": int(V.shape[0]),
             "penetrating_vertices": {"source": int(self.scaling.inside_source.sum()),
                                      "step1": checks["step1_inside"],
-                                     "final": checks["final_inside"]},
+                                     "final": int(checks["final_in"].sum())},
             "crossing_edges": {"step1": checks["step1_crossing"], "final": checks["final_crossing"]},
             "inside_tests": {"vertex_tests": checks["inside_tests"], "vertices": int(V.shape[0])},
             "min_clearance": float(sd.min()),
