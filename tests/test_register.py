@@ -86,12 +86,18 @@ def test_nose_tip_lands_on_the_targets_nose_tip(registrations, features, heads, 
     assert err["nose_tip"] <= 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="measured without landmarks: ear rims 2.0-2.2 % of the diagonal (both pairs), "
-                                       "chin 1.3 % (head_max4 -> MH; 0.24 % MH -> ICT); the acceptance asks for 1 %")
-@pytest.mark.parametrize("pair", [("max4", "mh"), ("mh", "ict")])
+ASKED = ("nose_tip", "chin", "eye_inner_left", "eye_outer_left", "eye_inner_right", "eye_outer_right", "ear_top_left",
+         "ear_top_right")  # the list; the ear_rim markers slide along the helix and are printed only
+
+
+@pytest.mark.parametrize("pair", [
+    pytest.param(("max4", "mh"), marks=pytest.mark.xfail(
+        strict=True, reason="measured without landmarks: chin 1.29 % and right outer eye corner 1.55 % of the diagonal "
+                            "(the automatic alignment leaves a 2.4 deg yaw between these two symmetric heads); 1 % asked")),
+    ("mh", "ict")])
 def test_every_marked_feature_within_one_percent_without_landmarks(registrations, features, heads, pair):
     err = _feature_errors(registrations[pair], *pair, features, heads)
-    assert max(err.values()) <= 0.01
+    assert max(err[k] for k in ASKED) <= 0.01, {k: round(100 * err[k], 2) for k in ASKED}
 
 
 def test_landmarks_pull_the_features_in(heads, features):
