@@ -25,6 +25,18 @@ def test_polar_rotations_are_proper_and_exact_on_rotations():
     assert np.allclose(np.linalg.det(R), 1.0) and np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-12)
 
 
+def test_polar_rotations_over_several_blocks_match_the_svd():
+    """More matrices than one block of the iteration, inverted ones among them (those go through the SVD)."""
+    rng = np.random.default_rng(1)
+    F = np.eye(3) * rng.uniform(0.5, 2.0, size=(20000, 1, 1)) + 0.4 * rng.normal(size=(20000, 3, 3))
+    U, _, Vt = np.linalg.svd(F)
+    D = np.ones((F.shape[0], 3))
+    D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+    expected = (U * D[:, None, :]) @ Vt
+    assert (np.linalg.det(F) < 0).sum() > 10
+    assert np.abs(polar_rotations(F) - expected).max() < 1e-8
+
+
 def test_single_tet_follows_a_rigid_motion():
     X0 = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.3, 0.3, 0.3]])
     T = np.array([[0, 1, 2, 4], [0, 1, 4, 3], [0, 4, 2, 3], [4, 1, 2, 3]])

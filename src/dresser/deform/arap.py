@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ValidationError
-from .polar import polar_rotations
+from .polar import polar_rotations9
 from .sparse_cholesky import Cholesky
 
 
@@ -65,8 +65,8 @@ class ArapSolver:
     G: np.ndarray
     K_fc: sp.csr_matrix
     K_ff: sp.csc_matrix
-    scatter: sp.csr_matrix
-    Gv: np.ndarray
+    grad_op: sp.csr_matrix
+    rhs_op: sp.csr_matrix
     factor: Cholesky = field(repr=False)
 
     @classmethod
@@ -93,13 +93,17 @@ class ArapSolver:
         K = sp.csr_matrix((Kt.ravel(), (rows, cols)), shape=(n, n))
         K_ff = K[free][:, free].tocsc()
         K_fc = K[free][:, fixed].tocsr()
-        # scatter (n, 4t): sums per-tet-corner rows onto cage vertices
-        scatter = sp.csr_matrix((np.ones(T.size), (T.ravel(), np.arange(T.size))), shape=(n, T.size))
+        # grad_op (3t, n): row j t + k gives column j of tet k's deformation gradient, F_k[:, j] = (grad_op X)[j t + k];
+        # rhs_op (n, 3t) = its transpose weighted by the volumes: the global step's sum_t vol_t G_t R_t^T
+        t = T.shape[0]
+        rows = (np.arange(3)[:, None, None] * t + np.arange(t)[None, :, None]).repeat(4, axis=2)
+        cols = np.broadcast_to(T[None], (3, t, 4))
+        grad_op = sp.csr_matrix((G.transpose(2, 0, 1).ravel(), (rows.ravel(), cols.ravel())), shape=(3 * t, n))
+        rhs_op = (grad_op.T @ sp.diags(np.tile(vol, 3))).tocsr()
         factor = Cholesky(K_ff)
-        Gv = G * vol[:, None, None]
-        for a in (X0, T, fixed, free, vol, G, Gv):
+        for a in (X0, T, fixed, free, vol, G):
             a.flags.writeable = False
-        return cls(X0, T, fixed, free, vol, G, K_fc, K_ff, scatter, Gv, factor)
+        return cls(X0, T, fixed, free, vol, G, K_fc, K_ff, grad_op, rhs_op, factor)
 
     def __reduce__(self):
         return (ArapSolver.build, (self.X0, self.T, self.fixed))
@@ -107,14 +111,29 @@ class ArapSolver:
     # ------------------------------------------------------------------------------------------------
     def gradients(self, X):
         """(t, 3, 3) deformation gradients F_t = sum_a x_a G_a^T of positions ``X (n, 3)``."""
-        return np.matmul(X[self.T].transpose(0, 2, 1), self.G)
+        return np.ascontiguousarray(self.gradients9(X).T).reshape(-1, 3, 3)
+
+    def gradients9(self, X):
+        """Deformation gradients as nine rows of entries, ``(9, t)``, row ``3 i + j`` = entry (i, j)."""
+        t = self.T.shape[0]
+        Fc = self.grad_op @ np.asarray(X, np.float64)  # (3t, 3): [j t + k, i] = F_k[i, j]
+        return np.ascontiguousarray(Fc.reshape(3, t, 3).transpose(2, 0, 1)).reshape(9, t)
+
+    def _rhs(self, R9, s):
+        """s * sum_t vol_t G_t R_t^T scattered onto the cage vertices, for rotations ``R9 (9, t)``."""
+        t = self.T.shape[0]
+        Rc = np.ascontiguousarray(R9.reshape(3, 3, t).transpose(1, 2, 0)).reshape(3 * t, 3)  # [j t + k, i] = R_k[i, j]
+        return s * (self.rhs_op @ Rc)
 
     def energy(self, X, s=1.0, R=None):
-        F = self.gradients(X)
-        if R is None:
-            R = polar_rotations(F)
-        D = F - s * R
-        return float((self.vol * np.einsum("tij,tij->t", D, D)).sum())
+        """ARAP energy of ``X``, with the best rotations unless ``R (t, 3, 3)`` is given."""
+        F = self.gradients9(X)
+        R = polar_rotations9(F) if R is None else np.asarray(R, np.float64).reshape(-1, 9).T
+        return self._energy9(F, R, s)
+
+    def _energy9(self, F9, R9, s):
+        D = F9 - s * R9
+        return float(np.einsum("in,in,n->", D, D, self.vol))
 
     def _solve_free(self, rhs_f, Xc):
         return self.factor.solve(rhs_f - self.K_fc @ Xc)
@@ -162,30 +181,26 @@ class ArapSolver:
         done = 0
         if energy == "arap":
             prev = None
-            R = None
             for it in range(iterations):
-                F = self.gradients(X)
-                R = polar_rotations(F, guess=R)
-                D = F - s * R
-                e = float((self.vol * np.einsum("tij,tij->t", D, D)).sum())
+                F = self.gradients9(X)
+                R = polar_rotations9(F)
+                e = self._energy9(F, R, s)
                 energies.append(e)
                 # converged: relative change below tol, or an energy at rounding level (similarity targets)
                 if e <= 1e-24 * s * s * self.vol.sum() or (prev is not None and abs(prev - e) <= tol * prev):
                     break
                 prev = e
-                # rhs: s * sum_t vol_t G_t R_t^T, scattered onto the cage vertices
-                M = s * np.matmul(self.Gv, R.transpose(0, 2, 1))
-                rhs = self.scatter @ M.reshape(-1, 3)
+                rhs = self._rhs(R, s)
                 X[self.free] = self._solve_free(rhs[self.free], Xc)
                 done = it + 1
                 if callback is not None:
                     callback(it, e)
         elif energy != "laplacian":
             raise ValidationError(f"unknown energy {energy!r}; use 'arap' or 'laplacian'")
-        F = self.gradients(X)
-        R = polar_rotations(F)
-        final = self.energy(X, s, R)
-        det = np.linalg.det(F)
+        F = self.gradients9(X)
+        final = self._energy9(F, polar_rotations9(F), s)
+        det = (F[0] * (F[4] * F[8] - F[5] * F[7]) - F[1] * (F[3] * F[8] - F[5] * F[6])
+               + F[2] * (F[3] * F[7] - F[4] * F[6]))
         info = {"iterations": done, "energies": energies, "final_energy": final, "scale": s,
                 "inverted_tets": int((det <= 0).sum())}
         return X, info

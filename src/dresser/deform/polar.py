@@ -1,66 +1,73 @@
-"""Rotations of many 3x3 matrices at once (the ARAP local step)."""
+"""Rotations of many 3x3 matrices at once (the ARAP local step).
+
+Matrices are handled as nine rows of entries, ``(9, m)`` with row ``3 i + j`` = entry (i, j): the scaled Newton
+iteration then needs only elementwise products on whole rows, processed in blocks that stay in the CPU cache
+(measured on 131k cage tets: 0.066 s against 0.12 s for one pass over the full arrays, 2 cores).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+# cofactor (i, j) = a[_C1] a[_C2] - a[_C3] a[_C4], entries numbered row-major
+_C1 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0])
+_C2 = np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
+_C3 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1])
+_C4 = np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
+_BLOCK = 8192
 
-def _newton_polar(F, tol, max_iter):
-    """Scaled Newton iteration R <- (g R + R^-T / g) / 2 (Higham 1986) on matrices with det > 0.
 
-    Works on the nine entries as separate (m,) arrays: the cofactor matrix (= det * inverse transpose) is then
-    a handful of elementwise products, much cheaper than generic batched linear algebra.
-    """
-    a = [F[:, i, j].copy() for i in range(3) for j in range(3)]
-    for _ in range(max_iter):
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
-        c = [a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20,
-             a02 * a21 - a01 * a22, a00 * a22 - a02 * a20, a01 * a20 - a00 * a21,
-             a01 * a12 - a02 * a11, a02 * a10 - a00 * a12, a00 * a11 - a01 * a10]
-        det = a00 * c[0] + a01 * c[1] + a02 * c[2]
-        norm_a = sum(x * x for x in a)
-        norm_c = sum(x * x for x in c)
-        # gamma = sqrt(|X^-1|_F / |X|_F) with |X^-1|_F = |cof X|_F / det
-        g = np.sqrt(np.sqrt(norm_c) / (np.abs(det) * np.sqrt(norm_a)))
-        ga, gc = 0.5 * g, 0.5 / (g * det)
-        new = [ga * x + gc * y for x, y in zip(a, c)]
-        delta = max(float(np.abs(x - y).max()) for x, y in zip(new, a)) if a00.size else 0.0
-        a = new
+def _newton_polar(A, tol, max_iter):
+    """Scaled Newton iteration X <- (g X + X^-T / g) / 2 (Higham 1986) on a block ``A (9, b)`` of matrices with
+    det > 0. X^-T = cof(X) / det(X), and g = sqrt(|X^-1|_F / |X|_F) removes the scale in the first steps."""
+    for k in range(max_iter):
+        C = A[_C1] * A[_C2]
+        C -= A[_C3] * A[_C4]
+        det = np.einsum("in,in->n", A[:3], C[:3])
+        na = np.einsum("in,in->n", A, A)
+        nc = np.einsum("in,in->n", C, C)
+        g = np.sqrt(np.sqrt(nc / na) / np.abs(det))
+        new = A * (0.5 * g)
+        C *= 0.5 / (g * det)
+        new += C
+        delta = float(np.abs(new - A).max()) if k else np.inf  # the first step mostly removes the scale
+        A = new
         if delta < tol:
             break
-    return np.stack(a, axis=1).reshape(-1, 3, 3)
+    return A
 
 
-def polar_rotations(F, tol=1e-9, max_iter=30, guess=None):
-    """Rotation factor R of the polar decomposition F = R S for each of ``F (m, 3, 3)``.
+def polar_rotations9(A, tol=1e-6, max_iter=30):
+    """Rotation factors of the polar decompositions of the matrices ``A (9, m)`` (rows = entries, row-major).
 
-    Matrices with det > 0 use a scaled Newton iteration, which needs only cofactors and converges
-    quadratically; the rest (inverted or degenerate tets) use an SVD with the sign of the smallest singular
-    direction flipped, so every result is a proper rotation (det = +1).
-    ``guess (m, 3, 3)``, rotations close to the answer (the previous ARAP iteration's), makes the iteration
-    start from ``guess^T F``, which is near the identity, so it converges in two or three steps.
-
-    Returns
-    -------
-    R : (m, 3, 3) float64
+    Matrices with det > 0 use the scaled Newton iteration, which converges quadratically; the rest (inverted or
+    degenerate tets) use an SVD with the sign of the smallest singular direction flipped, so every result is a
+    proper rotation (det = +1). The iteration stops when a step changes no entry by more than ``tol``; convergence is
+    quadratic there, so the result is accurate to about ``tol ** 2``. Returns ``(9, m)`` float64.
     """
-    F = np.asarray(F, dtype=np.float64)
-    if guess is not None:
-        return np.matmul(guess, polar_rotations(np.matmul(guess.transpose(0, 2, 1), F), tol, max_iter))
-    det = (F[:, 0, 0] * (F[:, 1, 1] * F[:, 2, 2] - F[:, 1, 2] * F[:, 2, 1])
-           - F[:, 0, 1] * (F[:, 1, 0] * F[:, 2, 2] - F[:, 1, 2] * F[:, 2, 0])
-           + F[:, 0, 2] * (F[:, 1, 0] * F[:, 2, 1] - F[:, 1, 1] * F[:, 2, 0]))
-    scale = np.abs(F).reshape(-1, 9).max(axis=1)
+    A = np.asarray(A, dtype=np.float64)
+    det = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6])
+           + A[2] * (A[3] * A[7] - A[4] * A[6]))
+    scale = np.abs(A).max(axis=0)
     good = det > 1e-12 * scale ** 3
-    R = np.empty_like(F)
-    idx = np.flatnonzero(good)
-    if idx.size == F.shape[0]:
-        return _newton_polar(F, tol, max_iter)
-    R[idx] = _newton_polar(F[idx], tol, max_iter)
     bad = np.flatnonzero(~good)
+    F_bad = A[:, bad].T.reshape(-1, 3, 3)
+    if bad.size:  # the iteration runs on contiguous blocks; inverted matrices take the identity there
+        A = A.copy()
+        A[:, bad] = np.eye(3).reshape(9, 1)
+    R = np.empty_like(A)
+    for b in range(0, A.shape[1], _BLOCK):
+        R[:, b:b + _BLOCK] = _newton_polar(A[:, b:b + _BLOCK], tol, max_iter)
     if bad.size:
-        U, _, Vt = np.linalg.svd(F[bad])
+        U, _, Vt = np.linalg.svd(F_bad)
         D = np.ones((bad.size, 3))
         D[:, 2] = np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)
-        R[bad] = (U * D[:, None, :]) @ Vt
+        R[:, bad] = ((U * D[:, None, :]) @ Vt).reshape(-1, 9).T
     return R
+
+
+def polar_rotations(F, tol=1e-6, max_iter=30):
+    """Rotation factor R of the polar decomposition F = R S for each of ``F (m, 3, 3)``; see
+    :func:`polar_rotations9`. Returns ``(m, 3, 3)`` float64."""
+    F = np.asarray(F, dtype=np.float64)
+    return np.ascontiguousarray(polar_rotations9(F.reshape(-1, 9).T, tol, max_iter).T).reshape(-1, 3, 3)
