@@ -49,6 +49,9 @@ class Cage:
         Kept tet of every Delaunay simplex, -1 for removed ones.
     stats : dict
         vertices, tets, min_quality, p01_quality, removed_slivers, poor_tets_kept, levels, edge_length.
+    point_simplex : (q,) int64
+        Delaunay simplex of every kept point (``keep_points``, by default the hair points), located once while
+        building; :func:`embed` takes it instead of locating the same points again.
     """
 
     X: np.ndarray
@@ -58,6 +61,7 @@ class Cage:
     tri: object
     tet_of_simplex: np.ndarray
     stats: dict = field(default_factory=dict)
+    point_simplex: np.ndarray = None
 
 
 def _bcc(lo, hi, s):
@@ -67,8 +71,15 @@ def _bcc(lo, hi, s):
     return np.vstack([g, g + s / 2])
 
 
-def _inside_hull(hull_points, Q):
-    return Delaunay(hull_points).find_simplex(Q) >= 0
+def _inside_hull(hull, Q):
+    """(q,) bool: points ``Q`` inside (or on) the convex hull ``hull`` (a scipy ConvexHull), by its facet planes."""
+    eq = hull.equations
+    tol = 1e-9 * float(np.abs(hull.points).max())
+    out = np.zeros(Q.shape[0], bool)
+    for i in range(0, Q.shape[0], 4096):
+        q = Q[i:i + 4096]
+        out[i:i + 4096] = (q @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= tol
+    return out
 
 
 def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusion=0.5, jitter=0.15, seed=0):
@@ -79,17 +90,18 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
     head and ``others`` grown by ``margin * h``, plus one coarse layer outside it so the hull is covered.
     """
     pts = np.vstack([head_V, others]) if others is not None and len(others) else head_V
-    hull = ConvexHull(pts)
-    hv = pts[hull.vertices]
+    hv = pts[ConvexHull(pts).vertices]
     m = margin * h
     s_max = h * 2 ** levels
 
     def grow(by):
         g = (hv[:, None, :] + by * _DIRS[None]).reshape(-1, 3)
-        return g[ConvexHull(g).vertices]
+        return ConvexHull(g)
 
-    grown = grow(m)
+    grown_hull = grow(m)
+    grown = grown_hull.points[grown_hull.vertices]
     outer = grow(m + s_max)
+    outer = outer.points[outer.vertices]
     lo, hi = outer.min(axis=0), outer.max(axis=0)
     tree = cKDTree(head_V)
     hlo, hhi = head_V.min(axis=0), head_V.max(axis=0)
@@ -173,8 +185,9 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
     T[flip] = T[flip][:, [0, 2, 1, 3]]
     q = mean_ratio(X, T)
     pts = hair_P if keep_points is None else keep_points
+    point_simplex = tri.find_simplex(pts).astype(np.int64)
     holds = np.zeros(T.shape[0], bool)
-    holds[tri.find_simplex(pts)] = True
+    holds[point_simplex[point_simplex >= 0]] = True
     poor = q < min_quality
     # tets between head vertices only are fixed by the target head itself: they add a constant to the energy
     # and would only report the target's own folds (lips, eyelids) as inverted; without points they go
@@ -201,4 +214,4 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
         "edge_length": h,
         "levels": int(levels),
     }
-    return Cage(X, T, int(H.shape[0]), head_vertex, tri, tet_of_simplex, stats)
+    return Cage(X, T, int(H.shape[0]), head_vertex, tri, tet_of_simplex, stats, point_simplex)

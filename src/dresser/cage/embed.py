@@ -45,8 +45,11 @@ def barycentric(X, T, Q):
     return np.concatenate([1.0 - b.sum(axis=1, keepdims=True), b], axis=1)
 
 
-def embed(cage, Q):
+def embed(cage, Q, simplex=None):
     """Sparse barycentric weights of points in the cage.
+
+    ``simplex``: the Delaunay simplex of every point when already known (``cage.point_simplex`` for the points the
+    cage was built around); located here otherwise.
 
     Returns
     -------
@@ -57,7 +60,7 @@ def embed(cage, Q):
         Points moved out of removed sliver tets (their weights may be slightly negative).
     """
     Q = np.asarray(Q, np.float64)
-    simplex = cage.tri.find_simplex(Q)
+    simplex = cage.tri.find_simplex(Q) if simplex is None else np.asarray(simplex, np.int64)
     tets, reassigned = locate(cage, Q, simplex)
     # Qhull's affine transforms give the coordinates in one batched product; points moved out of removed
     # slivers are computed in their new tet

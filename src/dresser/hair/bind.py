@@ -367,7 +367,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     if progress is not None:
         progress("cage")
     t = time.perf_counter()
-    W, tets, reassigned = embed(cage, P0)
+    W, tets, reassigned = embed(cage, P0, cage.point_simplex)
     timings["embed"] = time.perf_counter() - t
     if progress is not None:
         progress("embed")
