@@ -135,3 +135,29 @@ def test_crossing_edges_are_exact_where_samples_are_not(heavy_body):
     assert np.all(crossing[sampled])  # every edge dense samples find inside is found
     assert crossing.sum() >= sampled.sum() > 100
     assert np.mean(s.inside(mid)) > 0.95  # the returned points lie inside (for the push-out)
+
+
+def test_cell_balls_answer_like_fresh_winding_numbers(data):
+    """Points and segment samples answered through cell centres agree with a winding number of their own."""
+    from dresser.geometry.pushout import segment_samples
+    from dresser.geometry.surface import Surface
+    from dresser.geometry.tracking import CellBalls
+
+    head = io.read(data / "heads/mh_head_00_base.obj")
+    skin = Surface.from_mesh(head)
+    rng = np.random.default_rng(3)
+    lo, hi = skin.V.min(axis=0), skin.V.max(axis=0)
+    centers = rng.uniform(lo, hi, size=(400, 3))
+    cells = rng.integers(0, 400, size=6000)
+    Q = centers[cells] + rng.normal(scale=0.15, size=(6000, 3))  # near and far from their centres
+    balls = CellBalls(skin, centers)
+    assert np.array_equal(balls.inside(Q, cells), skin.inside(Q))
+    assert 0 < balls.exact < Q.shape[0]  # some answered by the balls, some not
+    seg = rng.integers(0, 6000, size=(3000, 2))
+    seg = seg[seg[:, 0] != seg[:, 1]]
+    seg = seg[np.linalg.norm(Q[seg[:, 0]] - Q[seg[:, 1]], axis=1) < 0.4]
+    S, which, _ = segment_samples(Q, seg, 0.02)
+    expected = np.zeros(seg.shape[0], bool)
+    expected[which[skin.inside(S)]] = True
+    assert np.array_equal(balls.segments_inside(Q, seg, cells, 0.02), expected)
+    assert expected.any() and not expected.all()

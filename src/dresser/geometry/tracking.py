@@ -16,6 +16,85 @@ from __future__ import annotations
 
 import numpy as np
 
+from .pushout import segment_samples
+
+
+class CellBalls:
+    """Inside tests of points that each belong to a cell with a centre (a cage tet and its centroid).
+
+    Per cell, once and only for the cells asked about: the centre's distance ``d`` to the hole-filled surface and its
+    inside status. The ball of radius ``d`` around the centre holds no surface, so it lies wholly on one side: a point
+    closer to the centre than ``d`` has the centre's status, exactly (``d - |q - c|`` is a lower bound of its own
+    distance). Only the other points get a winding number of their own. Hair points cluster in few cells (3.2M points
+    in 60k tets), so most of them are answered by one query per cell. The surface must not move while this is used.
+    """
+
+    def __init__(self, surface, centers, inside=None):
+        self.surface = surface
+        self.C = np.ascontiguousarray(centers, np.float64)
+        self.d = np.full(self.C.shape[0], np.nan)
+        self.ins = np.zeros(self.C.shape[0], bool) if inside is None else np.asarray(inside, bool).copy()
+        self._known_inside = inside is not None
+        self.exact = 0  # points and samples that needed a winding number of their own
+
+    def _ensure(self, cells):
+        need = np.unique(cells[np.isnan(self.d[cells])])
+        if need.size:
+            self.d[need] = self.surface.distance(self.C[need], filled=True)
+            if not self._known_inside:
+                self.ins[need] = self.surface.inside(self.C[need])
+
+    def lower_bound(self, Q, cells):
+        """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
+        cells = np.asarray(cells, np.int64)
+        if cells.size == 0:
+            return np.zeros(0)
+        self._ensure(cells)
+        return self.d[cells] - np.linalg.norm(Q - self.C[cells], axis=1)
+
+    def inside(self, Q, cells):
+        """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number)."""
+        Q = np.asarray(Q, np.float64).reshape(-1, 3)
+        cells = np.asarray(cells, np.int64)
+        if cells.size == 0:
+            return np.zeros(0, bool)
+        lb = self.lower_bound(Q, cells)
+        out = self.ins[cells].copy()
+        unsure = np.flatnonzero(lb <= 0)
+        if unsure.size:
+            out[unsure] = self.surface.inside(Q[unsure])
+            self.exact += unsure.size
+        return out
+
+    def segments_inside(self, P, segments, cells, spacing):
+        """(s,) bool: has segment ``segments[i]`` (point indices into ``P``; ``cells`` = cell of every point) an
+        interior sample (every ``spacing``) inside the surface. A sample within an end's empty ball takes that
+        ball's status; the others get a winding number."""
+        out = np.zeros(segments.shape[0], bool)
+        if segments.shape[0] == 0:
+            return out
+        a, b = segments[:, 0], segments[:, 1]
+        la = self.lower_bound(P[a], cells[a])
+        lb = self.lower_bound(P[b], cells[b])
+        length = np.linalg.norm(P[b] - P[a], axis=1)
+        # the two end balls overlap along the whole segment: one connected empty region, one status for all of it
+        covered = (la > 0) & (lb > 0) & (la + lb > length)
+        out[covered] = self.ins[cells[a[covered]]]
+        rest = np.flatnonzero(~covered)
+        if rest.size == 0:
+            return out
+        a, b, la, lb, length = a[rest], b[rest], la[rest], lb[rest], length[rest]
+        Q, which, t = segment_samples(P, segments[rest], spacing)
+        from_a = la[which] - t * length[which]
+        from_b = lb[which] - (1 - t) * length[which]
+        ins = np.where(from_a > 0, self.ins[cells[a][which]], self.ins[cells[b][which]])
+        unsure = np.flatnonzero((from_a <= 0) & (from_b <= 0))
+        if unsure.size:
+            ins[unsure] = self.surface.inside(Q[unsure])
+            self.exact += unsure.size
+        out[rest[np.unique(which[ins])]] = True
+        return out
+
 
 class EdgeChecker:
     """:func:`crossing_edges` for one edge set over many rounds: an edge found clear keeps that answer while

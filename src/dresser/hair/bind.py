@@ -32,6 +32,7 @@ from ..geometry.surface import Surface, skin_face_mask
 from ..model import Mesh, hair_points
 from ..geometry.pushout import Spreader, push_out, segment_samples
 from ..geometry.pieces import PieceStructure
+from ..geometry.tracking import CellBalls
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,23 +118,25 @@ class HairBinding:
         scale = info["scale"]
         h = self.params["edge_length"] * scale
         cand = self.candidates
+        # inside tests through the deformed cage: one query per tet centroid answers for the points near it
+        balls = CellBalls(skin_t, X[self.cage.T].mean(axis=1))
         inside_before = np.zeros(P.shape[0], bool)
-        inside_before[cand] = skin_t.inside(P[cand])
+        inside_before[cand] = balls.inside(P[cand], self.tets[cand])
         counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
-        seg_before = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
+        seg_before = self._segments_inside(P, balls, h, np.arange(self.segments_to_check.size))
         state = None
         if repair:
-            P, counts, state = self._repair(P, skin_t, scale, h, counts, repair_rounds, inside_before, seg_before,
-                                            skin_frame)
+            P, counts, state = self._repair(P, skin_t, balls, scale, h, counts, repair_rounds, inside_before,
+                                            seg_before, skin_frame)
         timings["repair"] = time.perf_counter() - t
         t = time.perf_counter()
-        report = self._report(P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state)
+        report = self._report(P, skin_t, balls, scale, h, info, residual, inside_before, seg_before, counts, state)
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return HairResult(self.hair.with_points(P), report, X)
 
     # ------------------------------------------------------------------------------------------------
-    def _repair(self, P, skin_t, scale, h, counts, rounds, inside_before, seg_before, skin_frame):
+    def _repair(self, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame):
         """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
         the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
         s = self.structure
@@ -152,7 +155,7 @@ class HairBinding:
             target = base + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
             # a root that was outside the source skin and lands inside a concave bit of the target: onto it
             was_out = ~self.inside_src[self.root_points]
-            ins = was_out & skin_t.inside(target)
+            ins = was_out & balls.inside(target, self.tets[self.root_points])
             if ins.any():
                 target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
                 # near a filled hole the closest skin point may not lead out: leave through the filled surface
@@ -167,7 +170,7 @@ class HairBinding:
         # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
         tucked = np.flatnonzero(self.inside_src & ~pinned)
         if tucked.size:
-            inside_t = skin_t.inside(P[tucked])
+            inside_t = balls.inside(P[tucked], self.tets[tucked])
             dist, tri, C, _ = skin_t.closest(P[tucked])
             allowed = self.depth_src[tucked] * scale
             deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
@@ -185,7 +188,7 @@ class HairBinding:
         seg_check = self.segments_to_check
         point_in = inside_before.copy()
         seg_in = seg_before.copy()
-        self._retest(P, P_read, skin_t, h, check, point_in, seg_in)
+        self._retest(P, P_read, balls, h, check, point_in, seg_in)
         for k in range(rounds):
             before = P.copy()
             bad = check[point_in[check]]
@@ -210,12 +213,12 @@ class HairBinding:
                     ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
                     P = spread.apply(P, ends, np.concatenate([d, d]))
                     counts["segments_pushed"] += int(uniq.size)
-            if not self._retest(P, before, skin_t, h, check, point_in, seg_in):
+            if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
         state = {"point_in": point_in, "seg_in": seg_in}
         return P, counts, state
 
-    def _retest(self, P, P_old, skin_t, h, check, point_in, seg_in):
+    def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
         """Update, in place, the inside state of checked points and segments that moved since ``P_old``.
 
         Returns whether anything moved.
@@ -224,35 +227,30 @@ class HairBinding:
         if not dirty.any():
             return False
         recheck = check[dirty[check]]
-        point_in[recheck] = skin_t.inside(P[recheck])
+        point_in[recheck] = balls.inside(P[recheck], self.tets[recheck])
         seg = self.structure.segments[self.segments_to_check]
         sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
-        seg_in[sd] = self._segments_inside(P, skin_t, h, sd)
+        seg_in[sd] = self._segments_inside(P, balls, h, sd)
         return True
 
-    def _segments_inside(self, P, skin_t, h, which_checked):
+    def _segments_inside(self, P, balls, h, which_checked):
         """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
-        out = np.zeros(which_checked.size, bool)
-        if which_checked.size == 0:
-            return out
         seg = self.structure.segments[self.segments_to_check[which_checked]]
-        Q, which, _ = segment_samples(P, seg, 0.5 * h)
-        out[np.unique(which[skin_t.inside(Q)])] = True
-        return out
+        return balls.segments_inside(P, seg, self.tets, 0.5 * h)
 
     # ------------------------------------------------------------------------------------------------
-    def _report(self, P, skin_t, scale, h, info, residual, inside_before, seg_before, counts, state):
+    def _report(self, P, skin_t, balls, scale, h, info, residual, inside_before, seg_before, counts, state):
         s = self.structure
         cand = self.candidates
         inside_after = np.zeros(P.shape[0], bool)
         if state is None:
-            inside_after[cand] = skin_t.inside(P[cand])
-            seg_after = self._segments_inside(P, skin_t, h, np.arange(self.segments_to_check.size))
+            inside_after[cand] = balls.inside(P[cand], self.tets[cand])
+            seg_after = self._segments_inside(P, balls, h, np.arange(self.segments_to_check.size))
         else:
             # the repair kept these exact for the points it checks; the rest (tucked points, pinned roots) here
             inside_after = state["point_in"].copy()
             rest = cand[self.inside_src[cand] | np.isin(cand, self.root_points)]
-            inside_after[rest] = skin_t.inside(P[rest])
+            inside_after[rest] = balls.inside(P[rest], self.tets[rest])
             seg_after = state["seg_in"]
         new = inside_after & ~self.inside_src
         seg_check = self.segments_to_check
@@ -382,12 +380,14 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     hair_vertices[cage.T[np.unique(tets)].ravel()] = True
     hair_tets = _grow_tets(cage, hair_vertices, 2)
     # points deep inside the head (cards tuck their roots in) are found through their tet's centroid
-    centroid_inside = skin.inside(cage.X[cage.T].mean(axis=1))
+    centroids = cage.X[cage.T].mean(axis=1)
+    centroid_inside = skin.inside(centroids)
+    balls = CellBalls(skin, centroids, inside=centroid_inside)
     candidates = np.flatnonzero(near | centroid_inside[tets])
     inside_src = np.zeros(P0.shape[0], bool)
     depth_src = np.zeros(P0.shape[0])
     if candidates.size:
-        inside_src[candidates] = skin.inside(P0[candidates])
+        inside_src[candidates] = balls.inside(P0[candidates], tets[candidates])
         ins = np.flatnonzero(inside_src)
         depth_src[ins] = skin.closest(P0[ins])[0]
     # segments that must stay outside: both ends outside the source skin, near the head, and not already
@@ -397,9 +397,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     near_pt[candidates] = True
     seg_check = np.flatnonzero(~inside_src[seg[:, 0]] & ~inside_src[seg[:, 1]] & (near_pt[seg[:, 0]] | near_pt[seg[:, 1]]))
     if seg_check.size:
-        Q, which, _ = segment_samples(P0, seg[seg_check], 0.5 * h)
-        crossing_src = np.zeros(seg_check.size, bool)
-        crossing_src[which[skin.inside(Q)]] = True
+        crossing_src = balls.segments_inside(P0, seg[seg_check], tets, 0.5 * h)
         seg_check = seg_check[~crossing_src]
     roots = structure.roots
     root_points = np.zeros(0, np.int64)
