@@ -63,33 +63,45 @@ class Spreader:
 
 
     def _strand_moves(self, k, idx, delta):
-        """Vectorized form for strands: neighbours are the points at index offsets -m..m on the same strand."""
+        """Vectorized form for strands: neighbours are the points at index offsets -m..m on the same strand.
+
+        Arc length grows monotonically along a strand, so each offender is followed outwards, one index step at a
+        time in each direction, only while it still reaches within the radius (a few steps, not the strand length).
+        """
         piece, coords = self.s.piece, self.coords
         mag = np.linalg.norm(delta, axis=1)
         best = np.zeros(k)
         move = np.zeros((k, 3))
-        longest = int(np.diff(self.s.offsets).max())
-        for off in range(-longest + 1, longest):
-            j = idx + off
-            ok = (j >= 0) & (j < k)
-            i2, j2, d2, m2 = idx[ok], j[ok], delta[ok], mag[ok]
-            same = piece[j2] == piece[i2]
-            i2, j2, d2, m2 = i2[same], j2[same], d2[same], m2[same]
-            if not j2.size:
-                continue
-            w = falloff(np.abs(coords[j2] - coords[i2]), self.radius)
-            if off == 0:
-                w = np.where(self.pinned[i2], 0.0, 1.0)
-            else:
-                w[self.pinned[j2]] = 0.0
-            strength = w * m2
+        n = idx.size
+
+        def visit(sel, j2, w):
+            strength = w * mag[sel]
             # several offenders may reach one point in this pass: keep the strongest (sort, last wins)
             order = np.argsort(strength, kind="stable")
-            j2, w, d2, strength = j2[order], w[order], d2[order], strength[order]
+            sel, j2, w, strength = sel[order], j2[order], w[order], strength[order]
             take = strength > best[j2]
             j3 = j2[take]
             best[j3] = strength[take]
-            move[j3] = w[take, None] * d2[take]
+            move[j3] = w[take, None] * delta[sel[take]]
+
+        visit(np.arange(n), idx, np.where(self.pinned[idx], 0.0, 1.0))
+        for step in (1, -1):
+            sel = np.arange(n)
+            off = 0
+            while sel.size:
+                off += step
+                j = idx[sel] + off
+                ok = (j >= 0) & (j < k)
+                sel, j = sel[ok], j[ok]
+                same = piece[j] == piece[idx[sel]]
+                sel, j = sel[same], j[same]
+                d = np.abs(coords[j] - coords[idx[sel]])
+                near = d < self.radius
+                sel, j, d = sel[near], j[near], d[near]
+                if sel.size:
+                    w = falloff(d, self.radius)
+                    w[self.pinned[j]] = 0.0
+                    visit(sel, j, w)
         return move
 
 

@@ -38,7 +38,10 @@ class CellBalls:
         self.exact = 0  # points and samples that needed a winding number of their own
 
     def _ensure(self, cells):
-        need = np.unique(cells[np.isnan(self.d[cells])])
+        unknown = np.isnan(self.d[cells])
+        if not unknown.any():
+            return
+        need = np.unique(cells[unknown])
         if need.size:
             self.d[need] = self.surface.distance(self.C[need], filled=True)
             if not self._known_inside:
@@ -50,7 +53,8 @@ class CellBalls:
         if cells.size == 0:
             return np.zeros(0)
         self._ensure(cells)
-        return self.d[cells] - np.linalg.norm(Q - self.C[cells], axis=1)
+        D = Q - self.C[cells]
+        return self.d[cells] - np.sqrt(np.einsum("ij,ij->i", D, D))
 
     def inside(self, Q, cells):
         """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number)."""

@@ -146,6 +146,7 @@ class HairBinding:
         coords = s.arc_length(self.W @ self.cage.X) * scale if s.is_strands else P.copy()
         radius = self.params["falloff"] * h
         clearance = self.params["clearance"] * h
+        root_in = root_known = None
         # (a) roots back onto the target scalp at the same surface location and proportional offset
         if self.root_points.size:
             frame = skin_frame.frames(self.root_tri)
@@ -155,7 +156,10 @@ class HairBinding:
             target = base + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
             # a root that was outside the source skin and lands inside a concave bit of the target: onto it
             was_out = ~self.inside_src[self.root_points]
-            ins = was_out & balls.inside(target, self.tets[self.root_points])
+            root_in = balls.inside(target, self.tets[self.root_points])
+            ins = was_out & root_in
+            # roots stay pinned from here on: their status is final, except for those pushed out just below
+            root_known = ~ins
             if ins.any():
                 target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
                 # near a filled hole the closest skin point may not lead out: leave through the filled surface
@@ -215,7 +219,7 @@ class HairBinding:
                     counts["segments_pushed"] += int(uniq.size)
             if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
-        state = {"point_in": point_in, "seg_in": seg_in}
+        state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known}
         return P, counts, state
 
     def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
@@ -249,8 +253,17 @@ class HairBinding:
         else:
             # the repair kept these exact for the points it checks; the rest (tucked points, pinned roots) here
             inside_after = state["point_in"].copy()
-            rest = cand[self.inside_src[cand] | np.isin(cand, self.root_points)]
+            retest = np.zeros(P.shape[0], bool)
+            retest[self.inside_src] = True
+            if state["root_in"] is not None:
+                roots = self.root_points
+                inside_after[roots] = state["root_in"]
+                retest[roots[~state["root_known"]]] = True
+            rest = cand[retest[cand]]
             inside_after[rest] = balls.inside(P[rest], self.tets[rest])
+            not_cand = np.ones(P.shape[0], bool)
+            not_cand[cand] = False
+            inside_after[not_cand] = False
             seg_after = state["seg_in"]
         new = inside_after & ~self.inside_src
         seg_check = self.segments_to_check
