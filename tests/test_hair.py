@@ -74,12 +74,25 @@ def test_cards_onto_makehuman_heads(data, mh, target):
           f"(hair points in them {rep['hair_points_in_inverted_tets']})")
 
 
-@pytest.mark.xfail(strict=True, reason="hard head constraints fold some cage tets away from the hair on heads 01 "
-                                       "and 07 (see docs/design.md); the flip-free repair does not remove them all")
-def test_no_inverted_tets_on_the_most_different_heads(data, mh):
+@pytest.mark.parametrize("target", TARGETS)
+def test_flipfree_leaves_no_inverted_tet(data, mh, target):
+    """Hard constraints at every head vertex fold ~250 / ~175 tets on these heads (some inversions are forced by the
+    target head itself); flipfree untangles them, releasing head constraints only around the folds."""
     head, cards, binding = mh
-    for target in ("mh_head_01_cauc_male", "mh_head_07_child"):
-        assert binding.apply(io.read(data / f"heads/{target}.obj")).report["inverted_tets"] == 0
+    tgt = io.read(data / f"heads/{target}.obj")
+    arap = binding.apply(tgt).report
+    rep = binding.apply(tgt, energy="flipfree").report
+    print(f"\n{target}: inverted tets arap {arap['inverted_tets']} -> flipfree {rep['inverted_tets']}; released "
+          f"{rep['untangle']['released_constraints']} head constraints, residual max {rep['constraint_residual']['max']:.4f}"
+          f" ({rep['constraint_residual']['max'] / binding.params['edge_length']:.2f} cage edges), median "
+          f"{rep['constraint_residual']['median']:.2g}; {rep['timings_s']['untangle']:.1f} s")
+    assert arap["inverted_tets"] > 0 and rep["inverted_tets"] == 0
+    assert rep["constraint_residual"]["median"] == 0.0  # exact wherever the head does not force a fold
+    assert 0 < rep["untangle"]["released_constraints"] < 0.5 * head.n_vertices
+    # the guarantees are about the real target skin and still hold
+    assert rep["penetrating_points"]["new"] == 0 and rep["crossing_segments"]["after_repair"] == 0
+    assert rep["deeper_than_proportional"] == 0
+    assert abs(rep["length_ratio"]["median"] / rep["head_scale"] - 1) < 0.05
 
 
 def test_cage_follows_the_child_head_down(data, mh):
@@ -132,6 +145,11 @@ def test_tressfx_groom_onto_deformed_heads(tressfx, kind):
     assert np.array_equal(out.counts, groom.counts)
     assert np.array_equal(out.curve_attributes["root_uv"], groom.curve_attributes["root_uv"])
     assert out.metadata["tfx_header"] == groom.metadata["tfx_header"]
+    # flip-free: no inverted tet at all, the same guarantees
+    ff = binding.apply(_deformed_max4(head, kind), energy="flipfree").report
+    assert ff["inverted_tets"] == 0 and ff["penetrating_points"]["new"] == 0
+    assert ff["crossing_segments"]["after_repair"] == 0 and ff["root_offset"]["max_relative_to_diagonal"] <= 1e-3
+    assert abs(ff["length_ratio"]["median_over_head_scale"] - 1) < 0.05
 
 
 def test_nurbs_knots_weights_and_attributes_ride_along(mh):

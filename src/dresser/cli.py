@@ -445,7 +445,8 @@ def build_parser():
     hair.add_argument("--levels", type=int, default=5, help="cage grading: doublings of the spacing (0: uniform)")
     hair.add_argument("--energy", choices=("arap", "laplacian", "flipfree"), default="arap",
                       help="arap (default); laplacian: one linear solve, a fast preview; flipfree: arap, then "
-                           "untangle every inverted tet")
+                           "untangle every inverted tet (head constraints give way only where they force an "
+                           "inversion: see constraint_residual)")
     hair.add_argument("--iterations", type=int, default=20, help="maximum ARAP iterations")
     hair.add_argument("--tol", type=float, default=1e-4, help="stop when the relative energy change is below this")
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")

@@ -8,7 +8,13 @@ per tet with Jacobian J relative to its rest shape, divided by the global scale 
 
 ``chi`` is positive for every D, so the energy is finite on inverted tets and, as eps falls, acts as a barrier
 that pushes det J > 0 while keeping tets close to a scaled rotation. It is minimized with L-BFGS over the free
-cage vertices near the inverted tets only (the rest of the cage, and all constrained vertices, stay put).
+cage vertices near the inverted tets only (the rest of the cage stays put).
+
+Some inversions are forced by the constraints themselves (a target head that folds four of its own vertices the
+other way round, or pushes a free vertex between two of its sheets): no placement of free vertices removes them.
+``release`` lets chosen constrained vertices move too, held to their constraint by a quadratic penalty
+``w_pen |x - anchor|^2 / (s h)^2`` (a displacement of one cage edge costs about one tet's energy): the constraints
+stay exact everywhere else, and the report shows the residual where they gave way.
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ def _energy_grad(J, eps, lam):
     return f, g, det
 
 
-def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_iter=200):
+def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_iter=200, release=None, anchor=None,
+             h=1.0, w_pen=1.0):
     """Move free cage vertices near inverted tets until no tet is inverted (or the budget ends).
 
     Parameters
@@ -51,6 +58,9 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
         Global scale of the deformation (Jacobians are measured relative to s * rest).
     seeds : (t,) bool, optional
         Which inverted tets to repair (default all); the optimized region is their ``rings``-ring neighbourhood.
+    release : (n,) bool, optional
+        Constrained vertices that may move (within the region), penalized towards ``anchor (n, 3)`` (default: their
+        positions in ``X``) with weight ``w_pen / (s h)^2``.
 
     Returns
     -------
@@ -75,9 +85,13 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     region = np.zeros(n, bool)
     region[T[inverted].ravel()] = True
     region = grow_rings(T, region, rings)
-    var = np.flatnonzero(region & ~is_fixed)
+    movable = ~is_fixed if release is None else ~is_fixed | (np.asarray(release, bool) & is_fixed)
+    var = np.flatnonzero(region & movable)
     if var.size == 0:
         return X, info
+    pen = is_fixed[var]
+    target = (X if anchor is None else np.asarray(anchor, np.float64))[var]
+    wp = w_pen / (s * h) ** 2
     tets = np.flatnonzero(np.isin(T, var).any(axis=1))
     Tl, Gl, vl = T[tets], G[tets], vol[tets] / vol[tets].mean()
     local = np.full(n, -1, np.int64)
@@ -91,7 +105,13 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
         J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
         f, g, _ = _energy_grad(J, eps, lam)
         dX = np.matmul(Gl, g.transpose(0, 2, 1)) * (vl / s)[:, None, None]  # (tl, 4, 3)
-        return float((vl * f).sum()), np.asarray(S @ dX.reshape(-1, 3)).ravel()
+        grad = np.asarray(S @ dX.reshape(-1, 3))
+        e = float((vl * f).sum())
+        if pen.any():
+            D = X[var[pen]] - target[pen]
+            e += wp * float((D * D).sum())
+            grad[pen] += 2.0 * wp * D
+        return e, grad.ravel()
 
     z = X[var].ravel().copy()
     J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
@@ -118,4 +138,34 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     det_all = np.linalg.det(solver.gradients(X))
     info["inverted_after"] = int((det_all <= 0).sum())
     info["moved_vertices"] = int(var.size)
+    info["released_constraints"] = int(pen.sum())
+    return X, info
+
+
+def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100):
+    """Untangle with constraints released where they force inversions: first only the constrained vertices of the
+    inverted tets, then one and two vertex rings around them, until no tet is inverted (or ``max_rounds``).
+
+    Returns (X, info) with info: inverted_before, inverted_after, released_constraints, rounds, per round counts.
+    """
+    n = X.shape[0]
+    anchor = X.copy()
+    is_fixed = np.zeros(n, bool)
+    is_fixed[solver.fixed] = True
+    inverted = np.linalg.det(solver.gradients(X)) <= 0
+    info = {"inverted_before": int(inverted.sum()), "inverted_after": int(inverted.sum()), "released_constraints": 0,
+            "rounds": []}
+    released = np.zeros(n, bool)
+    for k in range(max_rounds):
+        if not inverted.any():
+            break
+        seed = np.zeros(n, bool)
+        seed[solver.T[inverted].ravel()] = True
+        released |= grow_rings(solver.T, seed, k) & is_fixed
+        X, r = untangle(solver, X, s, rings=rings, max_iter=max_iter, release=released, anchor=anchor, h=h)
+        inverted = np.linalg.det(solver.gradients(X)) <= 0
+        info["rounds"].append({"released_rings": k, "inverted_after": int(inverted.sum()),
+                               "moved_vertices": r["moved_vertices"]})
+    info["inverted_after"] = int(inverted.sum())
+    info["released_constraints"] = int((released & (np.abs(X - anchor).max(axis=1) > 0)).sum())
     return X, info

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 
 from ..cage import build_cage, embed, grow_rings
 from ..deform import ArapSolver
-from ..deform.untangle import untangle
+from ..deform.untangle import untangle_released
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.surface import Surface, skin_face_mask
@@ -94,12 +94,13 @@ class HairBinding:
         X, info = self.solver.solve(Xc, iterations=iterations, tol=tol, energy="laplacian" if energy == "laplacian"
                                     else "arap", callback=(lambda it, e: progress(f"ARAP {it + 1}")) if progress else None)
         timings["deform"] = time.perf_counter() - t0
-        # inverted tets near the hair would mirror hair points; 'flipfree' untangles every inverted tet
+        # inverted tets near the hair would mirror hair points; 'flipfree' untangles every inverted tet, releasing
+        # head constraints only where they force an inversion (the residual report shows where)
         t = time.perf_counter()
         inverted = np.linalg.det(self.solver.gradients(X)) <= 0
         info["inverted_tets_near_hair"] = int((inverted & self.hair_tets).sum())
         if energy == "flipfree" and inverted.any():
-            X, uinfo = untangle(self.solver, X, info["scale"])
+            X, uinfo = untangle_released(self.solver, X, info["scale"], self.params["edge_length"])
             inverted = np.linalg.det(self.solver.gradients(X)) <= 0
             info["untangle"] = uinfo
         info["inverted_tets"] = int(inverted.sum())
@@ -173,16 +174,22 @@ class HairBinding:
         spread = Spreader(s, coords, radius, pinned=pinned)
         # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
         tucked = np.flatnonzero(self.inside_src & ~pinned)
-        if tucked.size:
-            inside_t = balls.inside(P[tucked], self.tets[tucked])
-            dist, tri, C, _ = skin_t.closest(P[tucked])
-            allowed = self.depth_src[tucked] * scale
+
+        def clamp_depth(P, idx):
+            if idx.size == 0:
+                return 0
+            inside_t = balls.inside(P[idx], self.tets[idx])
+            dist, tri, C, _ = skin_t.closest(P[idx])
+            allowed = self.depth_src[idx] * scale
             deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
             if deep.any():
-                i = tucked[deep]
+                i = idx[deep]
                 direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
                 P[i] = C[deep] - direction * allowed[deep, None]
-                counts["depth_clamped"] = int(deep.sum())
+            return int(deep.sum())
+
+        counts["depth_clamped"] = clamp_depth(P, tucked)
+        P_tucked = P[tucked].copy()
         # (c) points and (d) segments that were outside the source skin must be outside the target skin.
         # The target skin does not move, so only points that moved (and segments with a moved end) can change
         # state: starting from the read-back's tests, every step re-tests just those, and the state stays exact.
@@ -219,6 +226,10 @@ class HairBinding:
                     counts["segments_pushed"] += int(uniq.size)
             if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
+        # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
+        # end no segment that is checked, and outside points do not move here, so the states above stay exact)
+        moved = tucked[(P[tucked] != P_tucked).any(axis=1)]
+        counts["depth_clamped"] += clamp_depth(P, moved)
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known}
         return P, counts, state
 
