@@ -83,6 +83,13 @@ def main(argv=None):
               f"{rep['crossing_segments']['after_repair']}, inverted tets {rep['inverted_tets']}, roots on scalp "
               f"{rep['root_offset']['on_scalp']} (max offset {rep['root_offset']['max_relative_to_diagonal']:.2e} of "
               f"the diagonal), length ratio / head scale {rep['length_ratio']['median_over_head_scale']:.3f}")
+        t = time.perf_counter()
+        ff = binding.apply(target, energy="flipfree", iterations=args.iterations).report
+        print(f"flipfree apply {time.perf_counter() - t:.2f} s (untangle {ff['timings_s']['untangle']:.2f} s): inverted "
+              f"tets {rep['inverted_tets']} -> {ff['inverted_tets']}, released head constraints "
+              f"{ff['untangle']['released_constraints'] if ff['untangle'] else 0}, residual max "
+              f"{ff['constraint_residual']['max']:.3g} ({ff['constraint_residual']['max'] / binding.params['edge_length']:.2f}"
+              f" cage edges), new penetrations {ff['penetrating_points']['new']}")
         # ours vs libigl on the same cage, same constraints, same iterations
         solver = binding.solver
         cage = binding.cage
