@@ -47,6 +47,13 @@ class CellBalls:
             if not self._known_inside:
                 self.ins[need] = self.surface.inside(self.C[need])
 
+    def center_inside(self, cells):
+        """(q,) bool: inside status of the centres of ``cells``."""
+        cells = np.asarray(cells, np.int64)
+        if cells.size:
+            self._ensure(cells)
+        return self.ins[cells]
+
     def lower_bound(self, Q, cells):
         """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
         cells = np.asarray(cells, np.int64)

@@ -404,10 +404,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     hair_vertices[cage.T[np.unique(tets)].ravel()] = True
     hair_tets = _grow_tets(cage, hair_vertices, 2)
     # points deep inside the head (cards tuck their roots in) are found through their tet's centroid
-    centroids = cage.X[cage.T].mean(axis=1)
-    centroid_inside = skin.inside(centroids)
-    balls = CellBalls(skin, centroids, inside=centroid_inside)
-    candidates = np.flatnonzero(near | centroid_inside[tets])
+    balls = CellBalls(skin, cage.X[cage.T].mean(axis=1))
+    candidates = np.flatnonzero(near | balls.center_inside(tets))
     inside_src = np.zeros(P0.shape[0], bool)
     depth_src = np.zeros(P0.shape[0])
     if candidates.size:
