@@ -6,6 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ValidationError
+from .build_cage import find_simplex
 
 
 def locate(cage, Q, simplex=None):
@@ -15,7 +16,7 @@ def locate(cage, Q, simplex=None):
     barycentric coordinates are least negative (the count is reported as ``reassigned``).
     """
     Q = np.asarray(Q, np.float64)
-    s = cage.tri.find_simplex(Q) if simplex is None else simplex
+    s = find_simplex(cage.tri, Q) if simplex is None else simplex
     if (s < 0).any():
         bad = int(np.flatnonzero(s < 0)[0])
         raise ValidationError(f"{int((s < 0).sum())} points lie outside the cage, e.g. point {bad} at "
@@ -60,7 +61,7 @@ def embed(cage, Q, simplex=None):
         Points moved out of removed sliver tets (their weights may be slightly negative).
     """
     Q = np.asarray(Q, np.float64)
-    simplex = cage.tri.find_simplex(Q) if simplex is None else np.asarray(simplex, np.int64)
+    simplex = find_simplex(cage.tri, Q) if simplex is None else np.asarray(simplex, np.int64)
     tets, reassigned = locate(cage, Q, simplex)
     # Qhull's affine transforms give the coordinates in one batched product; points moved out of removed
     # slivers are computed in their new tet
