@@ -15,7 +15,6 @@ After tetrahedralization, tets of quality below ``min_quality`` that hold no emb
 from __future__ import annotations
 
 import os
-
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ValidationError
-from .polar import polar_rotations9
+from .polar import det9, polar_rotations9
 from .sparse_cholesky import Cholesky
 
 
@@ -119,6 +119,10 @@ class ArapSolver:
         Fc = self.grad_op @ np.asarray(X, np.float64)  # (3t, 3): [j t + k, i] = F_k[i, j]
         return np.ascontiguousarray(Fc.reshape(3, t, 3).transpose(2, 0, 1)).reshape(9, t)
 
+    def inverted(self, X):
+        """(t,) bool: tets with non-positive volume at positions ``X (n, 3)``."""
+        return det9(self.gradients9(X)) <= 0
+
     def _rhs(self, R9, s):
         """s * sum_t vol_t G_t R_t^T scattered onto the cage vertices, for rotations ``R9 (9, t)``."""
         t = self.T.shape[0]
@@ -199,8 +203,7 @@ class ArapSolver:
             raise ValidationError(f"unknown energy {energy!r}; use 'arap' or 'laplacian'")
         F = self.gradients9(X)
         final = self._energy9(F, polar_rotations9(F), s)
-        det = (F[0] * (F[4] * F[8] - F[5] * F[7]) - F[1] * (F[3] * F[8] - F[5] * F[6])
-               + F[2] * (F[3] * F[7] - F[4] * F[6]))
+        det = det9(F)
         info = {"iterations": done, "energies": energies, "final_energy": final, "scale": s,
                 "inverted_tets": int((det <= 0).sum())}
         return X, info

@@ -37,6 +37,12 @@ def _newton_polar(A, tol, max_iter):
     return A
 
 
+def det9(A):
+    """(m,) determinants of the matrices ``A (9, m)`` (rows = entries, row-major)."""
+    return (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6])
+            + A[2] * (A[3] * A[7] - A[4] * A[6]))
+
+
 def polar_rotations9(A, tol=1e-6, max_iter=30):
     """Rotation factors of the polar decompositions of the matrices ``A (9, m)`` (rows = entries, row-major).
 
@@ -46,8 +52,7 @@ def polar_rotations9(A, tol=1e-6, max_iter=30):
     quadratic there, so the result is accurate to about ``tol ** 2``. Returns ``(9, m)`` float64.
     """
     A = np.asarray(A, dtype=np.float64)
-    det = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6])
-           + A[2] * (A[3] * A[7] - A[4] * A[6]))
+    det = det9(A)
     scale = np.abs(A).max(axis=0)
     good = det > 1e-12 * scale ** 3
     bad = np.flatnonzero(~good)

@@ -71,9 +71,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     T, G, vol = solver.T, solver.G, solver.vol
     n = X.shape[0]
     X = X.copy()
-    F = solver.gradients(X) / s
-    det = np.linalg.det(F)
-    inverted = det <= 0
+    inverted = solver.inverted(X)
     info = {"inverted_before": int(inverted.sum()), "inverted_after": int(inverted.sum()), "moved_vertices": 0,
             "outer_iterations": 0}
     if seeds is not None:
@@ -135,8 +133,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
         mu = (1.0 - sigma) * chi_min
         eps = 2.0 * np.sqrt(mu * (mu - d_min)) if d_min < mu else 1e-8
     X[var] = z.reshape(-1, 3)
-    det_all = np.linalg.det(solver.gradients(X))
-    info["inverted_after"] = int((det_all <= 0).sum())
+    info["inverted_after"] = int(solver.inverted(X).sum())
     info["moved_vertices"] = int(var.size)
     info["released_constraints"] = int(pen.sum())
     return X, info
@@ -152,7 +149,7 @@ def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100):
     anchor = X.copy()
     is_fixed = np.zeros(n, bool)
     is_fixed[solver.fixed] = True
-    inverted = np.linalg.det(solver.gradients(X)) <= 0
+    inverted = solver.inverted(X)
     info = {"inverted_before": int(inverted.sum()), "inverted_after": int(inverted.sum()), "released_constraints": 0,
             "rounds": []}
     released = np.zeros(n, bool)
@@ -163,7 +160,7 @@ def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100):
         seed[solver.T[inverted].ravel()] = True
         released |= grow_rings(solver.T, seed, k) & is_fixed
         X, r = untangle(solver, X, s, rings=rings, max_iter=max_iter, release=released, anchor=anchor, h=h)
-        inverted = np.linalg.det(solver.gradients(X)) <= 0
+        inverted = solver.inverted(X)
         info["rounds"].append({"released_rings": k, "inverted_after": int(inverted.sum()),
                                "moved_vertices": r["moved_vertices"]})
     info["inverted_after"] = int(inverted.sum())

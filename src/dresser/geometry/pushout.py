@@ -123,13 +123,11 @@ def push_out(surface, Q, clearance, filled=False):
     closest skin point does not lead out (inside near a filled hole)."""
     if filled:
         C, N = surface.closest_filled(Q)
-        out = C - Q
-        n = np.linalg.norm(out, axis=1, keepdims=True)
-        direction = np.where(n > 1e-12, out / np.maximum(n, 1e-300), N)
-        return C + clearance * direction - Q
-    dist, tri, C, _ = surface.closest(Q)
+    else:
+        _, tri, C, _ = surface.closest(Q)
+        N = surface.N[tri]
     out = C - Q
     n = np.linalg.norm(out, axis=1, keepdims=True)
     # a point exactly on the surface leaves along the face normal
-    direction = np.where(n > 1e-12, out / np.maximum(n, 1e-300), surface.N[tri])
+    direction = np.where(n > 1e-12, out / np.maximum(n, 1e-300), N)
     return C + clearance * direction - Q

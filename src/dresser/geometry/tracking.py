@@ -1,5 +1,6 @@
 """Inside tests of a moving point set and exact edge-crossing tests against one skin, without repeating work.
 
+Hair: :class:`CellBalls` answers inside tests of points grouped in cage tets through one query per tet centroid.
 The garment's optimization and verification ask "which vertices are inside the target body?" after every step, and
 "which edges pass through it?" after every push. Most vertices move far less than their distance to the skin between
 two asks, so their answer cannot have changed: a point that moved less than its distance to the (hole-filled) surface
@@ -29,12 +30,11 @@ class CellBalls:
     in 60k tets), so most of them are answered by one query per cell. The surface must not move while this is used.
     """
 
-    def __init__(self, surface, centers, inside=None):
+    def __init__(self, surface, centers):
         self.surface = surface
         self.C = np.ascontiguousarray(centers, np.float64)
         self.d = np.full(self.C.shape[0], np.nan)
-        self.ins = np.zeros(self.C.shape[0], bool) if inside is None else np.asarray(inside, bool).copy()
-        self._known_inside = inside is not None
+        self.ins = np.zeros(self.C.shape[0], bool)
         self.exact = 0  # points and samples that needed a winding number of their own
 
     def _ensure(self, cells):
@@ -42,10 +42,8 @@ class CellBalls:
         if not unknown.any():
             return
         need = np.unique(cells[unknown])
-        if need.size:
-            self.d[need] = self.surface.distance(self.C[need], filled=True)
-            if not self._known_inside:
-                self.ins[need] = self.surface.inside(self.C[need])
+        self.d[need] = self.surface.distance(self.C[need], filled=True)
+        self.ins[need] = self.surface.inside(self.C[need])
 
     def center_inside(self, cells):
         """(q,) bool: inside status of the centres of ``cells``."""

@@ -97,11 +97,11 @@ class HairBinding:
         # inverted tets near the hair would mirror hair points; 'flipfree' untangles every inverted tet, releasing
         # head constraints only where they force an inversion (the residual report shows where)
         t = time.perf_counter()
-        inverted = np.linalg.det(self.solver.gradients(X)) <= 0
+        inverted = self.solver.inverted(X)
         info["inverted_tets_near_hair"] = int((inverted & self.hair_tets).sum())
         if energy == "flipfree" and inverted.any():
             X, uinfo = untangle_released(self.solver, X, info["scale"], self.params["edge_length"])
-            inverted = np.linalg.det(self.solver.gradients(X)) <= 0
+            inverted = self.solver.inverted(X)
             info["untangle"] = uinfo
         info["inverted_tets"] = int(inverted.sum())
         info["energy"] = energy
