@@ -59,6 +59,39 @@ def test_automatic_alignment_recovers_an_arbitrary_similarity(heads):
     assert info["method"] == "automatic"
 
 
+def test_mirror_plane_of_a_moved_head_and_of_a_lopsided_one(heads):
+    """The plane of MakeHuman's head (x = 0) found again after a rotation and a shift; a head stretched on one side
+    only is not called symmetric."""
+    from dresser.register.align import MIRROR_TOLERANCE, mirror_plane
+
+    mh = heads["mh"]
+    c, s_, = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s_],
+                                                                                [0.0, s_, c]])
+    shift = np.array([0.4, -2.0, 1.5])
+    n, d, score = mirror_plane(mh.V @ R.T + shift)
+    assert abs(abs(n @ (R @ [1.0, 0.0, 0.0])) - 1.0) < 1e-9
+    assert abs(d - np.sign(n @ (R @ [1.0, 0.0, 0.0])) * (R @ [1.0, 0.0, 0.0]) @ shift) < 1e-9
+    assert score < 1e-9
+    V = mh.V.copy()
+    right = V[:, 0] < 0
+    V[right, 1:] = 1.15 * (V[right, 1:] - V[:, 1:].mean(axis=0)) + V[:, 1:].mean(axis=0)
+    assert mirror_plane(V)[2] > MIRROR_TOLERANCE
+
+
+def test_symmetric_heads_keep_their_mirror_planes_together(registrations, heads, features):
+    """Both heads are mirror-symmetric: the alignment puts the source's plane on the target's (no yaw, no roll), so
+    left and right features land alike."""
+    for pair in (("max4", "mh"), ("mh", "ict")):
+        sim = registrations[pair].report["similarity"]
+        assert sim["mirror"]["used"], sim["mirror"]
+        R = np.array(sim["rotation"])
+        assert abs(abs((R @ [1.0, 0.0, 0.0])[0]) - 1.0) < 1e-9  # x = 0 on x = 0 for these heads
+        err = _feature_errors(registrations[pair], *pair, features, heads)
+        for k in ("eye_inner", "eye_outer", "ear_top"):
+            assert abs(err[k + "_left"] - err[k + "_right"]) < 5e-4, (pair, k, err)
+
+
 @pytest.mark.parametrize("pair", [("max4", "mh"), ("mh", "ict")])
 def test_registered_surface_lies_on_the_target_without_flips(registrations, heads, pair):
     reg = registrations[pair]
@@ -92,8 +125,9 @@ ASKED = ("nose_tip", "chin", "eye_inner_left", "eye_outer_left", "eye_inner_righ
 
 @pytest.mark.parametrize("pair", [
     pytest.param(("max4", "mh"), marks=pytest.mark.xfail(
-        strict=True, reason="measured without landmarks: chin 1.29 % and right outer eye corner 1.55 % of the diagonal "
-                            "(the automatic alignment leaves a 2.4 deg yaw between these two symmetric heads); 1 % asked")),
+        strict=True, reason="measured without landmarks: chin 1.22 % and the outer eye corners 1.17 / 1.18 % of the "
+                            "diagonal (head_max4's eyes are wider for its head than MakeHuman's: 1.07 % already after "
+                            "the similarity); 1 % asked")),
     ("mh", "ict")])
 def test_every_marked_feature_within_one_percent_without_landmarks(registrations, features, heads, pair):
     err = _feature_errors(registrations[pair], *pair, features, heads)
@@ -157,7 +191,7 @@ def test_tressfx_groom_onto_heads_of_other_topologies(data, tmp_path):
         print(f"\n{name}: {r['penetrating_points']} roots {r['root_offset']} length ratio "
               f"{r['length_ratio']['median_over_head_scale']:.3f}")
         assert r["penetrating_points"]["new"] == 0 and r["crossing_segments"]["after_repair"] == 0
-        assert r["root_offset"]["on_scalp"] > 3000 and r["root_offset"]["max_relative_to_diagonal"] < 0.005
+        assert r["root_offset"]["on_scalp"] > 3000 and r["root_offset"]["max_relative_to_diagonal"] <= 1e-3
         assert 0.9 < r["length_ratio"]["median_over_head_scale"] < 1.1
         assert "registration" in r and r["registration"]["distance"]["median_relative"] < 0.005
         # checked here from the files, against the real target skin: the roots sit on it

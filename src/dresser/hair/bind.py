@@ -154,7 +154,15 @@ class HairBinding:
             base = skin_frame.at(self.root_tri, self.root_bary)
             if skin_t is not skin_frame:  # the stand-in's scalp point, onto the real scalp
                 base = skin_t.closest(base)[2]
-            target = base + scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
+            off = scale * np.einsum("qk,qkd->qd", self.root_offset, frame)
+            # a root counted on the source scalp (within root_tolerance of its diagonal) stays within it on the
+            # target: the scaled offset is capped there (a head that grows more than its bounding box would else
+            # carry a root just past it)
+            lim = self.params["root_tolerance"] * skin_t.diagonal
+            n_off = np.linalg.norm(off, axis=1)
+            far = n_off > lim
+            off[far] *= (lim / n_off[far])[:, None]
+            target = base + off
             # a root that was outside the source skin and lands inside a concave bit of the target: onto it
             was_out = ~self.inside_src[self.root_points]
             root_in = balls.inside(target, self.tets[self.root_points])

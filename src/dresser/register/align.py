@@ -4,6 +4,12 @@ Automatic: 48 candidate rotations (the 24 proper signed permutations of the prin
 each refined by trimmed similarity ICP on about 400 skin samples against the target's vertices (k-d tree); the best
 four get 30 more steps, then 10 against closest surface points, and the lowest trimmed distance wins. Scale is free,
 so heads in other units (10x, 100x) align like any other.
+
+Mirror symmetry: heads are close to mirror-symmetric, and a surface fit alone leaves the rotation about the vertical
+axis loosely determined (a few degrees between two symmetric heads, measured). When both skins have a mirror plane
+(:func:`mirror_plane`: median mirror distance under 0.5 % of their diagonal), the winner is refined under the
+constraint that the source's plane lands on the target's: rotation about the plane's normal free, scale free,
+translation within the plane.
 """
 
 from __future__ import annotations
@@ -91,6 +97,110 @@ def _icp(P, N, target, s, R, t, iterations, keep=0.6, cos_min=0.0):
     return s, R, t, score
 
 
+MIRROR_TOLERANCE = 0.005  # median mirror distance / diagonal under which a skin counts as mirror-symmetric
+
+
+def _frame(n):
+    """Orthonormal rows (n, u, v) with a right-handed orientation."""
+    a = np.eye(3)[int(np.argmin(np.abs(n)))]
+    u = np.cross(n, a)
+    u /= np.linalg.norm(u)
+    return np.vstack([n, u, np.cross(n, u)])
+
+
+def mirror_plane(V, N=None, *, samples=2000):
+    """The mirror plane of a point set (a head skin's vertices, normals ``N`` optional): (normal, offset, score).
+
+    Starts from the centroid with the three principal axes and the three world axes as normals; each start alternates
+    nearest neighbours of the mirrored points (the best 80 %, with compatible mirrored normals) with the plane those
+    pairs imply (normal = main direction of p - q, offset = mean of their midpoints); five steps each, then the best
+    start goes on until it settles. ``score`` = median distance from a mirrored point to its nearest vertex over the
+    diagonal (0 for an exactly symmetric mesh).
+    """
+    V = np.asarray(V, np.float64)
+    Nf = None if N is None else np.asarray(N, np.float64)
+    step = max(1, V.shape[0] // samples)
+    P = V[::step]
+    Np = None if Nf is None else Nf[::step]
+    tree = cKDTree(V)
+    diag = float(np.linalg.norm(np.ptp(V, axis=0))) or 1.0
+
+    def mirrored(n, d):
+        return P - 2.0 * (P @ n - d)[:, None] * n
+
+    def refine(n, d, steps):
+        for _ in range(steps):
+            dist, j = tree.query(mirrored(n, d), workers=-1)
+            ok = dist <= np.quantile(dist, 0.8)
+            if Nf is not None:
+                ok &= ((Np - 2.0 * (Np @ n)[:, None] * n) * Nf[j]).sum(axis=1) > 0.5
+            if ok.sum() < 10:
+                break
+            delta = P[ok] - V[j[ok]]
+            n_new = np.linalg.eigh(delta.T @ delta)[1][:, -1]
+            n_new = n_new if n_new @ n >= 0 else -n_new
+            d_new = float((0.5 * (P[ok] + V[j[ok]]) @ n_new).mean())
+            moved = float(np.linalg.norm(n_new - n)) + abs(d_new - d) / diag
+            n, d = n_new, d_new
+            if moved < 1e-9:
+                break
+        return n, d, float(np.median(tree.query(mirrored(n, d), workers=-1)[0])) / diag
+
+    c, E, _ = _pca(V)
+    starts = [refine(n0, float(n0 @ c), 5) for n0 in list(E.T) + list(np.eye(3))]
+    n, d, _ = min(starts, key=lambda x: x[2])
+    return refine(n, d, 30)
+
+
+def _mirror_similarity(A, B, sign):
+    """Similarity that keeps the plane x = 0 of ``A`` on the plane x = 0 of ``B``: b ~ s Bm a + (0, ty, tz), with
+    Bm = diag(sign, R2) a proper rotation (det R2 = sign). Closed form: 2D Procrustes within the plane, the scale
+    over all three coordinates."""
+    cp, cq = A[:, 1:].mean(axis=0), B[:, 1:].mean(axis=0)
+    Ay, By = A[:, 1:] - cp, B[:, 1:] - cq
+    C = By.T @ Ay
+    U, _, Vt = np.linalg.svd(C)
+    R2 = U @ np.diag([1.0, sign * np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    den = float((A[:, 0] ** 2).sum() + (Ay ** 2).sum())
+    s = float((sign * (A[:, 0] @ B[:, 0]) + np.trace(R2.T @ C)) / max(den, 1e-300))
+    Bm = np.zeros((3, 3))
+    Bm[0, 0] = sign
+    Bm[1:, 1:] = R2
+    return s, Bm, np.r_[0.0, cq - s * R2 @ cp]
+
+
+def _icp_mirror(P, N, target, plane_s, plane_t, s, R, t, iterations, keep=0.6, cos_min=0.0):
+    """Trimmed similarity ICP like :func:`_icp`, with the source's mirror plane held on the target's. Starts from the
+    constrained pose nearest (s, R, t): R's image of the source normal turned onto +-the target normal."""
+    (ns, ds, _), (nt, dt, _) = plane_s, plane_t
+    Fs, Ft = _frame(ns), _frame(nt)  # canonical coordinates: rows (normal, u, v), plane at x = 0
+    os_, ot = ds * ns, dt * nt
+    B0 = Ft @ R @ Fs.T
+    sign = 1.0 if B0[0, 0] >= 0 else -1.0
+    U, _, Vt = np.linalg.svd(B0[1:, 1:])
+    Bm = np.zeros((3, 3))
+    Bm[0, 0] = sign
+    Bm[1:, 1:] = U @ np.diag([1.0, sign * np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    Pc = (P - os_) @ Fs.T
+    tc = Ft @ (s * R @ os_ + t - ot)
+    tc[0] = 0.0
+    score = np.inf
+    for it in range(iterations + 1):
+        Rw = Ft.T @ Bm @ Fs
+        Q = ot + (s * Pc @ Bm.T + tc) @ Ft
+        d, C, Nt = target.query(Q)
+        ok = (N @ Rw.T * Nt).sum(axis=1) > cos_min
+        if ok.sum() < 10:
+            return s, R, t, np.inf
+        use = ok & (d <= np.quantile(d[ok], keep))
+        score = float(d[use].mean())
+        if it == iterations:
+            break
+        s, Bm, tc = _mirror_similarity(Pc[use], (C[use] - ot) @ Ft.T, sign)
+    Rw = Ft.T @ Bm @ Fs
+    return s, Rw, ot + Ft.T @ tc - s * Rw @ os_, score
+
+
 def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
     """Scale, rotation and translation taking source skin points onto the target surface.
 
@@ -128,4 +238,14 @@ def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
         if best is None or score < best[0]:
             best = (score, s, R, t)
     score, s, R, t = best
-    return s, R, t, {"method": "automatic", "candidates": len(candidates), "score": score / diag}
+    info = {"method": "automatic", "candidates": len(candidates), "score": score / diag}
+    plane_s = mirror_plane(src_V, src_N)
+    plane_t = mirror_plane(tV, tN)
+    info["mirror"] = {"source": plane_s[2], "target": plane_t[2], "tolerance": MIRROR_TOLERANCE, "used": False}
+    if max(plane_s[2], plane_t[2]) < MIRROR_TOLERANCE:
+        s2, R2, t2, _ = _icp_mirror(P, N, coarse, plane_s, plane_t, s, R, t, 20)
+        s2, R2, t2, score2 = _icp_mirror(P, N, fine, plane_s, plane_t, s2, R2, t2, 10)
+        if np.isfinite(score2):
+            info["mirror"].update(used=True, unconstrained_score=score / diag)
+            s, R, t, info["score"] = s2, R2, t2, score2 / diag
+    return s, R, t, info
