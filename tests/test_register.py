@@ -120,18 +120,21 @@ def test_nose_tip_lands_on_the_targets_nose_tip(registrations, features, heads, 
 
 
 ASKED = ("nose_tip", "chin", "eye_inner_left", "eye_outer_left", "eye_inner_right", "eye_outer_right", "ear_top_left",
-         "ear_top_right")  # the issue's list; the ear_rim markers slide along the helix and are printed only
+         "ear_top_right")  # the issue's list (chin = gnathion); chin_pogonion and the ear_rim markers are printed only
+# (see features.json "_about": MakeHuman's pogonion is a tie along a flat chin edge 1.65 % of the diagonal long)
 
 
-@pytest.mark.parametrize("pair", [
-    pytest.param(("max4", "mh"), marks=pytest.mark.xfail(
-        strict=True, reason="measured without landmarks: chin 1.22 % and the outer eye corners 1.17 / 1.18 % of the "
-                            "diagonal (head_max4's eyes are wider for its head than MakeHuman's: 1.07 % already after "
-                            "the similarity); 1 % asked")),
-    ("mh", "ict")])
+@pytest.mark.parametrize("pair", [("max4", "mh"), ("mh", "ict")])
 def test_every_marked_feature_within_one_percent_without_landmarks(registrations, features, heads, pair):
     err = _feature_errors(registrations[pair], *pair, features, heads)
     assert max(err[k] for k in ASKED) <= 0.01, {k: round(100 * err[k], 2) for k in ASKED}
+
+
+def test_feature_lines_are_matched(registrations):
+    """The lid margins and other openings took part: feature pairs were made on both pairs."""
+    for pair in (("max4", "mh"), ("mh", "ict")):
+        info = registrations[pair].report["nicp"]
+        assert info["feature_vertices"] > 100 and info["target_feature_vertices"] > 100 and info["feature_pairs"] > 100
 
 
 def test_landmarks_pull_the_features_in(heads, features):

@@ -6,11 +6,13 @@ Data flow::
       skins     the skin faces of each (OBJ groups, or the largest connected piece); extra pieces only follow
       align     similarity (scale, rotation, translation): from landmarks when given, else 48 candidate rotations
                 (principal axes and world axes, every proper signed permutation) each refined by trimmed
-                similarity ICP on subsampled skin vertices, the best kept; units that differ by 10x or 100x are
-                a scale like any other (reported)
+                similarity ICP on subsampled skin vertices, the best kept; when both skins are mirror-symmetric
+                the source's mirror plane is then held on the target's; units that differ by 10x or 100x are a
+                scale like any other (reported)
       nicp      optimal-step non-rigid ICP (Amberg et al. 2007): one affine transform per source vertex, stiffness
                 from stiff to soft, closest points with normal compatibility, distance and boundary rejection,
-                optional landmark terms; one sparse Cholesky solve per step
+                feature lines (hole rims and crease chains: lid margins) matched to each other once the fit is
+                soft, optional landmark terms; one sparse Cholesky solve per step
       project   vertices with an accepted correspondence go onto the target surface
       report    distance to the target (median, p95, max; / target diagonal), flipped triangles, timings
 

@@ -64,7 +64,7 @@ class _Points:
         self.V, self.N, self.tree = V, N, cKDTree(V)
 
     def query(self, Q):
-        d, i = self.tree.query(Q, eps=0.2, workers=-1)
+        d, i = self.tree.query(Q, eps=0.2)  # a few hundred points: threads cost more than they save
         return d, self.V[i], self.N[i]
 
 
@@ -130,7 +130,7 @@ def mirror_plane(V, N=None, *, samples=2000):
 
     def refine(n, d, steps):
         for _ in range(steps):
-            dist, j = tree.query(mirrored(n, d), workers=-1)
+            dist, j = tree.query(mirrored(n, d))
             ok = dist <= np.quantile(dist, 0.8)
             if Nf is not None:
                 ok &= ((Np - 2.0 * (Np @ n)[:, None] * n) * Nf[j]).sum(axis=1) > 0.5
@@ -144,7 +144,7 @@ def mirror_plane(V, N=None, *, samples=2000):
             n, d = n_new, d_new
             if moved < 1e-9:
                 break
-        return n, d, float(np.median(tree.query(mirrored(n, d), workers=-1)[0])) / diag
+        return n, d, float(np.median(tree.query(mirrored(n, d))[0])) / diag
 
     c, E, _ = _pca(V)
     starts = [refine(n0, float(n0 @ c), 5) for n0 in list(E.T) + list(np.eye(3))]
@@ -224,13 +224,22 @@ def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
     ct, Et, rt = _pca(tV)
     s0 = float(np.sqrt((rt ** 2).sum() / max((rs ** 2).sum(), 1e-300)))
     candidates = [Et @ Pm @ Es.T for Pm in _rotations()] + _rotations()
+    # screening: ~400 source points against at most ~4000 target vertices; four steps for every candidate, six more
+    # for the best dozen (a wrong start is plain after four), then the best four go on at full resolution
     few = max(1, P.shape[0] // 400)
+    sparse = max(1, tV.shape[0] // 4000)
+    screen = _Points(tV[::sparse], tN[::sparse])
     scored = []
     for R0 in candidates:
         t0 = ct - s0 * R0 @ cs
-        s, R, t, score = _icp(P[::few], N[::few], coarse, s0, R0, t0, 10)
+        s, R, t, score = _icp(P[::few], N[::few], screen, s0, R0, t0, 4)
         scored.append((score, len(scored), s, R, t))
     scored.sort(key=lambda x: x[:2])
+    longer = []
+    for _, i, s, R, t in scored[:12]:
+        s, R, t, score = _icp(P[::few], N[::few], screen, s, R, t, 6)
+        longer.append((score, i, s, R, t))
+    scored = sorted(longer, key=lambda x: x[:2])
     best = None
     for score, _, s, R, t in scored[:4]:
         s, R, t, _ = _icp(P, N, coarse, s, R, t, 30)

@@ -3,6 +3,13 @@
 Energy alpha^2 |(M (x) G) X|^2 + |W (D X - U)|^2 + beta^2 |D_L X - U_L|^2 (M: edge incidence, G = diag(1, 1, 1, gamma),
 D: one row [x y z 1] per vertex, W: accepted correspondences, U: their target points; D_L, U_L: landmarks), minimized
 for a schedule of stiffness alpha from stiff to soft, a few closest-point steps each.
+
+Feature lines: closest points alone let a face slide along the surface wherever it is smooth, and the lid margins are
+where two heads differ most in proportion (a wider eye for the head on one than on the other). The openings of both
+meshes (small holes: eyes, mouth, nostrils; and chains of sharp crease edges: a closed eye's lid line, lips that meet)
+are matched to each other once the fit is soft enough: every source feature vertex is pulled to the nearest target
+feature point and every target feature vertex pulls the nearest source feature vertex, both within ``feature_reach``
+of the target diagonal.
 """
 
 from __future__ import annotations
@@ -10,11 +17,16 @@ from __future__ import annotations
 import igl
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from ..deform.sparse_cholesky import Cholesky
-from ..geometry.edges import unique_edges
+from ..geometry.edges import unique_edges, unique_pairs
 from ..geometry.topology import boundary_loops
 from ..model import Mesh
+
+
+REUSE = 4.0
 
 
 def vertex_normals(V, F):
@@ -30,11 +42,73 @@ def _boundary_triangles(V, F):
     return on[F].any(axis=1)
 
 
+def feature_edges(V, F, *, angle=50.0, min_chain=5, hole_fraction=0.3):
+    """(e, 2) edges of a triangle mesh's feature lines: the rims of its small holes (perimeter under
+    ``hole_fraction`` of the diagonal: eyes, mouth, nostrils; not a neck cut or a crop edge) and its crease chains
+    (edges whose faces turn by more than ``angle`` degrees, in connected chains of at least ``min_chain`` edges)."""
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    if F.shape[0] == 0:
+        return np.zeros((0, 2), np.int64)
+    sides = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    face = np.tile(np.arange(F.shape[0]), 3)
+    E, inverse, counts = unique_pairs(sides, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    first = np.searchsorted(inverse[order], np.arange(E.shape[0]))
+    two = np.flatnonzero(counts == 2)
+    N = igl.per_face_normals(np.ascontiguousarray(V), np.ascontiguousarray(F), np.zeros(0))
+    f1, f2 = face[order][first[two]], face[order][first[two] + 1]
+    crease = E[two[(N[f1] * N[f2]).sum(axis=1) < np.cos(np.radians(angle))]]
+    if crease.shape[0] and min_chain > 1:
+        n = V.shape[0]
+        graph = sp.coo_matrix((np.ones(crease.shape[0]), (crease[:, 0], crease[:, 1])), shape=(n, n))
+        _, label = connected_components(graph, directed=False)
+        size = np.bincount(label[crease[:, 0]], minlength=n)
+        crease = crease[size[label[crease[:, 0]]] >= min_chain]
+    used = np.unique(F)
+    diag = float(np.linalg.norm(np.ptp(V[used], axis=0)))
+    rims = [np.stack([L, np.roll(L, -1)], axis=1) for L in boundary_loops(Mesh.from_triangles(V, F))
+            if np.linalg.norm(V[L] - V[np.roll(L, -1)], axis=1).sum() < hole_fraction * diag]
+    return np.vstack([crease] + rims) if rims else crease
+
+
+class _FeatureLines:
+    """The target's feature lines as points (vertices and samples every quarter median edge) for nearest queries."""
+
+    def __init__(self, V, E):
+        self.vertices = np.unique(E)
+        self.V = V[self.vertices]
+        if E.shape[0] == 0:
+            self.points = np.zeros((0, 3))
+            return
+        L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+        k = np.maximum(1, np.ceil(L / (0.25 * np.median(L) + 1e-300)).astype(np.int64))
+        edge = np.repeat(np.arange(E.shape[0]), k)
+        t = (np.arange(edge.size) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
+        self.points = V[E[edge, 0]] * (1 - t)[:, None] + V[E[edge, 1]] * t[:, None]
+        self.tree = cKDTree(self.points)
+
+
+def _feature_pairs(P, src, lines, reach):
+    """Rows (source vertex indices, may repeat) and their target points: each source feature vertex to the nearest
+    target feature point, and each target feature vertex to the nearest source feature vertex, within ``reach``."""
+    if src.size == 0 or lines.points.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3))
+    d, j = lines.tree.query(P[src])
+    near = d <= reach
+    d2, i2 = cKDTree(P[src]).query(lines.V)
+    back = d2 <= reach
+    return np.r_[src[near], src[i2[back]]], np.vstack([lines.points[j[near]], lines.V[back]])
+
+
 def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, landmarks=None,
-         beta=10.0, reject_factor=4.0, cos_min=0.5, progress=None):
+         beta=10.0, reject_factor=4.0, cos_min=0.5, features=True, feature_reach=0.01, feature_from=0.2,
+         progress=None):
     """Optimal-step non-rigid ICP of the mesh ``V, F`` (already similarity-aligned) onto ``target``.
 
-    Returns (registered V, valid correspondences (n,) bool, info).
+    ``features``: match the feature lines of both (see the module text) at the stiffnesses from ``feature_from``
+    times the first one on. Returns (registered V, valid correspondences (n,) bool, info).
     """
     n = V.shape[0]
     E = unique_edges(Mesh.from_triangles(V, F))
@@ -55,9 +129,12 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
         Dl = D[li]
     steps = 0
     valid = np.zeros(n, bool)
+    src_feat = np.unique(feature_edges(V, F)) if features else np.zeros(0, np.int64)
+    lines = _FeatureLines(target.V, feature_edges(target.V, target.F)) if features else None
+    n_pairs = 0
     chol, chol_alpha = None, None
     for alpha in alphas:
-        if chol is not None and alpha < chol_alpha / 4:  # a factorization serves stiffness within a factor of 4
+        if chol is not None and alpha < chol_alpha / REUSE:  # a factorization serves stiffness within a factor of 4
             chol = None
         for _ in range(inner):
             P = D @ X
@@ -70,8 +147,16 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
                 med = float(np.median(d[ok]))
                 ok &= d <= max(reject_factor * med, 0.1 * diag * (alpha / alphas[0]) ** (1 / 3))
             w = ok.astype(np.float64)
+            rows = None
+            if features and alpha <= feature_from * alphas[0]:
+                rows, pts = _feature_pairs(P, src_feat, lines, feature_reach * diag)
+                n_pairs = rows.size
+                w[rows] = 0.0  # feature pairs replace those vertices' surface pairs
             A = alpha ** 2 * KtK + D.T @ sp.diags(w) @ D
             b = D.T @ (w[:, None] * C)
+            if rows is not None and rows.size:
+                A = A + D[rows].T @ D[rows]
+                b = b + D[rows].T @ pts
             if Dl is not None:
                 A = A + beta ** 2 * (Dl.T @ Dl)
                 b = b + beta ** 2 * (Dl.T @ Ul)
@@ -96,7 +181,9 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
             if change < 1e-4:
                 break
     P = D @ X
-    return P, X, valid, {"steps": steps, "alphas": list(alphas)}
+    return P, X, valid, {"steps": steps, "alphas": list(alphas), "feature_vertices": int(src_feat.size),
+                         "target_feature_vertices": 0 if lines is None else int(lines.vertices.size),
+                         "feature_pairs": int(n_pairs)}
 
 
 def _pcg(A, b, x0, chol, tol=1e-8, maxiter=60):
