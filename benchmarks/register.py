@@ -1,16 +1,18 @@
 """Registration benchmark: the ICT head (11248 vertices) onto the MakeHuman head (4244) and back.
 
-    python benchmarks/register.py      (trimesh, if installed, is timed on the same pairs as the reference)
+    python benchmarks/register.py [--repeat N]   (trimesh, if installed, is timed on the same pairs as the reference)
 
 For each direction: dresser's time (alignment + non-rigid ICP + projection) and its distance to the target surface
 (median / p95 over the overlapping faces, relative to the target's bounding-box diagonal) and flipped triangles; in the
 same run trimesh.registration.nricp_amberg on the same pair, started from dresser's similarity alignment (it has no
 alignment of its own) with its default schedule, its time and the same distances measured the same way. Target: within
-10 s each way on 2 cores, and at least as accurate as the reference.
+10 s each way on 2 cores, and at least as accurate as the reference. dresser runs ``--repeat`` times (default 3; the
+median time is the figure, the results are identical each time), the reference once.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -37,11 +39,14 @@ def flipped(V0, V1, F, R):
     return int(((n0 * n1).sum(axis=1) < 0).sum())
 
 
-def run(name, source, target):
+def run(name, source, target, repeat):
     tsurf = Surface.from_mesh(target)
-    t = time.perf_counter()
-    reg = register(source, target)
-    ours = time.perf_counter() - t
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        reg = register(source, target)
+        times.append(time.perf_counter() - t)
+    ours = float(np.median(times))
     rep = reg.report
     sim = rep["similarity"]
     R = np.array(sim["rotation"])
@@ -50,7 +55,8 @@ def run(name, source, target):
     over = source.F[reg.valid[source.F].all(axis=1)]
     med, p95 = surface_distance(reg.mesh.V, over, tsurf)
     amed, ap95 = surface_distance(reg.mesh.V, source.F, tsurf)
-    print(f"{name}: dresser {ours:.2f} s (align {rep['timings_s']['align']:.2f} s, nicp {rep['timings_s']['nicp']:.2f} s); "
+    print(f"{name}: dresser {ours:.2f} s (median of {repeat}: {', '.join(f'{x:.2f}' for x in times)}; last run align "
+          f"{rep['timings_s']['align']:.2f} s, nicp {rep['timings_s']['nicp']:.2f} s); "
           f"distance over the overlap ({over.shape[0]} of {source.F.shape[0]} faces) median {100 * med:.3f} %, "
           f"p95 {100 * p95:.3f} % of the diagonal (whole skin, non-overlapping parts left off the target by design: "
           f"{100 * amed:.3f} / {100 * ap95:.3f} %); flipped {rep['flipped_triangles']}")
@@ -80,10 +86,13 @@ def run(name, source, target):
 
 
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3, help="dresser runs per direction (median reported)")
+    args = ap.parse_args()
     mh = io.read(ROOT / "mh_head_00_base.obj")
     ict = io.read(ROOT / "ict_head_00_neutral.obj")
-    run("ICT (11248) onto MH (4244)", ict, mh)
-    run("MH (4244) onto ICT (11248)", mh, ict)
+    run("ICT (11248) onto MH (4244)", ict, mh, max(1, args.repeat))
+    run("MH (4244) onto ICT (11248)", mh, ict, max(1, args.repeat))
 
 
 if __name__ == "__main__":

@@ -92,6 +92,31 @@ def test_symmetric_heads_keep_their_mirror_planes_together(registrations, heads,
             assert abs(err[k + "_left"] - err[k + "_right"]) < 5e-4, (pair, k, err)
 
 
+def test_a_coarse_head_aligns_like_the_full_one(heads, registrations):
+    """MakeHuman's head decimated to 308 vertices (a game LOD) onto ICT: the same similarity as the full head (the
+    coarse stages work on subdivided points and score both directions, so the fit does not shrink onto part of the
+    target), and a registration that lies on it without flips."""
+    import igl
+
+    from dresser.model import Mesh
+
+    mh = heads["mh"]
+    Vd, Fd = igl.decimate(mh.V, mh.F, 600)[:2]
+    coarse = Mesh.from_triangles(Vd, Fd)
+    reg = register(coarse, heads["ict"])
+    full = registrations[("mh", "ict")].report["similarity"]
+    sim = reg.report["similarity"]
+    R, Rf = np.array(sim["rotation"]), np.array(full["rotation"])
+    angle = np.degrees(np.arccos(np.clip((np.trace(R @ Rf.T) - 1) / 2, -1, 1)))
+    print(f"\n308-vertex MH -> ICT: scale {sim['scale']:.4g} (full head {full['scale']:.4g}), rotation {angle:.2f} deg "
+          f"from the full head's; distance median {100 * reg.report['distance']['median_relative']:.3f} % p95 "
+          f"{100 * reg.report['distance']['p95_relative']:.3f} %, flipped {reg.report['flipped_triangles']}, overlap "
+          f"{reg.report['overlap_faces']} of {reg.report['skin_faces']} faces")
+    assert abs(sim["scale"] / full["scale"] - 1) < 0.05 and angle < 6.0  # measured 2.7 %, 4.0 deg (the pitch)
+    assert reg.report["distance"]["median_relative"] <= 0.005 and reg.report["distance"]["p95_relative"] <= 0.02
+    assert reg.report["flipped_fraction"] <= 0.001 and reg.report["overlap_faces"] > 0.5 * reg.report["skin_faces"]
+
+
 @pytest.mark.parametrize("pair", [("max4", "mh"), ("mh", "ict")])
 def test_registered_surface_lies_on_the_target_without_flips(registrations, heads, pair):
     reg = registrations[pair]

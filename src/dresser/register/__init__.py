@@ -79,16 +79,16 @@ def register(source, target, *, source_group=None, target_group=None, landmarks=
     if landmarks:
         lm_src = np.array([_point(source, Fs, a, "source") for a, _ in landmarks])
         lm_tgt = (np.array([_point(target, Ft, b, "target") for _, b in landmarks]) - tc) / tscale
+    # the skin alone goes through alignment and NICP (extra pieces follow their nearest skin vertex)
+    remap = np.full(Vs.shape[0], -1, np.int64)
+    remap[used] = np.arange(used.size)
+    Fl = remap[Fs]
     Ns = vertex_normals(Vs, Fs)
-    s, R, t, ainfo = similarity_align(Vs[used], Ns[used], tn,
+    s, R, t, ainfo = similarity_align(Vs[used], Ns[used], tn, src_F=Fl,
                                       landmarks=None if lm_src is None else (lm_src, lm_tgt))
     timings["align"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     A = s * Vs @ R.T + t  # aligned source, normalized target units
-    # the skin alone goes through NICP (extra pieces follow their nearest skin vertex)
-    remap = np.full(Vs.shape[0], -1, np.int64)
-    remap[used] = np.arange(used.size)
-    Fl = remap[Fs]
     lmk = None
     if landmarks:
         li = [_vertex_of(source, Fs, a) for a, _ in landmarks]

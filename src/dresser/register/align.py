@@ -1,9 +1,11 @@
 """Similarity alignment of a source head onto a target surface: landmarks, or an automatic search.
 
-Automatic: 48 candidate rotations (the 24 proper signed permutations of the principal axes, and of the world axes),
-each refined by trimmed similarity ICP on about 400 skin samples against the target's vertices (k-d tree); the best
-four get 30 more steps, then 10 against closest surface points, and the lowest trimmed distance wins. Scale is free,
-so heads in other units (10x, 100x) align like any other.
+Automatic: both skins subdivided to at least 4000 points (a coarse head's vertices are too few and crowd where its
+detail is); 48 candidate rotations (the 24 proper signed permutations of the principal axes, and of the world axes),
+each screened by trimmed similarity ICP of about 500 source points against at most ~4000 target points (k-d tree),
+two-sided (target points pull their nearest source point too, so a pose shrunk onto part of the target scores
+badly); the best four get 30 more such steps, then 10 against closest surface points (one-sided pulls, two-sided
+score), and the lowest score wins. Scale is free, so heads in other units (10x, 100x) align like any other.
 
 Mirror symmetry: heads are close to mirror-symmetric, and a surface fit alone leaves the rotation about the vertical
 axis loosely determined (a few degrees between two symmetric heads, measured). When both skins have a mirror plane
@@ -13,6 +15,8 @@ translation within the plane.
 """
 
 from __future__ import annotations
+
+import copy
 
 import igl
 import numpy as np
@@ -79,21 +83,59 @@ class _Closest:
         return d, C, self.surface.N[tri]
 
 
-def _icp(P, N, target, s, R, t, iterations, keep=0.6, cos_min=0.0):
+class _Back:
+    """Target sample points (with normals) that pull their nearest source point: the reverse half of a two-sided
+    ICP. One-sided trimmed ICP with a free scale can shrink the source onto part of the target and score better
+    than the right pose (measured: a 308-vertex MakeHuman head onto ICT took scale 2.4 instead of 10.6); the reverse
+    pairs see that most of the target is then far from the source."""
+
+    def __init__(self, V, N, count=1000, pull=True):
+        pick = np.unique(np.linspace(0, V.shape[0] - 1, min(V.shape[0], count)).round().astype(np.int64))
+        self.V, self.N, self.pull = V[pick], N[pick], pull
+
+    def scoring_only(self):
+        """The same points, counted in the score but not pulling (the final, closest-point stages: a target with
+        more surface than the source, a bust or a neck, would pull the source's pose off its best fit)."""
+        out = copy.copy(self)
+        out.pull = False
+        return out
+
+
+def _pairs(P, N, Q, NQ, target, back, keep, cos_min):
+    """Source points ``P`` (normals ``N``) placed at ``Q`` (normals ``NQ``): the trimmed pairs (source points,
+    target points, weights) of both directions and the score (trimmed mean distance, summed over the directions)."""
+    d, C, Nt = target.query(Q)
+    ok = (NQ * Nt).sum(axis=1) > cos_min
+    if ok.sum() < 10:
+        return None
+    use = ok & (d <= np.quantile(d[ok], keep))
+    A, B, w = P[use], C[use], np.full(int(use.sum()), 1.0 / max(int(use.sum()), 1))
+    score = float(d[use].mean())
+    if back is not None:
+        e, k = cKDTree(Q).query(back.V)
+        ok2 = (NQ[k] * back.N).sum(axis=1) > cos_min
+        if ok2.sum() >= 10:
+            use2 = ok2 & (e <= np.quantile(e[ok2], keep))
+            if back.pull:
+                m = int(use2.sum())
+                A, B, w = np.vstack([A, P[k[use2]]]), np.vstack([B, back.V[use2]]), np.r_[w, np.full(m, 1.0 / m)]
+            score += float(e[use2].mean())
+    return A, B, w, score
+
+
+def _icp(P, N, target, s, R, t, iterations, keep=0.6, cos_min=0.0, back=None):
     """Trimmed similarity ICP of points ``P`` (normals ``N``) onto ``target`` (:class:`_Points` or
-    :class:`_Closest`); returns s, R, t and the score (mean distance of the best ``keep`` share)."""
-    for _ in range(iterations + 1):
-        Q = s * P @ R.T + t
-        d, C, Nt = target.query(Q)
-        ok = (N @ R.T * Nt).sum(axis=1) > cos_min
-        if ok.sum() < 10:
+    :class:`_Closest`), two-sided with ``back`` (:class:`_Back`); returns s, R, t and the score (mean distance of the
+    best ``keep`` share, both directions summed)."""
+    score = np.inf
+    for it in range(iterations + 1):
+        got = _pairs(P, N, s * P @ R.T + t, N @ R.T, target, back, keep, cos_min)
+        if got is None:
             return s, R, t, np.inf
-        cut = np.quantile(d[ok], keep)
-        use = ok & (d <= cut)
-        score = float(d[use].mean()) if use.any() else np.inf
-        if _ == iterations:
+        A, B, w, score = got
+        if it == iterations:
             break
-        s, R, t = _umeyama(P[use], C[use])
+        s, R, t = _umeyama(A, B, w)
     return s, R, t, score
 
 
@@ -108,10 +150,10 @@ def _frame(n):
     return np.vstack([n, u, np.cross(n, u)])
 
 
-def mirror_plane(V, N=None, *, samples=2000):
+def mirror_plane(V, N=None, *, samples=1000):
     """The mirror plane of a point set (a head skin's vertices, normals ``N`` optional): (normal, offset, score).
 
-    Starts from the centroid with the three principal axes and the three world axes as normals; each start alternates
+    Starts from the centroid with the three principal axes and the three world axes (once each) as normals; each start alternates
     nearest neighbours of the mirrored points (the best 80 %, with compatible mirrored normals) with the plane those
     pairs imply (normal = main direction of p - q, offset = mean of their midpoints); five steps each, then the best
     start goes on until it settles. ``score`` = median distance from a mirrored point to its nearest vertex over the
@@ -147,29 +189,34 @@ def mirror_plane(V, N=None, *, samples=2000):
         return n, d, float(np.median(tree.query(mirrored(n, d))[0])) / diag
 
     c, E, _ = _pca(V)
-    starts = [refine(n0, float(n0 @ c), 5) for n0 in list(E.T) + list(np.eye(3))]
+    normals = []
+    for n0 in list(E.T) + list(np.eye(3)):  # a world axis that is also a principal axis starts once
+        if all(abs(n0 @ m) < 0.9998 for m in normals):
+            normals.append(n0)
+    starts = [refine(n0, float(n0 @ c), 5) for n0 in normals]
     n, d, _ = min(starts, key=lambda x: x[2])
     return refine(n, d, 30)
 
 
-def _mirror_similarity(A, B, sign):
+def _mirror_similarity(A, B, sign, w=None):
     """Similarity that keeps the plane x = 0 of ``A`` on the plane x = 0 of ``B``: b ~ s Bm a + (0, ty, tz), with
     Bm = diag(sign, R2) a proper rotation (det R2 = sign). Closed form: 2D Procrustes within the plane, the scale
     over all three coordinates."""
-    cp, cq = A[:, 1:].mean(axis=0), B[:, 1:].mean(axis=0)
+    w = np.full(A.shape[0], 1.0 / A.shape[0]) if w is None else w / w.sum()
+    cp, cq = w @ A[:, 1:], w @ B[:, 1:]
     Ay, By = A[:, 1:] - cp, B[:, 1:] - cq
-    C = By.T @ Ay
+    C = (By * w[:, None]).T @ Ay
     U, _, Vt = np.linalg.svd(C)
     R2 = U @ np.diag([1.0, sign * np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    den = float((A[:, 0] ** 2).sum() + (Ay ** 2).sum())
-    s = float((sign * (A[:, 0] @ B[:, 0]) + np.trace(R2.T @ C)) / max(den, 1e-300))
+    den = float(w @ (A[:, 0] ** 2) + w @ (Ay ** 2).sum(axis=1))
+    s = float((sign * (w @ (A[:, 0] * B[:, 0])) + np.trace(R2.T @ C)) / max(den, 1e-300))
     Bm = np.zeros((3, 3))
     Bm[0, 0] = sign
     Bm[1:, 1:] = R2
     return s, Bm, np.r_[0.0, cq - s * R2 @ cp]
 
 
-def _icp_mirror(P, N, target, plane_s, plane_t, s, R, t, iterations, keep=0.6, cos_min=0.0):
+def _icp_mirror(P, N, target, plane_s, plane_t, s, R, t, iterations, keep=0.6, cos_min=0.0, back=None):
     """Trimmed similarity ICP like :func:`_icp`, with the source's mirror plane held on the target's. Starts from the
     constrained pose nearest (s, R, t): R's image of the source normal turned onto +-the target normal."""
     (ns, ds, _), (nt, dt, _) = plane_s, plane_t
@@ -187,37 +234,49 @@ def _icp_mirror(P, N, target, plane_s, plane_t, s, R, t, iterations, keep=0.6, c
     score = np.inf
     for it in range(iterations + 1):
         Rw = Ft.T @ Bm @ Fs
-        Q = ot + (s * Pc @ Bm.T + tc) @ Ft
-        d, C, Nt = target.query(Q)
-        ok = (N @ Rw.T * Nt).sum(axis=1) > cos_min
-        if ok.sum() < 10:
+        got = _pairs(Pc, N, ot + (s * Pc @ Bm.T + tc) @ Ft, N @ Rw.T, target, back, keep, cos_min)
+        if got is None:
             return s, R, t, np.inf
-        use = ok & (d <= np.quantile(d[ok], keep))
-        score = float(d[use].mean())
+        A, B, w, score = got
         if it == iterations:
             break
-        s, Bm, tc = _mirror_similarity(Pc[use], (C[use] - ot) @ Ft.T, sign)
+        s, Bm, tc = _mirror_similarity(A, (B - ot) @ Ft.T, sign, w)
     Rw = Ft.T @ Bm @ Fs
     return s, Rw, ot + Ft.T @ tc - s * Rw @ os_, score
 
 
-def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
+def _dense(V, F, count=4000):
+    """Vertices and vertex normals of ``(V, F)`` after midpoint subdivision (the same surface) to ``count`` points."""
+    V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
+    while np.unique(F).size < count:
+        V, F = igl.upsample(V, F)
+    used = np.unique(F)
+    return V[used], igl.per_vertex_normals(V, F)[used]
+
+
+def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, samples=1500):
     """Scale, rotation and translation taking source skin points onto the target surface.
 
-    ``landmarks`` = (source points (l, 3), target points (l, 3)) gives a direct fit (three or more), refined by ICP.
-    Returns (s, R, t, info).
+    ``src_F`` (faces over ``src_V``): a source of few vertices is subdivided first, so its points cover its surface
+    evenly. ``landmarks`` = (source points (l, 3), target points (l, 3)) gives a direct fit (three or more), refined
+    by ICP. Returns (s, R, t, info).
     """
+    if src_F is not None:
+        src_V, src_N = _dense(src_V, src_F)
     n = src_V.shape[0]
-    step = max(1, n // samples)
-    P, N = src_V[::step], src_N[::step]
-    used = np.unique(target.F)
-    tV = target.V[used]
-    tN = igl.per_vertex_normals(target.V, target.F)[used]
+    pick = np.unique(np.linspace(0, n - 1, min(n, samples)).round().astype(np.int64))  # evenly over the vertex order
+    P, N = src_V[pick], src_N[pick]
+    # the coarse stages match nearest target points: a target of a few hundred vertices (a game head) is too sparse
+    # for that, and the vertices of a coarse source crowd where its detail is; with either, the trimmed ICP with free
+    # scale settles on a shrunken pose (measured: scale 2.4-2.9 instead of 10.5 with a 308-vertex MakeHuman head on
+    # either side of ICT). Both are subdivided to at least 4000 points.
+    tV, tN = _dense(target.V, target.F)
     diag = target.diagonal
     fine = _Closest(target)
+    back = _Back(tV, tN, 1000)
     if landmarks is not None and len(landmarks[0]) >= 3:
         s, R, t = _umeyama(*landmarks)
-        s, R, t, score = _icp(P, N, fine, s, R, t, 20)
+        s, R, t, score = _icp(P, N, fine, s, R, t, 20, back=back.scoring_only())
         return s, R, t, {"method": "landmarks", "score": score / diag}
     coarse = _Points(tV, tN)
     cs, Es, rs = _pca(src_V)
@@ -229,21 +288,28 @@ def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
     few = max(1, P.shape[0] // 400)
     sparse = max(1, tV.shape[0] // 4000)
     screen = _Points(tV[::sparse], tN[::sparse])
+    back_screen = _Back(tV, tN, 400)
     scored = []
     for R0 in candidates:
         t0 = ct - s0 * R0 @ cs
-        s, R, t, score = _icp(P[::few], N[::few], screen, s0, R0, t0, 4)
+        s, R, t, score = _icp(P[::few], N[::few], screen, s0, R0, t0, 4, back=back_screen)
         scored.append((score, len(scored), s, R, t))
     scored.sort(key=lambda x: x[:2])
     longer = []
     for _, i, s, R, t in scored[:12]:
-        s, R, t, score = _icp(P[::few], N[::few], screen, s, R, t, 6)
+        s, R, t, score = _icp(P[::few], N[::few], screen, s, R, t, 6, back=back_screen)
         longer.append((score, i, s, R, t))
     scored = sorted(longer, key=lambda x: x[:2])
     best = None
-    for score, _, s, R, t in scored[:4]:
-        s, R, t, _ = _icp(P, N, coarse, s, R, t, 30)
-        s, R, t, score = _icp(P, N, fine, s, R, t, 10)
+    distinct = []  # the best four that differ by more than 5 deg (candidates in one basin end alike)
+    for item in scored:
+        if all(np.arccos(np.clip((np.trace(item[3] @ o[3].T) - 1) / 2, -1, 1)) > np.radians(5) for o in distinct):
+            distinct.append(item)
+        if len(distinct) == 4:
+            break
+    for score, _, s, R, t in distinct:
+        s, R, t, _ = _icp(P, N, coarse, s, R, t, 30, back=back)
+        s, R, t, score = _icp(P, N, fine, s, R, t, 10, back=back.scoring_only())
         if best is None or score < best[0]:
             best = (score, s, R, t)
     score, s, R, t = best
@@ -252,9 +318,12 @@ def similarity_align(src_V, src_N, target, *, landmarks=None, samples=1500):
     plane_t = mirror_plane(tV, tN)
     info["mirror"] = {"source": plane_s[2], "target": plane_t[2], "tolerance": MIRROR_TOLERANCE, "used": False}
     if max(plane_s[2], plane_t[2]) < MIRROR_TOLERANCE:
-        s2, R2, t2, _ = _icp_mirror(P, N, coarse, plane_s, plane_t, s, R, t, 20)
-        s2, R2, t2, score2 = _icp_mirror(P, N, fine, plane_s, plane_t, s2, R2, t2, 10)
-        if np.isfinite(score2):
+        s2, R2, t2, _ = _icp_mirror(P, N, fine, plane_s, plane_t, s, R, t, 10, back=back.scoring_only())
+        s2, R2, t2, score2 = _icp_mirror(P, N, fine, plane_s, plane_t, s2, R2, t2, 10, back=back.scoring_only())
+        info["mirror"]["constrained_score"] = score2 / diag
+        # the constrained fit is a restriction: for two symmetric heads it scores about as well (it removes a loosely
+        # determined yaw); if it scores clearly worse, the planes were not what they seemed and it is not taken
+        if np.isfinite(score2) and score2 <= 1.2 * score:
             info["mirror"].update(used=True, unconstrained_score=score / diag)
             s, R, t, info["score"] = s2, R2, t2, score2 / diag
     return s, R, t, info

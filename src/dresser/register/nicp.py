@@ -26,7 +26,12 @@ from ..geometry.topology import boundary_loops
 from ..model import Mesh
 
 
-REUSE = 4.0
+# A factorization serves the stiffnesses down to REUSE times softer as the preconditioner of conjugate gradients,
+# which stop at a relative residual of PCG_TOL (the closest points move by more than that between steps). Measured on
+# ICT -> MH (11248 vertices): 4 / 1e-8 -> 10 / 1e-6 took the non-rigid ICP from 8.6 to 6.8 s with the same distances
+# (median 0.0025 %, p95 0.060 %), flips (14) and feature errors.
+REUSE = 10.0
+PCG_TOL = 1e-6
 
 
 def vertex_normals(V, F):
@@ -134,7 +139,7 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
     n_pairs = 0
     chol, chol_alpha = None, None
     for alpha in alphas:
-        if chol is not None and alpha < chol_alpha / REUSE:  # a factorization serves stiffness within a factor of 4
+        if chol is not None and alpha < chol_alpha / REUSE:
             chol = None
         for _ in range(inner):
             P = D @ X
@@ -166,7 +171,7 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
             b = b + 1e-4 * X
             Xn = None
             if chol is not None:  # the factorization of a nearby system preconditions conjugate gradients
-                Xn, converged = _pcg(A, b, X, chol)
+                Xn, converged = _pcg(A, b, X, chol, tol=PCG_TOL)
                 if not converged:
                     Xn = None
             if Xn is None:
@@ -186,9 +191,9 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
                          "feature_pairs": int(n_pairs)}
 
 
-def _pcg(A, b, x0, chol, tol=1e-8, maxiter=60):
+def _pcg(A, b, x0, chol, tol=PCG_TOL, maxiter=60):
     """Conjugate gradients on A x = b (three right-hand sides at once), preconditioned by a factorization of a
-    nearby matrix (a stiffness within a factor of 4, other correspondence weights). Returns (x, converged)."""
+    nearby matrix (a stiffness within a factor of REUSE, other correspondence weights). Returns (x, converged)."""
     x = x0.copy()
     r = b - A @ x
     z = chol.solve(r)
