@@ -103,9 +103,13 @@ def register(source, target, *, source_group=None, target_group=None, landmarks=
     d, tri, C, _ = tn.closest(P)
     P_on = np.where(valid[:, None], C, P)
     n_fit = igl.per_face_normals(np.ascontiguousarray(P), Fl, np.zeros(0))
+    # a triangle the projection turns against the (aligned) source that the fit had not turned is folded too:
+    # measured, a 17k-vertex source onto ICT had 44 flipped triangles in the fit and 111 after the projection
+    n_src = igl.per_face_normals(np.ascontiguousarray(A[used]), Fl, np.zeros(0))
+    fit_ok = (n_fit * n_src).sum(axis=1) >= 0
     for _ in range(5):
         n_on = igl.per_face_normals(np.ascontiguousarray(P_on), Fl, np.zeros(0))
-        folded = (n_on * n_fit).sum(axis=1) < 0.2
+        folded = ((n_on * n_fit).sum(axis=1) < 0.2) | (fit_ok & ((n_on * n_src).sum(axis=1) < 0))
         if not folded.any():
             break
         back = np.unique(Fl[folded])
