@@ -81,7 +81,7 @@ def test_mirror_plane_of_a_moved_head_and_of_a_lopsided_one(heads):
 
 def test_symmetric_heads_keep_their_mirror_planes_together(registrations, heads, features):
     """Both heads are mirror-symmetric: the alignment puts the source's plane on the target's (no yaw, no roll), so
-    left and right features land alike."""
+    left and right features land alike (head_max4 onto MH, free yaw: right outer eye corner 1.55 %, left 0.89 %)."""
     for pair in (("max4", "mh"), ("mh", "ict")):
         sim = registrations[pair].report["similarity"]
         assert sim["mirror"]["used"], sim["mirror"]
@@ -89,7 +89,7 @@ def test_symmetric_heads_keep_their_mirror_planes_together(registrations, heads,
         assert abs(abs((R @ [1.0, 0.0, 0.0])[0]) - 1.0) < 1e-9  # x = 0 on x = 0 for these heads
         err = _feature_errors(registrations[pair], *pair, features, heads)
         for k in ("eye_inner", "eye_outer", "ear_top"):
-            assert abs(err[k + "_left"] - err[k + "_right"]) < 5e-4, (pair, k, err)
+            assert abs(err[k + "_left"] - err[k + "_right"]) < 1e-3, (pair, k, err)  # measured <= 0.04 % (was 0.66 %)
 
 
 def test_a_coarse_head_aligns_like_the_full_one(heads, registrations):

@@ -153,11 +153,11 @@ def _frame(n):
 def mirror_plane(V, N=None, *, samples=1000):
     """The mirror plane of a point set (a head skin's vertices, normals ``N`` optional): (normal, offset, score).
 
-    Starts from the centroid with the three principal axes and the three world axes (once each) as normals; each start alternates
-    nearest neighbours of the mirrored points (the best 80 %, with compatible mirrored normals) with the plane those
-    pairs imply (normal = main direction of p - q, offset = mean of their midpoints); five steps each, then the best
-    start goes on until it settles. ``score`` = median distance from a mirrored point to its nearest vertex over the
-    diagonal (0 for an exactly symmetric mesh).
+    Starts from the centroid with the three principal axes and the three world axes (once each) as normals; each
+    start alternates nearest neighbours of the mirrored points (the best 80 %, with compatible mirrored normals)
+    with the plane those pairs imply (normal = main direction of p - q, offset = mean of their midpoints); five
+    steps each, then the best start goes on until it settles. ``score`` = median distance from a mirrored point to
+    its nearest vertex over the diagonal (0 for an exactly symmetric mesh).
     """
     V = np.asarray(V, np.float64)
     Nf = None if N is None else np.asarray(N, np.float64)
