@@ -97,6 +97,10 @@ def find_simplex(tri, Q):
     chunks = [Q[i:i + _LOCATE_CHUNK] for i in range(0, Q.shape[0], _LOCATE_CHUNK)]
     from concurrent.futures import ThreadPoolExecutor
 
+    # the barycentric transforms are computed on first use: once here, not by every thread at once (a fresh cage of
+    # 133k tets: 0.7 s once, 3.4 s for the first threaded location instead of 1.2 s)
+    tri.transform  # noqa: B018
+
     with ThreadPoolExecutor(max_workers=min(len(chunks), os.cpu_count() or 1)) as pool:
         return np.concatenate(list(pool.map(tri.find_simplex, chunks))).astype(np.int64)
 
