@@ -83,8 +83,7 @@ def register(source, target, *, source_group=None, target_group=None, landmarks=
     remap = np.full(Vs.shape[0], -1, np.int64)
     remap[used] = np.arange(used.size)
     Fl = remap[Fs]
-    Ns = vertex_normals(Vs, Fs)
-    s, R, t, ainfo = similarity_align(Vs[used], Ns[used], tn, src_F=Fl,
+    s, R, t, ainfo = similarity_align(Vs[used], None, tn, src_F=Fl,  # normals from the faces
                                       landmarks=None if lm_src is None else (lm_src, lm_tgt))
     timings["align"] = time.perf_counter() - t0
     t1 = time.perf_counter()

@@ -62,7 +62,7 @@ def _pca(V):
 
 
 class _Points:
-    """Nearest target vertex (k-d tree) with its normal: a fast stand-in for closest points in the coarse search."""
+    """Nearest target point (k-d tree) with its normal: a fast stand-in for closest points in the coarse search."""
 
     def __init__(self, V, N):
         self.V, self.N, self.tree = V, N, cKDTree(V)
@@ -258,7 +258,7 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
     """Scale, rotation and translation taking source skin points onto the target surface.
 
     ``src_F`` (faces over ``src_V``): a source of few vertices is subdivided first, so its points cover its surface
-    evenly. ``landmarks`` = (source points (l, 3), target points (l, 3)) gives a direct fit (three or more), refined
+    evenly; its normals then come from the faces and ``src_N`` is not used. ``landmarks`` = (source points (l, 3), target points (l, 3)) gives a direct fit (three or more), refined
     by ICP. Returns (s, R, t, info).
     """
     if src_F is not None:
@@ -283,7 +283,7 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
     ct, Et, rt = _pca(tV)
     s0 = float(np.sqrt((rt ** 2).sum() / max((rs ** 2).sum(), 1e-300)))
     candidates = [Et @ Pm @ Es.T for Pm in _rotations()] + _rotations()
-    # screening: ~400 source points against at most ~4000 target vertices; four steps for every candidate, six more
+    # screening: ~500 source points against at most ~4000 target points; four steps for every candidate, six more
     # for the best dozen (a wrong start is plain after four), then the best four go on at full resolution
     few = max(1, P.shape[0] // 400)
     sparse = max(1, tV.shape[0] // 4000)
