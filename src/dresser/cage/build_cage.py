@@ -87,6 +87,37 @@ def _inside_hull(hull, Q):
 _LOCATE_CHUNK = 1 << 18
 
 
+def barycentric_transforms(X, S):
+    """(s, 4, 3) barycentric transforms of the tets ``S (s, 4)`` over ``X``, in scipy's ``Delaunay.transform`` layout:
+    ``[:3]`` is the inverse of ``T = [x0 - x3, x1 - x3, x2 - x3]`` (columns), ``[3]`` is ``x3``; NaN for tets whose
+    ``T`` has a reciprocal 1-norm condition number below ``1000 eps`` (as scipy marks degenerate simplices)."""
+    P = X[S]
+    r = P[:, 3]
+    a, b, c = (P[:, j] - r for j in range(3))  # the columns of T
+    # rows of T^-1 are the cross products of column pairs over det(T)
+    inv = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)
+    det = np.einsum("sd,sd->s", a, inv[:, 0])
+    ok = det != 0
+    inv /= np.where(ok, det, 1.0)[:, None, None]
+    norm_t = np.abs(np.stack([a, b, c], axis=2)).sum(axis=1).max(axis=1)
+    norm_inv = np.abs(inv).sum(axis=1).max(axis=1)
+    ok &= norm_t * norm_inv * (1000 * np.finfo(np.float64).eps) < 1
+    out = np.empty((S.shape[0], 4, 3))
+    out[:, :3] = inv
+    out[:, 3] = r
+    out[~ok] = np.nan
+    return out
+
+
+def set_transforms(tri):
+    """Give a fresh ``scipy.spatial.Delaunay`` its barycentric transforms from :func:`barycentric_transforms`
+    (batched: 0.1 s for 160k tets against 0.7-1.0 s for scipy's per-simplex LAPACK calls). Where scipy keeps them
+    elsewhere than its documented cache slot, scipy computes them itself."""
+    if getattr(tri, "_transform", False) is None:
+        tri._transform = np.ascontiguousarray(barycentric_transforms(tri.points, tri.simplices))
+    return tri.transform
+
+
 def find_simplex(tri, Q):
     """``tri.find_simplex(Q)`` over fixed chunks of 262144 points, on up to as many threads as cores: Qhull's walk
     releases the interpreter lock (3.2M points: 0.55 s on 2 cores instead of 1.14 s). The chunks do not depend on
@@ -99,7 +130,7 @@ def find_simplex(tri, Q):
 
     # the barycentric transforms are computed on first use: once here, not by every thread at once (a fresh cage of
     # 133k tets: 0.7 s once, 3.4 s for the first threaded location instead of 1.2 s)
-    tri.transform  # noqa: B018
+    set_transforms(tri)
 
     with ThreadPoolExecutor(max_workers=min(len(chunks), os.cpu_count() or 1)) as pool:
         return np.concatenate(list(pool.map(tri.find_simplex, chunks))).astype(np.int64)
@@ -208,7 +239,9 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
         raise ValidationError(f"cage edge length must be positive, got {edge_length}")
     head_V = np.asarray(head_V, np.float64)
     hair_P = np.asarray(hair_P, np.float64)
-    extent = float(np.linalg.norm(np.ptp(np.vstack([head_V, hair_P]), axis=0)))
+    lo = np.minimum(head_V.min(axis=0), hair_P.min(axis=0)) if hair_P.size else head_V.min(axis=0)
+    hi = np.maximum(head_V.max(axis=0), hair_P.max(axis=0)) if hair_P.size else head_V.max(axis=0)
+    extent = float(np.linalg.norm(hi - lo))
     if extent / h > 5000:
         raise ValidationError(f"cage edge length {h:.3g} is too small for hair and head spanning {extent:.3g}: "
                               "the cage would have billions of tets")

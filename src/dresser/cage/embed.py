@@ -73,6 +73,8 @@ def embed(cage, Q, simplex=None):
     if moved.any():
         B[moved] = barycentric(cage.X, cage.T[tets[moved]], Q[moved])
         cols[moved] = cage.T[tets[moved]]
+    # four entries per row in the tet's vertex order: the CSR arrays directly (a COO conversion sorts 4q entries,
+    # 0.3 s for 3.2M points; W is only ever multiplied, for which column order within a row does not matter)
     q = Q.shape[0]
-    W = sp.csr_matrix((B.ravel(), (np.repeat(np.arange(q), 4), cols.ravel())), shape=(q, cage.X.shape[0]))
+    W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4)), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned

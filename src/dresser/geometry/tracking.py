@@ -41,7 +41,9 @@ class CellBalls:
         unknown = np.isnan(self.d[cells])
         if not unknown.any():
             return
-        need = np.unique(cells[unknown])
+        mark = np.zeros(self.d.size, bool)
+        mark[cells[unknown]] = True
+        need = np.flatnonzero(mark)
         self.d[need] = self.surface.distance(self.C[need], filled=True)
         self.ins[need] = self.surface.inside(self.C[need])
 
@@ -101,7 +103,7 @@ class CellBalls:
         if unsure.size:
             ins[unsure] = self.surface.inside(Q[unsure])
             self.exact += unsure.size
-        out[rest[np.unique(which[ins])]] = True
+        out[rest[which[ins]]] = True
         return out
 
 

@@ -409,7 +409,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     t = time.perf_counter()
     near = _near_points(cage, tets)
     hair_vertices = np.zeros(cage.X.shape[0], bool)
-    hair_vertices[cage.T[np.unique(tets)].ravel()] = True
+    hair_vertices[cage.T[np.bincount(tets, minlength=cage.T.shape[0]) > 0].ravel()] = True
     hair_tets = _grow_tets(cage, hair_vertices, 2)
     # points deep inside the head (cards tuck their roots in) are found through their tet's centroid
     balls = CellBalls(skin, cage.X[cage.T].mean(axis=1))
