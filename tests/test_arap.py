@@ -77,6 +77,29 @@ def test_cage_contains_every_point_and_reports_quality(ball_cage):
     assert np.allclose(np.asarray(W.sum(axis=1)).ravel(), 1.0)
 
 
+def test_batched_barycentric_transforms_match_scipy():
+    from scipy.spatial import Delaunay
+
+    from dresser.cage.build_cage import barycentric_transforms, find_simplex
+
+    rng = np.random.default_rng(3)
+    X = np.vstack([rng.uniform(-1, 1, (300, 3)), [[0, 0, 0], [1e-9, 0, 0], [0, 1e-9, 0], [0, 0, 1e-9]]])
+    ref = Delaunay(X).transform
+    ours = barycentric_transforms(X, Delaunay(X).simplices)
+    assert np.array_equal(np.isnan(ours), np.isnan(ref))
+    ok = ~np.isnan(ref).any(axis=(1, 2))
+    scale = np.abs(ref[ok]).max(axis=(1, 2))[:, None, None]  # per tet: the tiny ones have huge inverses
+    rel = (np.abs(ours[ok] - ref[ok]) / scale).max(axis=(1, 2))
+    assert np.median(rel) < 1e-14 and rel.max() < 1e-6  # both lose ~cond * eps on the slivers at the tiny tet
+    # the located simplices (over the fixed threaded chunks) hold their points
+    tri = Delaunay(X)
+    Q = rng.uniform(-0.5, 0.5, (300000, 3))
+    s = find_simplex(tri, Q)
+    assert (s >= 0).all()
+    b = np.einsum("qij,qj->qi", tri.transform[s, :3], Q - tri.transform[s, 3])
+    assert (b >= -1e-9).all() and (b.sum(axis=1) <= 1 + 1e-9).all()
+
+
 def test_cage_arap_reproduces_similarities_and_smooth_deformations_stay_valid(ball_cage):
     head, hair, cage = ball_cage
     solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
