@@ -160,12 +160,16 @@ def _hull_points(P, v):
     return C[ConvexHull(C).vertices]
 
 
-def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusion=0.5, jitter=0.15, seed=0):
+def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusion=0.5, jitter=0.15, seed=0,
+                   head_normals=None, inner=2.0):
     """Lattice points of the cage (without the head vertices).
 
     Level ``l`` (spacing ``h * 2**l``) fills the shell of distances to the head in
     ``[band*h*(2**l - 1), band*h*(2**(l+1) - 1))``; the last level fills everything else inside the hull of
     head and ``others`` grown by ``margin * h``, plus one coarse layer outside it so the hull is covered.
+    With ``head_normals`` (outward, per head vertex), points behind their nearest head vertex (inside the head)
+    count as ``inner * d + band * h`` away: the head's inside starts one level coarser and coarsens faster. Only the
+    spacing depends on that side test, never whether a point is covered, so a rough test is enough.
     """
     pts = np.vstack([head_V, others]) if others is not None and len(others) else head_V
     hv = _hull_points(pts, 0.5 * h)
@@ -192,8 +196,14 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
         blo = lo if last else np.maximum(lo, hlo - r_out)
         bhi = hi if last else np.minimum(hi, hhi + r_out)
         g = _bcc(blo, bhi, s)
-        d, _ = tree.query(g, distance_upper_bound=np.inf if last else r_out)
-        sel = (d >= r_in) & (d > exclusion * h) & (True if last else d < r_out)
+        d, near = tree.query(g, distance_upper_bound=np.inf if last else r_out)
+        d_eff = d
+        if head_normals is not None:
+            ok = np.flatnonzero(np.isfinite(d))
+            behind = np.zeros(d.size, bool)
+            behind[ok] = np.einsum("qd,qd->q", g[ok] - head_V[near[ok]], head_normals[near[ok]]) < 0
+            d_eff = np.where(behind, inner * d + band * h, d)
+        sel = (d_eff >= r_in) & (d > exclusion * h) & (True if last else d_eff < r_out)
         g = g[sel]
         if r_out > m or last:
             # each level also keeps one layer of its points beyond the grown hull, so that the convex hull of
@@ -212,7 +222,7 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
 
 
 def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, exclusion=1.0, jitter=0.15,
-               min_quality=0.02, keep_points=None, head_only_min=4):
+               min_quality=0.02, keep_points=None, head_only_min=4, head_normals=None, inner=2.0):
     """Tetrahedral cage of a head and its hair (see module docstring).
 
     Parameters
@@ -253,8 +263,9 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
     rank[order] = np.arange(order.size)
     head_vertex = rank[inverse.reshape(-1)]
     H = head_V[np.sort(first)]
+    HN = None if head_normals is None else np.asarray(head_normals, np.float64)[np.sort(first)]
     L, grown = graded_lattice(H, hair_P, h, levels=levels, band=band, margin=margin, exclusion=exclusion,
-                              jitter=jitter)
+                              jitter=jitter, head_normals=HN, inner=inner)
     X = np.vstack([H, L])
     tri = Delaunay(X)
     if len(tri.coplanar):

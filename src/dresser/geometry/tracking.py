@@ -26,26 +26,38 @@ class CellBalls:
     Per cell, once and only for the cells asked about: the centre's distance ``d`` to the hole-filled surface and its
     inside status. The ball of radius ``d`` around the centre holds no surface, so it lies wholly on one side: a point
     closer to the centre than ``d`` has the centre's status, exactly (``d - |q - c|`` is a lower bound of its own
-    distance). Only the other points get a winding number of their own. Hair points cluster in few cells (3.2M points
-    in 60k tets), so most of them are answered by one query per cell. The surface must not move while this is used.
+    distance). With ``vertices`` and ``cells`` (the cage's vertex positions and tets), a point that its centre's ball
+    does not hold tries the balls around its cell's four vertices too (measured on a 100k-strand groom: 62k of the
+    101k points off the scalp that centre balls leave open). Only the remaining points get a winding number of their
+    own. Hair points cluster in few cells (3.2M points in 60k tets), so most of them are answered by one query per
+    cell. The surface must not move while this is used.
     """
 
-    def __init__(self, surface, centers):
+    def __init__(self, surface, centers, vertices=None, cells=None):
         self.surface = surface
         self.C = np.ascontiguousarray(centers, np.float64)
         self.d = np.full(self.C.shape[0], np.nan)
         self.ins = np.zeros(self.C.shape[0], bool)
+        self.V = None if vertices is None else np.ascontiguousarray(vertices, np.float64)
+        self.T = None if cells is None else np.asarray(cells, np.int64)
+        if self.V is not None:
+            self.dv = np.full(self.V.shape[0], np.nan)
+            self.insv = np.zeros(self.V.shape[0], bool)
         self.exact = 0  # points and samples that needed a winding number of their own
 
-    def _ensure(self, cells):
-        unknown = np.isnan(self.d[cells])
+    def _measure(self, d, ins, X, idx):
+        """Distance and status of the points ``X[idx]`` whose entries in ``d`` are still unknown."""
+        unknown = np.isnan(d[idx])
         if not unknown.any():
             return
-        mark = np.zeros(self.d.size, bool)
-        mark[cells[unknown]] = True
+        mark = np.zeros(d.size, bool)
+        mark[idx[unknown]] = True
         need = np.flatnonzero(mark)
-        self.d[need] = self.surface.distance(self.C[need], filled=True)
-        self.ins[need] = self.surface.inside(self.C[need])
+        d[need] = self.surface.distance(X[need], filled=True)
+        ins[need] = self.surface.inside(X[need])
+
+    def _ensure(self, cells):
+        self._measure(self.d, self.ins, self.C, cells)
 
     def center_inside(self, cells):
         """(q,) bool: inside status of the centres of ``cells``."""
@@ -54,14 +66,33 @@ class CellBalls:
             self._ensure(cells)
         return self.ins[cells]
 
-    def lower_bound(self, Q, cells):
-        """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
+    def bounds(self, Q, cells):
+        """Lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0), and the
+        status that each positive bound certifies: ((q,), (q,) bool)."""
         cells = np.asarray(cells, np.int64)
         if cells.size == 0:
-            return np.zeros(0)
+            return np.zeros(0), np.zeros(0, bool)
         self._ensure(cells)
         D = Q - self.C[cells]
-        return self.d[cells] - np.sqrt(np.einsum("ij,ij->i", D, D))
+        lb = self.d[cells] - np.sqrt(np.einsum("ij,ij->i", D, D))
+        status = self.ins[cells]
+        if self.V is not None:
+            weak = np.flatnonzero(lb <= 0)
+            if weak.size:
+                tv = self.T[cells[weak]]
+                self._measure(self.dv, self.insv, self.V, tv.ravel())
+                E = Q[weak][:, None, :] - self.V[tv]
+                lbv = self.dv[tv] - np.sqrt(np.einsum("ijk,ijk->ij", E, E))
+                k = np.argmax(lbv, axis=1)
+                best = np.take_along_axis(lbv, k[:, None], axis=1)[:, 0]
+                better = best > lb[weak]
+                lb[weak[better]] = best[better]
+                status[weak[better]] = self.insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
+        return lb, status
+
+    def lower_bound(self, Q, cells):
+        """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
+        return self.bounds(Q, cells)[0]
 
     def inside(self, Q, cells):
         """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number)."""
@@ -69,8 +100,7 @@ class CellBalls:
         cells = np.asarray(cells, np.int64)
         if cells.size == 0:
             return np.zeros(0, bool)
-        lb = self.lower_bound(Q, cells)
-        out = self.ins[cells].copy()
+        lb, out = self.bounds(Q, cells)
         unsure = np.flatnonzero(lb <= 0)
         if unsure.size:
             out[unsure] = self.surface.inside(Q[unsure])
@@ -85,20 +115,21 @@ class CellBalls:
         if segments.shape[0] == 0:
             return out
         a, b = segments[:, 0], segments[:, 1]
-        la = self.lower_bound(P[a], cells[a])
-        lb = self.lower_bound(P[b], cells[b])
+        la, sa = self.bounds(P[a], cells[a])
+        lb, sb = self.bounds(P[b], cells[b])
         length = np.linalg.norm(P[b] - P[a], axis=1)
-        # the two end balls overlap along the whole segment: one connected empty region, one status for all of it
+        # the two end balls (empty, of radius la / lb around the ends) overlap along the whole segment: one
+        # connected empty region, one status for all of it
         covered = (la > 0) & (lb > 0) & (la + lb > length)
-        out[covered] = self.ins[cells[a[covered]]]
+        out[covered] = sa[covered]
         rest = np.flatnonzero(~covered)
         if rest.size == 0:
             return out
-        a, b, la, lb, length = a[rest], b[rest], la[rest], lb[rest], length[rest]
+        la, lb, sa, sb, length = la[rest], lb[rest], sa[rest], sb[rest], length[rest]
         Q, which, t = segment_samples(P, segments[rest], spacing)
         from_a = la[which] - t * length[which]
         from_b = lb[which] - (1 - t) * length[which]
-        ins = np.where(from_a > 0, self.ins[cells[a][which]], self.ins[cells[b][which]])
+        ins = np.where(from_a > 0, sa[which], sb[which])
         unsure = np.flatnonzero((from_a <= 0) & (from_b <= 0))
         if unsure.size:
             ins[unsure] = self.surface.inside(Q[unsure])

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import igl
 import numpy as np
 import scipy.sparse as sp
 
@@ -120,7 +121,7 @@ class HairBinding:
         h = self.params["edge_length"] * scale
         cand = self.candidates
         # inside tests through the deformed cage: one query per tet centroid answers for the points near it
-        balls = CellBalls(skin_t, X[self.cage.T].mean(axis=1))
+        balls = CellBalls(skin_t, X[self.cage.T].mean(axis=1), X, self.cage.T)
         inside_before = np.zeros(P.shape[0], bool)
         inside_before[cand] = balls.inside(P[cand], self.tets[cand])
         counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
@@ -392,7 +393,10 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     if progress is not None:
         progress("skin")
     t = time.perf_counter()
-    cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality)
+    # outward vertex normals tell the cage which lattice points lie inside the head, where it may be coarser
+    normals = igl.per_vertex_normals(np.ascontiguousarray(source_head.V, np.float64),
+                                     np.ascontiguousarray(source_head.F, np.int64))
+    cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality, head_normals=normals)
     timings["cage"] = time.perf_counter() - t
     if progress is not None:
         progress("cage")
@@ -412,7 +416,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     hair_vertices[cage.T[np.bincount(tets, minlength=cage.T.shape[0]) > 0].ravel()] = True
     hair_tets = _grow_tets(cage, hair_vertices, 2)
     # points deep inside the head (cards tuck their roots in) are found through their tet's centroid
-    balls = CellBalls(skin, cage.X[cage.T].mean(axis=1))
+    balls = CellBalls(skin, cage.X[cage.T].mean(axis=1), cage.X, cage.T)
     candidates = np.flatnonzero(near | balls.center_inside(tets))
     inside_src = np.zeros(P0.shape[0], bool)
     depth_src = np.zeros(P0.shape[0])
