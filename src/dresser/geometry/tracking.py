@@ -115,8 +115,16 @@ class CellBalls:
         if segments.shape[0] == 0:
             return out
         a, b = segments[:, 0], segments[:, 1]
-        la, sa = self.bounds(P[a], cells[a])
-        lb, sb = self.bounds(P[b], cells[b])
+        # each end point once (interior points of a strand end two segments)
+        mark = np.zeros(P.shape[0], bool)
+        mark[a] = True
+        mark[b] = True
+        ends = np.flatnonzero(mark)
+        slot = np.empty(P.shape[0], np.int64)
+        slot[ends] = np.arange(ends.size)
+        l_end, s_end = self.bounds(P[ends], cells[ends])
+        la, sa = l_end[slot[a]], s_end[slot[a]]
+        lb, sb = l_end[slot[b]], s_end[slot[b]]
         length = np.linalg.norm(P[b] - P[a], axis=1)
         # the two end balls (empty, of radius la / lb around the ends) overlap along the whole segment: one
         # connected empty region, one status for all of it

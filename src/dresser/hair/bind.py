@@ -183,11 +183,16 @@ class HairBinding:
         spread = Spreader(s, coords, radius, pinned=pinned)
         # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
         tucked = np.flatnonzero(self.inside_src & ~pinned)
+        # inside state of tucked points where it is known at their final position (for the QA)
+        tucked_in = np.zeros(P.shape[0], bool)
+        tucked_known = np.zeros(P.shape[0], bool)
 
         def clamp_depth(P, idx):
             if idx.size == 0:
                 return 0
             inside_t = balls.inside(P[idx], self.tets[idx])
+            tucked_in[idx] = inside_t
+            tucked_known[idx] = True
             dist, tri, C, _ = skin_t.closest(P[idx])
             allowed = self.depth_src[idx] * scale
             deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
@@ -195,6 +200,7 @@ class HairBinding:
                 i = idx[deep]
                 direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
                 P[i] = C[deep] - direction * allowed[deep, None]
+                tucked_known[i] = False
             return int(deep.sum())
 
         counts["depth_clamped"] = clamp_depth(P, tucked)
@@ -239,7 +245,8 @@ class HairBinding:
         # end no segment that is checked, and outside points do not move here, so the states above stay exact)
         moved = tucked[(P[tucked] != P_tucked).any(axis=1)]
         counts["depth_clamped"] += clamp_depth(P, moved)
-        state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known}
+        state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
+                 "tucked_in": tucked_in, "tucked_known": tucked_known}
         return P, counts, state
 
     def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
@@ -275,9 +282,15 @@ class HairBinding:
             inside_after = state["point_in"].copy()
             retest = np.zeros(P.shape[0], bool)
             retest[self.inside_src] = True
+            # tucked points tested where they ended (and not moved since)
+            known = state["tucked_known"]
+            inside_after[known] = state["tucked_in"][known]
+            retest[known] = False
             if state["root_in"] is not None:
+                # pinned roots do not move after they were placed: their tests then stay final (tucked or not)
                 roots = self.root_points
                 inside_after[roots] = state["root_in"]
+                retest[roots[state["root_known"]]] = False
                 retest[roots[~state["root_known"]]] = True
             rest = cand[retest[cand]]
             inside_after[rest] = balls.inside(P[rest], self.tets[rest])
