@@ -8,6 +8,8 @@ import scipy.sparse as sp
 from ..errors import ValidationError
 from .build_cage import find_simplex
 
+_CHUNK = 1 << 15
+
 
 def locate(cage, Q, simplex=None):
     """Kept tet of every point ``Q (q, 3)``: (q,) int64.
@@ -65,16 +67,24 @@ def embed(cage, Q, simplex=None):
     tets, reassigned = locate(cage, Q, simplex)
     # Qhull's affine transforms give the coordinates in one batched product; points moved out of removed
     # slivers are computed in their new tet
-    Tr = cage.tri.transform[simplex]
-    b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q - Tr[:, 3, :])
-    B = np.concatenate([b3, 1.0 - b3.sum(axis=1, keepdims=True)], axis=1)
-    cols = cage.tri.simplices[simplex].astype(np.int64)
+    # in chunks that stay in the cache (3.2M points: the gathered transforms alone would be 300 MB)
+    transform = cage.tri.transform
+    simplices = cage.tri.simplices
+    q = Q.shape[0]
+    B = np.empty((q, 4))
+    cols = np.empty((q, 4), np.int64)
+    for i in range(0, q, _CHUNK):
+        s = simplex[i:i + _CHUNK]
+        Tr = transform[s]
+        b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q[i:i + _CHUNK] - Tr[:, 3, :])
+        B[i:i + _CHUNK, :3] = b3
+        B[i:i + _CHUNK, 3] = 1.0 - b3.sum(axis=1)
+        cols[i:i + _CHUNK] = simplices[s]
     moved = cage.tet_of_simplex[simplex] < 0
     if moved.any():
         B[moved] = barycentric(cage.X, cage.T[tets[moved]], Q[moved])
         cols[moved] = cage.T[tets[moved]]
     # four entries per row in the tet's vertex order: the CSR arrays directly (a COO conversion sorts 4q entries,
     # 0.3 s for 3.2M points; W is only ever multiplied, for which column order within a row does not matter)
-    q = Q.shape[0]
     W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4)), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned
