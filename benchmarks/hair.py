@@ -1,8 +1,8 @@
 """Hair retargeting benchmark: synthetic grooms on the MakeHuman base head onto the wide/fat head.
 
-    python benchmarks/hair.py [--strands 10000 100000] [--points 32] [--iterations 20]
+    python benchmarks/hair.py [--strands 10000 100000] [--points 32] [--iterations 20] [--repeat 3]
 
-For each groom size: time of every bind and apply step, peak memory (tracemalloc, numpy included), and, in the
+For each groom size: time of every bind and apply step (median of ``--repeat`` runs), peak memory (tracemalloc, numpy included), and, in the
 same run, libigl's ``arap_precomputation`` + ``arap_solve`` on the same cage with the same constrained vertices
 (the head vertices are cage vertices, so "nearest cage vertices" are exact) and the same iteration count.
 Prints the ratio of libigl's ARAP time to ours.
@@ -53,6 +53,7 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=20, help="ARAP iterations (the apply stops earlier at --tol "
                     "1e-4; the libigl comparison runs exactly this many)")
     ap.add_argument("--skip-libigl", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="bind + apply + apply again this many times; medians printed")
     args = ap.parse_args(argv)
     data = ROOT / "tests/data/heads"
     head = io.read(data / "mh_head_00_base.obj")
@@ -60,25 +61,36 @@ def main(argv=None):
     for strands in args.strands:
         groom = grow_groom(head, strands, args.points)
         print(f"\n== {strands} strands x {args.points} points = {groom.n_points} points")
-        tracemalloc.start()
-        t0 = time.perf_counter()
-        binding = bind_hair(head, groom)
-        t1 = time.perf_counter()
-        res = binding.apply(target, iterations=args.iterations)
-        t2 = time.perf_counter()
-        binding.apply(target, iterations=args.iterations)
-        t3 = time.perf_counter()
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
+        runs = []
+        for k in range(args.repeat):
+            if k == 0:
+                tracemalloc.start()
+            t0 = time.perf_counter()
+            binding = bind_hair(head, groom)
+            t1 = time.perf_counter()
+            res = binding.apply(target, iterations=args.iterations)
+            t2 = time.perf_counter()
+            binding.apply(target, iterations=args.iterations)
+            t3 = time.perf_counter()
+            if k == 0:
+                _, peak = tracemalloc.get_traced_memory()
+                tracemalloc.stop()
+            runs.append({"bind": t1 - t0, "apply": t2 - t1, "again": t3 - t2, "e2e": t2 - t0,
+                         **{f"bind_{n}": v for n, v in binding.timings.items()},
+                         **{n: v for n, v in res.report["timings_s"].items() if not n.startswith("bind_")}})
+            print(f"  run {k + 1}: bind {t1 - t0:.2f} s, apply {t2 - t1:.2f} s, again {t3 - t2:.2f} s")
+        med = {n: float(np.median([r[n] for r in runs])) for n in runs[0]}
         rep = res.report
         print(f"cage: {rep['cage']['vertices']} vertices, {rep['cage']['tets']} tets, min quality "
               f"{rep['cage']['min_quality']:.3f}")
-        print(f"bind {t1 - t0:.2f} s: " + ", ".join(f"{k} {v:.2f}" for k, v in binding.timings.items()))
-        steps = {k: v for k, v in rep["timings_s"].items() if not k.startswith("bind_")}
-        print(f"apply {t2 - t1:.2f} s ({res.report['iterations']} ARAP iterations): "
-              + ", ".join(f"{k} {v:.2f}" for k, v in steps.items()))
-        print(f"apply again {t3 - t2:.2f} s; end to end (bind + apply) {t2 - t0:.2f} s; peak memory "
-              f"{peak / 2**30:.2f} GiB")
+        print(f"median of {len(runs)} runs:")
+        print(f"bind {med['bind']:.2f} s: " + ", ".join(f"{n[5:]} {med[n]:.2f}" for n in med if n.startswith("bind_")))
+        print(f"apply {med['apply']:.2f} s ({rep['iterations']} ARAP iterations): "
+              + ", ".join(f"{n} {med[n]:.2f}" for n in med if n not in ("bind", "apply", "again", "e2e")
+                          and not n.startswith("bind_")))
+        print(f"apply again {med['again']:.2f} s; end to end (bind + apply) {med['e2e']:.2f} s (target 3 s: "
+              f"{med['e2e'] / 3:.1f}x); further target {med['again']:.2f} s (target 1 s); peak memory "
+              f"{peak / 2**30:.2f} GiB (first run; target 3 GB)")
         print(f"QA: new penetrations {rep['penetrating_points']['new']}, crossing segments "
               f"{rep['crossing_segments']['after_repair']}, inverted tets {rep['inverted_tets']}, roots on scalp "
               f"{rep['root_offset']['on_scalp']} (max offset {rep['root_offset']['max_relative_to_diagonal']:.2e} of "
@@ -97,27 +109,32 @@ def main(argv=None):
         Xc = np.zeros((cage.n_head, 3))
         np.add.at(Xc, hv, target.V)
         Xc /= np.bincount(hv, minlength=cage.n_head)[:, None]
-        t = time.perf_counter()
-        X_ours, info = solver.solve(Xc, iterations=args.iterations, tol=0.0)
-        ours = time.perf_counter() - t
-        t = time.perf_counter()
         from dresser.deform import ArapSolver
 
-        ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
-        ours_pre = time.perf_counter() - t
+        times = {"ours": [], "ours_pre": [], "igl": [], "igl_pre": []}
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            X_ours, info = solver.solve(Xc, iterations=args.iterations, tol=0.0)
+            times["ours"].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
+            times["ours_pre"].append(time.perf_counter() - t)
+            if args.skip_libigl:
+                continue
+            data_ = igl.ARAPData()
+            data_.max_iter = args.iterations
+            b = np.arange(cage.n_head, dtype=np.int32)
+            t = time.perf_counter()
+            igl.arap_precomputation(cage.X, cage.T, 3, b, data_)
+            times["igl_pre"].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            X_igl = igl.arap_solve(Xc, data_, cage.X.copy())
+            times["igl"].append(time.perf_counter() - t)
         if args.skip_libigl:
             continue
-        data_ = igl.ARAPData()
-        data_.max_iter = args.iterations
-        b = np.arange(cage.n_head, dtype=np.int32)
-        t = time.perf_counter()
-        igl.arap_precomputation(cage.X, cage.T, 3, b, data_)
-        ig_pre = time.perf_counter() - t
-        t = time.perf_counter()
-        X_igl = igl.arap_solve(Xc, data_, cage.X.copy())
-        ig = time.perf_counter() - t
+        ours, ours_pre, ig, ig_pre = (float(np.median(times[n])) for n in ("ours", "ours_pre", "igl", "igl_pre"))
         e_igl = solver.energy(X_igl, info["scale"])
-        print(f"ARAP solve ({args.iterations} iterations): ours {ours:.2f} s, libigl {ig:.2f} s, ratio {ig / ours:.1f}x; "
+        print(f"ARAP solve ({args.iterations} iterations, median of {args.repeat}): ours {ours:.2f} s, libigl {ig:.2f} s, ratio {ig / ours:.1f}x; "
               f"precomputation ours {ours_pre:.2f} s, libigl {ig_pre:.2f} s, ratio {ig_pre / ours_pre:.1f}x; "
               f"energy ours {info['final_energy']:.4g}, libigl's result {e_igl:.4g}")
 
