@@ -44,6 +44,17 @@ class CellBalls:
             self.dv = np.full(self.V.shape[0], np.nan)
             self.insv = np.zeros(self.V.shape[0], bool)
         self.exact = 0  # points and samples that needed a winding number of their own
+        self._point_lb = None  # per-point cache (see remember): bound and status at the point's last test
+
+    def remember(self, k):
+        """Keep the bound and status of each of ``k`` points tested with ``inside(..., points=idx)``, so that
+        :meth:`segments_inside` reuses them for segment ends; :meth:`forget` the points that move."""
+        self._point_lb = np.full(k, np.nan)
+        self._point_st = np.zeros(k, bool)
+
+    def forget(self, idx):
+        if self._point_lb is not None:
+            self._point_lb[idx] = np.nan
 
     def _measure(self, d, ins, X, idx):
         """Distance and status of the points ``X[idx]`` whose entries in ``d`` are still unknown."""
@@ -94,8 +105,9 @@ class CellBalls:
         """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
         return self.bounds(Q, cells)[0]
 
-    def inside(self, Q, cells):
-        """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number)."""
+    def inside(self, Q, cells, points=None):
+        """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number).
+        ``points``: their indices, to :meth:`remember` the results."""
         Q = np.asarray(Q, np.float64).reshape(-1, 3)
         cells = np.asarray(cells, np.int64)
         if cells.size == 0:
@@ -105,6 +117,9 @@ class CellBalls:
         if unsure.size:
             out[unsure] = self.surface.inside(Q[unsure])
             self.exact += unsure.size
+        if points is not None and self._point_lb is not None:
+            self._point_lb[points] = lb
+            self._point_st[points] = out
         return out
 
     def segments_inside(self, P, segments, cells, spacing):
@@ -122,7 +137,13 @@ class CellBalls:
         ends = np.flatnonzero(mark)
         slot = np.empty(P.shape[0], np.int64)
         slot[ends] = np.arange(ends.size)
-        l_end, s_end = self.bounds(P[ends], cells[ends])
+        if self._point_lb is None:
+            l_end, s_end = self.bounds(P[ends], cells[ends])
+        else:  # ends tested at their current position keep that bound (a status counts only where it is > 0)
+            l_end, s_end = self._point_lb[ends], self._point_st[ends]
+            miss = np.flatnonzero(np.isnan(l_end))
+            if miss.size:
+                l_end[miss], s_end[miss] = self.bounds(P[ends[miss]], cells[ends[miss]])
         la, sa = l_end[slot[a]], s_end[slot[a]]
         lb, sb = l_end[slot[b]], s_end[slot[b]]
         length = np.linalg.norm(P[b] - P[a], axis=1)

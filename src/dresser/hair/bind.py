@@ -70,6 +70,7 @@ class HairBinding:
     source_lengths: np.ndarray
     params: dict
     timings: dict
+    source_arc: np.ndarray = None  # (k,) arc length of every strand point on the source (None for cards)
 
     # ------------------------------------------------------------------------------------------------
     def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10,
@@ -123,13 +124,16 @@ class HairBinding:
         # inside tests through the deformed cage: one query per tet centroid answers for the points near it
         balls = CellBalls(skin_t, X[self.cage.T].mean(axis=1), X, self.cage.T)
         inside_before = np.zeros(P.shape[0], bool)
-        inside_before[cand] = balls.inside(P[cand], self.tets[cand])
+        balls.remember(P.shape[0])
+        inside_before[cand] = balls.inside(P[cand], self.tets[cand], points=cand)
         counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
         seg_before = self._segments_inside(P, balls, h, np.arange(self.segments_to_check.size))
+        timings["inside_tests"] = time.perf_counter() - t
+        t = time.perf_counter()
         state = None
         if repair:
             P, counts, state = self._repair(P, skin_t, balls, scale, h, counts, repair_rounds, inside_before,
-                                            seg_before, skin_frame)
+                                            seg_before, skin_frame, timings)
         timings["repair"] = time.perf_counter() - t
         t = time.perf_counter()
         report = self._report(P, skin_t, balls, scale, h, info, residual, inside_before, seg_before, counts, state)
@@ -138,17 +142,18 @@ class HairBinding:
         return HairResult(self.hair.with_points(P), report, X)
 
     # ------------------------------------------------------------------------------------------------
-    def _repair(self, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame):
+    def _repair(self, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame, timings):
         """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
         the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
         s = self.structure
         P_read = P
         pinned = np.zeros(P.shape[0], bool)
         pinned[self.root_points] = True
-        coords = s.arc_length(self.W @ self.cage.X) * scale if s.is_strands else P.copy()
+        coords = self.source_arc * scale if s.is_strands else P.copy()
         radius = self.params["falloff"] * h
         clearance = self.params["clearance"] * h
         root_in = root_known = None
+        t = time.perf_counter()
         # (a) roots back onto the target scalp at the same surface location and proportional offset
         if self.root_points.size:
             frame = skin_frame.frames(self.root_tri)
@@ -181,6 +186,8 @@ class HairBinding:
             P = free_roots.apply(P, self.root_points, delta)
             counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
         spread = Spreader(s, coords, radius, pinned=pinned)
+        timings["repair_roots"] = time.perf_counter() - t
+        t = time.perf_counter()
         # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
         tucked = np.flatnonzero(self.inside_src & ~pinned)
         # inside state of tucked points where it is known at their final position (for the QA)
@@ -205,6 +212,8 @@ class HairBinding:
 
         counts["depth_clamped"] = clamp_depth(P, tucked)
         P_tucked = P[tucked].copy()
+        timings["repair_depth"] = time.perf_counter() - t
+        t = time.perf_counter()
         # (c) points and (d) segments that were outside the source skin must be outside the target skin.
         # The target skin does not move, so only points that moved (and segments with a moved end) can change
         # state: starting from the read-back's tests, every step re-tests just those, and the state stays exact.
@@ -245,6 +254,7 @@ class HairBinding:
         # end no segment that is checked, and outside points do not move here, so the states above stay exact)
         moved = tucked[(P[tucked] != P_tucked).any(axis=1)]
         counts["depth_clamped"] += clamp_depth(P, moved)
+        timings["repair_push"] = time.perf_counter() - t
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
                  "tucked_in": tucked_in, "tucked_known": tucked_known}
         return P, counts, state
@@ -257,8 +267,9 @@ class HairBinding:
         dirty = (P != P_old).any(axis=1)
         if not dirty.any():
             return False
+        balls.forget(np.flatnonzero(dirty))
         recheck = check[dirty[check]]
-        point_in[recheck] = balls.inside(P[recheck], self.tets[recheck])
+        point_in[recheck] = balls.inside(P[recheck], self.tets[recheck], points=recheck)
         seg = self.structure.segments[self.segments_to_check]
         sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
         seg_in[sd] = self._segments_inside(P, balls, h, sd)
@@ -434,7 +445,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     inside_src = np.zeros(P0.shape[0], bool)
     depth_src = np.zeros(P0.shape[0])
     if candidates.size:
-        inside_src[candidates] = balls.inside(P0[candidates], tets[candidates])
+        balls.remember(P0.shape[0])  # the segment tests below reuse these points' bounds
+        inside_src[candidates] = balls.inside(P0[candidates], tets[candidates], points=candidates)
         ins = np.flatnonzero(inside_src)
         depth_src[ins] = skin.closest(P0[ins])[0]
     # segments that must stay outside: both ends outside the source skin, near the head, and not already
@@ -458,6 +470,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         root_tri, root_bary = tri[on], bary[on]
         # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
         root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
+    source_lengths = structure.lengths(P0)
+    source_arc = structure.arc_length(W @ cage.X) if structure.is_strands else None
     timings["source_queries"] = time.perf_counter() - t
     if progress is not None:
         progress("source_queries")
@@ -465,7 +479,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
               "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
     return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, hair_tets, candidates,
                        seg_check, inside_src, depth_src,
-                       root_points, root_tri, root_bary, root_off, structure.lengths(P0), params, timings)
+                       root_points, root_tri, root_bary, root_off, source_lengths, params, timings,
+                       source_arc=source_arc)
 
 
 def retarget_hair(source_head, target_head, hair, **kwargs):
