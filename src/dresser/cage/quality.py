@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 
 def tet_volumes(X, T):
@@ -34,10 +33,8 @@ def mean_ratio(X, T):
 
 def grow_rings(T, mark, rings):
     """(n,) bool: the marked vertices ``mark (n,)`` and every vertex within ``rings`` tet-edge steps of them."""
-    n = mark.size
-    A = sp.csr_matrix((np.ones(T.size * 4), (np.repeat(T, 4, axis=1).ravel(), np.tile(T, (1, 4)).ravel())),
-                      shape=(n, n))
-    mark = mark.copy()
+    mark = np.asarray(mark, bool).copy()
     for _ in range(rings):
-        mark |= A @ mark.astype(np.float64) > 0
+        # one step: every vertex of a tet that has a marked vertex (no adjacency matrix needed)
+        mark[T[mark[T].any(axis=1)].ravel()] = True
     return mark
