@@ -161,3 +161,90 @@ def test_cell_balls_answer_like_fresh_winding_numbers(data):
     expected[which[skin.inside(S)]] = True
     assert np.array_equal(balls.segments_inside(Q, seg, cells, 0.02), expected)
     assert expected.any() and not expected.all()
+
+
+def _tri_cube(shift=(0.0, 0.0, 0.0)):
+    m = cube()
+    return m.V + np.asarray(shift), m.F
+
+
+def test_closed_manifold_and_clean_embedding_checks():
+    from dresser.geometry.closed import clean_embedding, closed_manifold
+
+    V, F = _tri_cube()
+    assert closed_manifold(F, 8) and clean_embedding(V, F)
+    assert not closed_manifold(F[1:], 8)  # open
+    flipped = F.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert not closed_manifold(flipped, 8)  # inconsistent orientation
+    assert closed_manifold(F[:, ::-1], 8) and not clean_embedding(V, F[:, ::-1])  # inward
+    V2, F2 = np.vstack([V, V + 3.0]), np.vstack([F, F + 8])
+    assert not closed_manifold(F2, 16)  # two pieces
+    # two cubes sharing one corner: every edge has two faces, but the shared vertex has two fans
+    V3 = np.vstack([V, V[1:] + 1.0])
+    remap = np.concatenate([[0], np.arange(8, 15)])  # the second cube's corner 0 is the first cube's corner 6
+    remap[0] = 6
+    assert not closed_manifold(np.vstack([F, remap[F]]), 15)
+    # a corner pushed through the opposite face: closed manifold, but the surface passes through itself
+    V4 = V.copy()
+    V4[6] = [-0.5, -0.5, -0.5]
+    assert closed_manifold(F, 8) and not clean_embedding(V4, F)
+    assert not clean_embedding(np.vstack([V[:7], V[6:7]]), F)  # corner 7 on corner 6: zero-area triangles
+    V5 = V.copy()
+    V5[:, 2] = 0.0
+    assert not clean_embedding(V5, F)
+
+
+def test_exact_sign_matches_winding_numbers(data, heavy_body):
+    from dresser.geometry.surface import Surface
+
+    head = Surface.from_mesh(io.read(data / "heads/mh_head_05_wide_fat.obj"))
+    assert head.exact_sign  # MakeHuman's filled skin: closed, one piece, no self-intersection
+    assert not heavy_body.exact_sign  # this body's skin passes through itself (armpits): winding numbers stay
+    rng = np.random.default_rng(5)
+    tri = rng.integers(0, head.F.shape[0], 40000)
+    b = rng.dirichlet([1, 1, 1], tri.size)
+    Q = np.einsum("qk,qkd->qd", b, head.V[head.F[tri]])
+    Q = np.vstack([Q + rng.normal(scale=0.02, size=Q.shape), rng.uniform(head.V.min(0) - 1, head.V.max(0) + 1,
+                                                                           (20000, 3))])
+    sd = head.signed_distance(Q)
+    w = head.winding(Q)
+    away = np.abs(sd) > 1e-9
+    assert np.array_equal((sd < 0)[away], (w >= 0.5)[away])
+    assert np.allclose(np.abs(sd), head.distance(Q, filled=True))
+    assert np.array_equal(head.inside(Q), sd < 0)
+    # the same topology over new positions keeps the combinatorial check, not the geometric one
+    moved = head.with_positions(head.V * 1.1)
+    assert moved.exact_sign and "manifold" in moved._trees
+
+
+def test_cell_balls_with_vertex_balls_and_remembered_points(data):
+    from dresser.geometry.pushout import segment_samples
+    from dresser.geometry.surface import Surface
+    from dresser.geometry.tracking import CellBalls
+
+    skin = Surface.from_mesh(io.read(data / "heads/mh_head_00_base.obj"))
+    rng = np.random.default_rng(4)
+    lo, hi = skin.V.min(axis=0), skin.V.max(axis=0)
+    X = rng.uniform(lo, hi, size=(600, 3))
+    T = np.stack([rng.permutation(600)[:4] for _ in range(300)])
+    cells = rng.integers(0, 300, size=8000)
+    Q = X[T[cells]].mean(axis=1) + rng.normal(scale=0.1, size=(8000, 3))
+    balls = CellBalls(skin, X[T].mean(axis=1), X, T)
+    balls.remember(Q.shape[0])
+    idx = np.arange(Q.shape[0])
+    assert np.array_equal(balls.inside(Q, cells, points=idx), skin.inside(Q))
+    seg = rng.integers(0, 8000, size=(4000, 2))
+    seg = seg[(seg[:, 0] != seg[:, 1]) & (np.linalg.norm(Q[seg[:, 0]] - Q[seg[:, 1]], axis=1) < 0.4)]
+    S, which, _ = segment_samples(Q, seg, 0.02)
+    expected = np.zeros(seg.shape[0], bool)
+    expected[which[skin.inside(S)]] = True
+    assert np.array_equal(balls.segments_inside(Q, seg, cells, 0.02), expected)
+    # moved points are forgotten and answered afresh
+    Q2 = Q.copy()
+    Q2[::3] += rng.normal(scale=0.1, size=Q2[::3].shape)
+    balls.forget(idx[::3])
+    S2, which2, _ = segment_samples(Q2, seg, 0.02)
+    expected2 = np.zeros(seg.shape[0], bool)
+    expected2[which2[skin.inside(S2)]] = True
+    assert np.array_equal(balls.segments_inside(Q2, seg, cells, 0.02), expected2)

@@ -84,7 +84,33 @@ class Surface:
 
     def with_positions(self, V):
         """The same skin over new vertex positions (a head of the same topology): no topology work is redone."""
-        return Surface.build(V, self.F, self.loops)
+        out = Surface.build(V, self.F, self.loops)
+        if "manifold" in self._trees:
+            out._trees["manifold"] = self._trees["manifold"]
+        return out
+
+    @property
+    def exact_sign(self):
+        """Whether closest-point signs answer inside tests exactly here (see :mod:`.closed`): the filled copy is a
+        closed, outward, non-degenerate 2-manifold in one piece without self-intersections. Decided once."""
+        if "exact_sign" not in self._trees:
+            from .closed import clean_embedding, closed_manifold
+
+            if "manifold" not in self._trees:
+                self._trees["manifold"] = closed_manifold(self.Fc, self.Vc.shape[0])
+            self._trees["exact_sign"] = bool(self._trees["manifold"] and clean_embedding(self.Vc, self.Fc))
+        return self._trees["exact_sign"]
+
+    def signed_distance(self, Q):
+        """(q,) distance to the filled surface, negative inside (closest point and pseudonormal where
+        :attr:`exact_sign`, else the winding number's side)."""
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        if Q.shape[0] == 0:
+            return np.zeros(0)
+        if self.exact_sign:
+            return igl.signed_distance(Q, self.Vc, self.Fc, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+        d = self.distance(Q, filled=True)
+        return np.where(self.winding(Q) >= 0.5, -d, d)
 
     def _tree(self, filled):
         key = "filled" if filled else "skin"
@@ -107,6 +133,11 @@ class Surface:
         return igl.fast_winding_number(self.Vc, self.Fc, Q)
 
     def inside(self, Q):
+        """(q,) bool: inside the filled surface (the winding number's test; by closest-point sign where that is
+        exact, see :attr:`exact_sign`)."""
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        if Q.shape[0] and self.exact_sign:
+            return self.signed_distance(Q) < 0
         return self.winding(Q) >= 0.5
 
     def closest(self, Q):

@@ -64,8 +64,9 @@ class CellBalls:
         mark = np.zeros(d.size, bool)
         mark[idx[unknown]] = True
         need = np.flatnonzero(mark)
-        d[need] = self.surface.distance(X[need], filled=True)
-        ins[need] = self.surface.inside(X[need])
+        sd = self.surface.signed_distance(X[need])
+        d[need] = np.abs(sd)
+        ins[need] = sd < 0
 
     def _ensure(self, cells):
         self._measure(self.d, self.ins, self.C, cells)
@@ -115,7 +116,12 @@ class CellBalls:
         lb, out = self.bounds(Q, cells)
         unsure = np.flatnonzero(lb <= 0)
         if unsure.size:
-            out[unsure] = self.surface.inside(Q[unsure])
+            if self.surface.exact_sign:  # the exact distance comes with the sign: a better bound to remember
+                sd = self.surface.signed_distance(Q[unsure])
+                out[unsure] = sd < 0
+                lb[unsure] = np.abs(sd)
+            else:
+                out[unsure] = self.surface.inside(Q[unsure])
             self.exact += unsure.size
         if points is not None and self._point_lb is not None:
             self._point_lb[points] = lb

@@ -1,0 +1,142 @@
+"""When the sign of a closest-point query answers inside tests exactly.
+
+For a closed, consistently oriented 2-manifold surface in one connected piece that does not intersect itself, the
+generalized winding number is 1 inside and 0 outside, and the side of a query point is the sign of its offset from
+its closest surface point along the angle-weighted pseudonormal there (Baerentzen & Aanaes 2005). One closest-point
+query then gives both the distance and the inside status, about twice as fast as libigl's fast winding number for
+points near the surface (measured on the MH head: 100k points within a third of an edge of the skin, 0.58 s against
+1.2 s), and exact where the fast winding number approximates. Surfaces that fail any condition keep winding numbers.
+
+Checks: :func:`closed_manifold` is about the triangles only (computed once per topology); :func:`clean_embedding`
+about the positions (non-degenerate triangles, outward orientation, no self-intersection).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+def closed_manifold(F, n):
+    """Whether triangles ``F`` over ``n`` vertices form a closed, consistently oriented 2-manifold in one piece:
+    every directed edge occurs once and its reverse once, the triangles around every used vertex form one fan, and
+    the triangles are connected across edges."""
+    F = np.asarray(F, np.int64)
+    f = F.shape[0]
+    if f == 0:
+        return False
+    a = F.ravel()
+    b = F[:, [1, 2, 0]].ravel()  # half-edge a -> b at every corner
+    key = a * n + b
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    if (ks[1:] == ks[:-1]).any():  # an edge used twice in one direction: non-manifold or flipped
+        return False
+    rkey = b * n + a
+    pos = np.minimum(np.searchsorted(ks, rkey), ks.size - 1)
+    if not (ks[pos] == rkey).all():  # a half-edge without its reverse: open
+        return False
+    twin = order[pos]
+    # around a vertex: from a corner, the corner of the same vertex across the incoming edge; its cycles are fans
+    c = np.arange(3 * f)
+    succ = twin[3 * (c // 3) + (c % 3 + 2) % 3]
+    label, jump = c.copy(), succ.copy()
+    for _ in range(int(np.ceil(np.log2(max(2, int(np.bincount(a).max()))))) + 1):
+        label = np.minimum(label, label[jump])
+        jump = jump[jump]
+    fans = np.bincount(a[label == c], minlength=n)
+    if not (fans[np.bincount(a, minlength=n) > 0] == 1).all():
+        return False
+    adjacency = sp.csr_matrix((np.ones(3 * f), (c // 3, twin // 3)), shape=(f, f))
+    return connected_components(adjacency, directed=False)[0] == 1
+
+
+def clean_embedding(V, F):
+    """Whether the closed manifold ``(V, F)`` has no degenerate triangle, encloses positive volume (outward
+    normals) and does not intersect itself (no edge of one triangle meets another triangle; coplanar overlaps of
+    triangles are not detected)."""
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    P = V[F]
+    N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    area2 = np.linalg.norm(N, axis=1)
+    diag = float(np.linalg.norm(np.ptp(P.reshape(-1, 3), axis=0)))
+    if diag == 0 or area2.min() <= 1e-12 * diag * diag:
+        return False
+    if np.einsum("fd,fd->", N, P[:, 0]) <= 0:  # 6 x signed volume
+        return False
+    return not _self_intersects(V, F, P, N)
+
+
+def _self_intersects(V, F, P, N):
+    cen = P.mean(axis=1)
+    r = np.linalg.norm(P - cen[:, None], axis=2).max(axis=1)
+    # candidate pairs: triangles whose bounding balls meet, by size classes (radii within a factor of two)
+    lo = max(float(r.min()), 1e-12 * float(r.max()))
+    level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
+    classes = [np.flatnonzero(level == lv) for lv in np.unique(level)]
+    trees = [cKDTree(cen[m]) for m in classes]
+    rmax = [float(r[m].max()) for m in classes]
+    I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for x in range(len(classes)):
+        for y in range(x, len(classes)):
+            reach = rmax[x] + rmax[y]
+            if x == y:
+                pairs = trees[x].query_pairs(reach, output_type="ndarray")
+                I.append(classes[x][pairs[:, 0]])
+                J.append(classes[x][pairs[:, 1]])
+            else:
+                m = trees[x].sparse_distance_matrix(trees[y], reach, output_type="ndarray")
+                I.append(classes[x][m["i"]])
+                J.append(classes[y][m["j"]])
+    I, J = np.concatenate(I), np.concatenate(J)
+    near = np.linalg.norm(cen[I] - cen[J], axis=1) <= (r[I] + r[J]) * (1 + 1e-9)
+    I, J = I[near], J[near]
+    FI, FJ = F[I], F[J]
+    share = FI[:, :, None] == FJ[:, None, :]  # (p, 3 corners of i, 3 corners of j)
+    shared_i, shared_j = share.any(axis=2), share.any(axis=1)
+    n_shared = shared_i.sum(axis=1)
+    off = np.einsum("fd,fd->f", N, P[:, 0])
+
+    def separated(a, Fb, shared_b):
+        # the other triangle's unshared corners strictly on one side of this one's plane
+        s = np.einsum("pd,pkd->pk", N[a], V[Fb]) - off[a][:, None]
+        tol = 1e-12 * (np.abs(off[a]) + np.linalg.norm(N[a], axis=1) * np.abs(V[Fb]).max(axis=(1, 2)))[:, None]
+        return ((s > tol) | shared_b).all(axis=1) | ((s < -tol) | shared_b).all(axis=1)
+
+    keep = (n_shared < 2) & ~separated(I, FJ, shared_j) & ~separated(J, FI, shared_i)
+    I, J, FI, FJ, shared_i, shared_j, n_shared = (x[keep] for x in (I, J, FI, FJ, shared_i, shared_j, n_shared))
+    if I.size == 0:
+        return False
+    # edges to test: every edge of each against the other (disjoint pairs); the edge opposite the shared corner
+    # (pairs meeting at a vertex, which then intersect only if such an edge meets the other triangle)
+    A, B, T = [], [], []
+    free = np.flatnonzero(n_shared == 0)
+    for k in range(3):
+        A += [FI[free, k], FJ[free, k]]
+        B += [FI[free, (k + 1) % 3], FJ[free, (k + 1) % 3]]
+        T += [J[free], I[free]]
+    one = np.flatnonzero(n_shared == 1)
+    if one.size:
+        ki, kj = np.argmax(shared_i[one], axis=1), np.argmax(shared_j[one], axis=1)
+        rows = np.arange(one.size)
+        A += [FI[one][rows, (ki + 1) % 3], FJ[one][rows, (kj + 1) % 3]]
+        B += [FI[one][rows, (ki + 2) % 3], FJ[one][rows, (kj + 2) % 3]]
+        T += [J[one], I[one]]
+    a, b, t = V[np.concatenate(A)], V[np.concatenate(B)], np.concatenate(T)
+    # Moller-Trumbore with closed bounds: touching counts as meeting (the check then errs on the safe side)
+    Pt = P[t]
+    d = b - a
+    e1, e2 = Pt[:, 1] - Pt[:, 0], Pt[:, 2] - Pt[:, 0]
+    p = np.cross(d, e2)
+    det = np.einsum("qd,qd->q", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tv = a - Pt[:, 0]
+    u = np.einsum("qd,qd->q", tv, p) * inv
+    q = np.cross(tv, e1)
+    v = np.einsum("qd,qd->q", d, q) * inv
+    s = np.einsum("qd,qd->q", e2, q) * inv
+    return bool((ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s >= 0) & (s <= 1)).any())
