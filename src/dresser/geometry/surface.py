@@ -108,9 +108,39 @@ class Surface:
         if Q.shape[0] == 0:
             return np.zeros(0)
         if self.exact_sign:
-            return igl.signed_distance(Q, self.Vc, self.Fc, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)[0]
+            return self._pseudonormal_signed(Q)
         d = self.distance(Q, filled=True)
         return np.where(self.winding(Q) >= 0.5, -d, d)
+
+    def _pseudonormal_signed(self, Q):
+        """Closest points on the filled copy (its kept AABB tree) and the side by the angle-weighted pseudonormal of
+        the feature the closest point lies on: the triangle, an edge (the sum of its two triangles' normals) or a
+        vertex (Baerentzen & Aanaes 2005). Barycentric coordinates below 1e-12 put the point on an edge or vertex."""
+        if "pseudonormals" not in self._trees:
+            FN = igl.per_face_normals(self.Vc, self.Fc, np.zeros(0))
+            VN = igl.per_vertex_normals(self.Vc, self.Fc, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE, FN)
+            EN, _, EMAP = igl.per_edge_normals(self.Vc, self.Fc, igl.PER_EDGE_NORMALS_WEIGHTING_TYPE_UNIFORM)
+            self._trees["pseudonormals"] = (FN, VN, EN, EMAP.reshape(3, -1).T)  # edge k of a face: opposite corner k
+        FN, VN, EN, EMAP = self._trees["pseudonormals"]
+        d2, tri, C = self._tree(True).squared_distance(self.Vc, self.Fc, Q)
+        tri = tri.astype(np.int64)
+        corners = self.Fc[tri]
+        A, B, Cc = (np.ascontiguousarray(self.Vc[corners[:, k]]) for k in range(3))
+        b = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
+        zero = b < 1e-12
+        n_zero = zero.sum(axis=1)
+        normal = FN[tri]
+        on_edge = np.flatnonzero(n_zero == 1)
+        if on_edge.size:
+            k = np.argmax(zero[on_edge], axis=1)
+            normal[on_edge] = EN[EMAP[tri[on_edge], k]]
+        on_vertex = np.flatnonzero(n_zero >= 2)
+        if on_vertex.size:
+            k = np.argmax(b[on_vertex], axis=1)
+            normal[on_vertex] = VN[corners[on_vertex, k]]
+        side = np.einsum("qd,qd->q", Q - C, normal)
+        d = np.sqrt(d2)
+        return np.where(side < 0, -d, d)
 
     def _tree(self, filled):
         key = "filled" if filled else "skin"
