@@ -252,7 +252,7 @@ class HairBinding:
                 break
         # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
         # end no segment that is checked, and outside points do not move here, so the states above stay exact)
-        moved = tucked[(P[tucked] != P_tucked).any(axis=1)]
+        moved = tucked[_rows_differ(P[tucked], P_tucked)]
         counts["depth_clamped"] += clamp_depth(P, moved)
         timings["repair_push"] = time.perf_counter() - t
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
@@ -264,7 +264,7 @@ class HairBinding:
 
         Returns whether anything moved.
         """
-        dirty = (P != P_old).any(axis=1)
+        dirty = _rows_differ(P, P_old)
         if not dirty.any():
             return False
         balls.forget(np.flatnonzero(dirty))
@@ -362,6 +362,12 @@ class HairBinding:
 
 
 ENERGIES = ("arap", "laplacian", "flipfree")
+
+
+def _rows_differ(A, B):
+    """(k,) bool: rows of ``A`` and ``B (k, 3)`` that differ (three column compares: several times faster than
+    ``(A != B).any(axis=1)`` on millions of rows)."""
+    return (A[:, 0] != B[:, 0]) | (A[:, 1] != B[:, 1]) | (A[:, 2] != B[:, 2])
 
 
 def _grow_tets(cage, seed_vertices, rings):
