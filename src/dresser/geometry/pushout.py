@@ -73,12 +73,15 @@ class Spreader:
         best = np.zeros(k)
         move = np.zeros((k, 3))
         n = idx.size
+        # within one pass (one index offset) two offenders reach the same point only if an offender is listed twice
+        distinct = n == 0 or int(np.bincount(idx).max()) <= 1
 
         def visit(sel, j2, w):
             strength = w * mag[sel]
-            # several offenders may reach one point in this pass: keep the strongest (sort, last wins)
-            order = np.argsort(strength, kind="stable")
-            sel, j2, w, strength = sel[order], j2[order], w[order], strength[order]
+            if not distinct:
+                # several offenders may reach one point in this pass: keep the strongest (sort, last wins)
+                order = np.argsort(strength, kind="stable")
+                sel, j2, w, strength = sel[order], j2[order], w[order], strength[order]
             take = strength > best[j2]
             j3 = j2[take]
             best[j3] = strength[take]
