@@ -14,13 +14,13 @@ After tetrahedralization, tets of quality below ``min_quality`` that hold no emb
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import ConvexHull, Delaunay, cKDTree
 
 from ..errors import ValidationError
+from ..parallel import for_blocks
 from .quality import mean_ratio, tet_volumes
 
 # 6 axis and 8 diagonal directions: growing the hull by pushing its vertices along each keeps at least
@@ -123,17 +123,16 @@ def find_simplex(tri, Q):
     releases the interpreter lock (3.2M points: 0.55 s on 2 cores instead of 1.14 s). The chunks do not depend on
     the machine, so neither do the answers."""
     Q = np.ascontiguousarray(Q, np.float64)
-    if Q.shape[0] <= _LOCATE_CHUNK:
-        return tri.find_simplex(Q).astype(np.int64)
-    chunks = [Q[i:i + _LOCATE_CHUNK] for i in range(0, Q.shape[0], _LOCATE_CHUNK)]
-    from concurrent.futures import ThreadPoolExecutor
-
     # the barycentric transforms are computed on first use: once here, not by every thread at once (a fresh cage of
     # 133k tets: 0.7 s once, 3.4 s for the first threaded location instead of 1.2 s)
     set_transforms(tri)
+    out = np.empty(Q.shape[0], np.int64)
 
-    with ThreadPoolExecutor(max_workers=min(len(chunks), os.cpu_count() or 1)) as pool:
-        return np.concatenate(list(pool.map(tri.find_simplex, chunks))).astype(np.int64)
+    def chunk(i):
+        out[i:i + _LOCATE_CHUNK] = tri.find_simplex(Q[i:i + _LOCATE_CHUNK])
+
+    for_blocks(chunk, range(0, Q.shape[0], _LOCATE_CHUNK))
+    return out
 
 
 def _hull_points(P, v):

@@ -6,6 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ValidationError
+from ..parallel import for_blocks
 from .build_cage import find_simplex
 
 _CHUNK = 1 << 15
@@ -72,19 +73,24 @@ def embed(cage, Q, simplex=None):
     simplices = cage.tri.simplices
     q = Q.shape[0]
     B = np.empty((q, 4))
-    cols = np.empty((q, 4), np.int64)
-    for i in range(0, q, _CHUNK):
+    # 32-bit indices when they fit (scipy would check and downcast 4q 64-bit ones: 70 ms at 3.2M points)
+    index = np.int32 if max(cage.X.shape[0], 4 * q + 1) < 2 ** 31 else np.int64
+    cols = np.empty((q, 4), index)
+
+    def chunk(i):
         s = simplex[i:i + _CHUNK]
         Tr = transform[s]
         b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q[i:i + _CHUNK] - Tr[:, 3, :])
         B[i:i + _CHUNK, :3] = b3
         B[i:i + _CHUNK, 3] = 1.0 - b3.sum(axis=1)
         cols[i:i + _CHUNK] = simplices[s]
+
+    for_blocks(chunk, range(0, q, _CHUNK))
     moved = cage.tet_of_simplex[simplex] < 0
     if moved.any():
         B[moved] = barycentric(cage.X, cage.T[tets[moved]], Q[moved])
         cols[moved] = cage.T[tets[moved]]
     # four entries per row in the tet's vertex order: the CSR arrays directly (a COO conversion sorts 4q entries,
     # 0.3 s for 3.2M points; W is only ever multiplied, for which column order within a row does not matter)
-    W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4)), shape=(q, cage.X.shape[0]))
+    W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4, dtype=index)), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned

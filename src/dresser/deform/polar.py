@@ -9,25 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..parallel import for_blocks
+
 # cofactor (i, j) = a[_C1] a[_C2] - a[_C3] a[_C4], entries numbered row-major
 _C1 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0])
 _C2 = np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
 _C3 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1])
 _C4 = np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
 _BLOCK = 8192
-_POOL = []
-
-
-def _pool():
-    """A shared pool of as many threads as cores (none on one core); the blocks are fixed, so results do not
-    depend on it."""
-    if not _POOL:
-        import os
-        from concurrent.futures import ThreadPoolExecutor
-
-        n = min(4, os.cpu_count() or 1)
-        _POOL.append(ThreadPoolExecutor(max_workers=n, thread_name_prefix="dresser-polar") if n > 1 else None)
-    return _POOL[0]
 
 
 def _newton_polar(A, tol, max_iter):
@@ -78,13 +67,7 @@ def polar_rotations9(A, tol=1e-6, max_iter=30):
     def block(b):
         R[:, b:b + _BLOCK] = _newton_polar(A[:, b:b + _BLOCK], tol, max_iter)
 
-    starts = range(0, A.shape[1], _BLOCK)
-    pool = _pool() if len(starts) > 1 else None
-    if pool is None:
-        for b in starts:
-            block(b)
-    else:  # numpy releases the interpreter lock inside each elementwise pass: blocks overlap on two cores (1.45x)
-        list(pool.map(block, starts))
+    for_blocks(block, range(0, A.shape[1], _BLOCK))  # blocks side by side on the cores (1.45x on two)
     if bad.size:
         U, _, Vt = np.linalg.svd(F_bad)
         D = np.ones((bad.size, 3))
