@@ -409,6 +409,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         Called after each step (skin, cage, embed, factorize, source queries) with the step's name.
     """
     timings = {}
+    t_start = time.perf_counter()
     if not isinstance(source_head, Mesh):
         raise ValidationError("source head must be a mesh")
     P0 = hair_points(hair)
@@ -435,12 +436,32 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     timings["embed"] = time.perf_counter() - t
     if progress is not None:
         progress("embed")
-    t = time.perf_counter()
-    solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
-    timings["factorize"] = time.perf_counter() - t
+    # the factorization (its solver releases the interpreter lock) runs beside the source queries below
+    from concurrent.futures import ThreadPoolExecutor
+
+    def factorize():
+        t = time.perf_counter()
+        solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
+        return solver, time.perf_counter() - t
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factorize") as side:
+        factorized = side.submit(factorize)
+        t = time.perf_counter()
+        source = _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance)
+        timings["source_queries"] = time.perf_counter() - t
+        solver, timings["factorize"] = factorized.result()
     if progress is not None:
         progress("factorize")
-    t = time.perf_counter()
+        progress("source_queries")
+    timings["total"] = time.perf_counter() - t_start  # the steps above overlap (factorize, source_queries)
+    params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
+              "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
+    return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, **source, params=params,
+                       timings=timings)
+
+
+def _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance):
+    """Per-point facts about the groom on its source head (see :class:`HairBinding`)."""
     near = _near_points(cage, tets)
     hair_vertices = np.zeros(cage.X.shape[0], bool)
     hair_vertices[cage.T[np.bincount(tets, minlength=cage.T.shape[0]) > 0].ravel()] = True
@@ -478,15 +499,9 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
     source_lengths = structure.lengths(P0)
     source_arc = structure.arc_length(W @ cage.X) if structure.is_strands else None
-    timings["source_queries"] = time.perf_counter() - t
-    if progress is not None:
-        progress("source_queries")
-    params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
-              "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
-    return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, hair_tets, candidates,
-                       seg_check, inside_src, depth_src,
-                       root_points, root_tri, root_bary, root_off, source_lengths, params, timings,
-                       source_arc=source_arc)
+    return {"hair_tets": hair_tets, "candidates": candidates, "segments_to_check": seg_check, "inside_src": inside_src,
+            "depth_src": depth_src, "root_points": root_points, "root_tri": root_tri, "root_bary": root_bary,
+            "root_offset": root_off, "source_lengths": source_lengths, "source_arc": source_arc}
 
 
 def retarget_hair(source_head, target_head, hair, **kwargs):
