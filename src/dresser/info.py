@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import mean_edge_length, mesh_topology
+from .geometry.bounds import box
 from .model import Curves, Mesh, Skeleton
 
 
 def _bbox(P):
-    lo, hi = P.min(axis=0), P.max(axis=0)
+    lo, hi = box(P)
     return {"min": lo.tolist(), "max": hi.tolist(), "diagonal": float(np.linalg.norm(hi - lo))}
 
 

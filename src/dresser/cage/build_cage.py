@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, Delaunay, cKDTree
 
 from ..errors import ValidationError
+from ..geometry.bounds import box
 from ..parallel import for_blocks
 from .quality import mean_ratio, tet_volumes
 
@@ -142,7 +143,7 @@ def _hull_points(P, v):
     0.4 s instead of 1.4 s for Qhull on all of them)."""
     if P.shape[0] < 50000:
         return P[ConvexHull(P).vertices]
-    lo = P.min(axis=0)
+    lo = box(P)[0]
     I = np.floor((P - lo) / v).astype(np.int64)
     ny = int(I[:, 1].max()) + 1
     col = I[:, 0] * ny + I[:, 1]
@@ -248,8 +249,10 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
         raise ValidationError(f"cage edge length must be positive, got {edge_length}")
     head_V = np.asarray(head_V, np.float64)
     hair_P = np.asarray(hair_P, np.float64)
-    lo = np.minimum(head_V.min(axis=0), hair_P.min(axis=0)) if hair_P.size else head_V.min(axis=0)
-    hi = np.maximum(head_V.max(axis=0), hair_P.max(axis=0)) if hair_P.size else head_V.max(axis=0)
+    lo, hi = box(head_V)
+    if hair_P.size:
+        hair_lo, hair_hi = box(hair_P)
+        lo, hi = np.minimum(lo, hair_lo), np.maximum(hi, hair_hi)
     extent = float(np.linalg.norm(hi - lo))
     if extent / h > 5000:
         raise ValidationError(f"cage edge length {h:.3g} is too small for hair and head spanning {extent:.3g}: "

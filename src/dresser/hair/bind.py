@@ -192,6 +192,7 @@ class HairBinding:
         tucked = np.flatnonzero(self.inside_src & ~pinned)
         # inside state of tucked points where it is known at their final position (for the QA)
         tucked_in = np.zeros(P.shape[0], bool)
+        tucked_dist = np.full(P.shape[0], np.nan)  # distance to the skin where it was measured at the end
         tucked_known = np.zeros(P.shape[0], bool)
 
         def clamp_depth(P, idx):
@@ -201,6 +202,7 @@ class HairBinding:
             tucked_in[idx] = inside_t
             tucked_known[idx] = True
             dist, tri, C, _ = skin_t.closest(P[idx])
+            tucked_dist[idx] = dist
             allowed = self.depth_src[idx] * scale
             deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
             if deep.any():
@@ -208,6 +210,7 @@ class HairBinding:
                 direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
                 P[i] = C[deep] - direction * allowed[deep, None]
                 tucked_known[i] = False
+                tucked_dist[i] = np.nan
             return int(deep.sum())
 
         counts["depth_clamped"] = clamp_depth(P, tucked)
@@ -256,7 +259,7 @@ class HairBinding:
         counts["depth_clamped"] += clamp_depth(P, moved)
         timings["repair_push"] = time.perf_counter() - t
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
-                 "tucked_in": tucked_in, "tucked_known": tucked_known}
+                 "tucked_in": tucked_in, "tucked_known": tucked_known, "tucked_dist": tucked_dist}
         return P, counts, state
 
     def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
@@ -314,7 +317,10 @@ class HairBinding:
         tucked = np.flatnonzero(self.inside_src)
         deeper = 0
         if tucked.size:
-            dist = skin_t.closest(P[tucked])[0]
+            dist = np.full(tucked.size, np.nan) if state is None else state["tucked_dist"][tucked]
+            miss = np.flatnonzero(np.isnan(dist))
+            if miss.size:
+                dist[miss] = skin_t.closest(P[tucked[miss]])[0]
             ins = inside_after[tucked]
             deeper = int((ins & (dist > self.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
         diag = skin_t.diagonal

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
+from ..geometry.bounds import box
 from ._common import atomic_path
 
 __all__ = ["read", "write", "register_format", "formats", "format_for", "kind_of"]
@@ -121,7 +122,7 @@ def _check_plausible(path, obj):
                                 f"(limit {MAX_COORDINATE:.0e})")
     if isinstance(obj, Mesh) and obj.n_faces == 0:
         raise FormatError(path, "mesh has no faces")
-    if P.shape[0] > 1 and float(np.ptp(P, axis=0).max()) == 0.0:
+    if P.shape[0] > 1 and float(np.subtract(*box(P)[::-1]).max()) == 0.0:
         raise FormatError(path, f"all {P.shape[0]} points coincide at {P[0].tolist()}: empty geometry")
 
 

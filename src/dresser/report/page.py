@@ -15,6 +15,8 @@ from importlib import resources
 
 import numpy as np
 
+from ..geometry.bounds import box as point_box
+
 CSP = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:"
 
 
@@ -115,13 +117,12 @@ class Page:
             if not pts:
                 return None
             allp = np.concatenate(pts)
-            return allp.min(axis=0), allp.max(axis=0)
+            return point_box(allp)
 
         def enc(L):
             P = np.asarray(L.P, np.float64).reshape(-1, 3)
             # each layer is quantized over its own box: a small head next to a big one keeps its precision
-            lo = P.min(axis=0) if P.size else np.zeros(3)
-            hi = P.max(axis=0) if P.size else np.ones(3)
+            lo, hi = point_box(P) if P.size else (np.zeros(3), np.ones(3))
             span = np.where(hi > lo, hi - lo, 1.0)
             q = np.rint((P - lo) / span * 65535).clip(0, 65535).astype("<u2")
             d = {"id": L.id, "label": L.label, "kind": L.kind, "pos": _b64(q), "n": int(P.shape[0]),
