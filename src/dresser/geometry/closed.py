@@ -95,16 +95,22 @@ def _self_intersects(V, F, P, N):
     near = np.linalg.norm(cen[I] - cen[J], axis=1) <= (r[I] + r[J]) * (1 + 1e-9)
     I, J = I[near], J[near]
     FI, FJ = F[I], F[J]
-    share = FI[:, :, None] == FJ[:, None, :]  # (p, 3 corners of i, 3 corners of j)
-    shared_i, shared_j = share.any(axis=2), share.any(axis=1)
-    n_shared = shared_i.sum(axis=1)
+    # corner k of i is shared / corner k of j is shared (explicit ors: reductions over axes of three are slow)
+    eq = [[FI[:, a] == FJ[:, b] for b in range(3)] for a in range(3)]
+    shared_i = np.stack([eq[a][0] | eq[a][1] | eq[a][2] for a in range(3)], axis=1)
+    shared_j = np.stack([eq[0][b] | eq[1][b] | eq[2][b] for b in range(3)], axis=1)
+    n_shared = shared_i[:, 0].astype(np.int64) + shared_i[:, 1] + shared_i[:, 2]
     off = np.einsum("fd,fd->f", N, P[:, 0])
+    reach = float(np.abs(V).max())
+    normN = np.linalg.norm(N, axis=1)
 
     def separated(a, Fb, shared_b):
         # the other triangle's unshared corners strictly on one side of this one's plane
-        s = np.einsum("pd,pkd->pk", N[a], V[Fb]) - off[a][:, None]
-        tol = 1e-12 * (np.abs(off[a]) + np.linalg.norm(N[a], axis=1) * np.abs(V[Fb]).max(axis=(1, 2)))[:, None]
-        return ((s > tol) | shared_b).all(axis=1) | ((s < -tol) | shared_b).all(axis=1)
+        s = np.stack([np.einsum("pd,pd->p", N[a], V[Fb[:, k]]) for k in range(3)], axis=1) - off[a][:, None]
+        tol = (1e-12 * (np.abs(off[a]) + normN[a] * reach))[:, None]
+        pos = (s > tol) | shared_b
+        neg = (s < -tol) | shared_b
+        return (pos[:, 0] & pos[:, 1] & pos[:, 2]) | (neg[:, 0] & neg[:, 1] & neg[:, 2])
 
     keep = (n_shared < 2) & ~separated(I, FJ, shared_j) & ~separated(J, FI, shared_i)
     I, J, FI, FJ, shared_i, shared_j, n_shared = (x[keep] for x in (I, J, FI, FJ, shared_i, shared_j, n_shared))

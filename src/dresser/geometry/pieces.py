@@ -68,7 +68,8 @@ class PieceStructure:
         """(k,) distance along its strand from the root (strands), or zeros (cards)."""
         if not self.is_strands:
             return np.zeros(P.shape[0])
-        seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        d = np.diff(P, axis=0)
+        seg = np.sqrt(np.einsum("ij,ij->i", d, d))
         seg[self.offsets[1:-1] - 1] = 0.0
         s = np.concatenate([[0.0], np.cumsum(seg)])
         return s - s[self.offsets[:-1]][self.piece]
