@@ -20,7 +20,6 @@ stay exact everywhere else, and the report shows the residual where they gave wa
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.optimize import minimize
 
 from ..cage.quality import grow_rings
@@ -37,16 +36,17 @@ def _energy_grad(J, eps, lam):
     chi = np.where(det >= 0, 0.5 * (det + root), 0.5 * eps * eps / np.maximum(root - det, 1e-300))
     dchi = 0.5 * (1.0 + det / root)
     n2 = np.einsum("tij,tij->t", J, J)
-    c23 = chi ** (2.0 / 3.0)
+    c23 = np.cbrt(chi)
+    c23 *= c23  # chi^(2/3), by a cube root (several times faster than a power)
     f = n2 / (3.0 * c23) + lam * (det * det + 1.0) / (2.0 * chi)
     # df/dJ = 2J/(3 chi^2/3) + [ -2/9 n2 chi^-5/3 dchi + lam (det/chi - (det^2+1) dchi / (2 chi^2)) ] cof(J)
-    ddet = -2.0 / 9.0 * n2 * chi ** (-5.0 / 3.0) * dchi + lam * (det / chi - (det * det + 1.0) * dchi / (2.0 * chi * chi))
+    ddet = -2.0 / 9.0 * n2 / (c23 * chi) * dchi + lam * (det / chi - (det * det + 1.0) * dchi / (2.0 * chi * chi))
     g = 2.0 * J / (3.0 * c23)[:, None, None] + ddet[:, None, None] * c
     return f, g, det
 
 
 def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_iter=200, release=None, anchor=None,
-             h=1.0, w_pen=1.0):
+             h=1.0, w_pen=1.0, hand_on=None):
     """Move free cage vertices near inverted tets until no tet is inverted (or the budget ends).
 
     Parameters
@@ -61,6 +61,9 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     release : (n,) bool, optional
         Constrained vertices that may move (within the region), penalized towards ``anchor (n, 3)`` (default: their
         positions in ``X``) with weight ``w_pen / (s h)^2``.
+    hand_on : int, optional
+        After this many outer iterations, stop if every tet still inverted has a constrained vertex (for a caller
+        that releases more constraints next).
 
     Returns
     -------
@@ -68,7 +71,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     info : dict
         inverted_before, inverted_after, moved_vertices, outer_iterations.
     """
-    T, G, vol = solver.T, solver.G, solver.vol
+    T, vol = solver.T, solver.vol
     n = X.shape[0]
     X = X.copy()
     inverted = solver.inverted(X)
@@ -90,29 +93,38 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     pen = is_fixed[var]
     target = (X if anchor is None else np.asarray(anchor, np.float64))[var]
     wp = w_pen / (s * h) ** 2
-    tets = np.flatnonzero(np.isin(T, var).any(axis=1))
-    Tl, Gl, vl = T[tets], G[tets], vol[tets] / vol[tets].mean()
-    local = np.full(n, -1, np.int64)
-    local[var] = np.arange(var.size)
-    rows = local[Tl]  # (tl, 4), -1 for vertices that stay
-    mask = rows >= 0
-    S = sp.csr_matrix((np.ones(mask.sum()), (rows[mask], np.flatnonzero(mask.ravel()))), shape=(var.size, Tl.size))
+    in_var = np.zeros(n, bool)
+    in_var[var] = True
+    tets = np.flatnonzero(in_var[T].any(axis=1))
+    Tl, vl = T[tets], vol[tets] / vol[tets].mean()
+    tl = tets.size
+    # the solver's gradient operator restricted to these tets (rows j t + k: column j of tet k's gradient) and split
+    # into the free columns and a constant part: J = (A z + c0) / s and dE/dz = A^T (dE/dJ): two sparse products
+    # per evaluation instead of batched 3x4 products (MH head 01, 1926 free vertices: 12 ms -> see docs per call)
+    t_all = T.shape[0]
+    G_rows = solver.grad_op[(np.arange(3)[:, None] * t_all + tets[None, :]).ravel()]
+    A = G_rows[:, var].tocsr()
+    AT = A.T.tocsr()
+    c0 = np.asarray(G_rows @ X) - A @ X[var]
+    w = np.tile(vl / s, 3)[:, None]
+
+    def jacobians(Z):
+        Jc = (A @ Z + c0) / s  # (3 tl, 3): [j tl + k, i] = J_k[i, j]
+        return Jc.reshape(3, tl, 3).transpose(1, 2, 0)
 
     def fun(z, eps):
-        X[var] = z.reshape(-1, 3)
-        J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
-        f, g, _ = _energy_grad(J, eps, lam)
-        dX = np.matmul(Gl, g.transpose(0, 2, 1)) * (vl / s)[:, None, None]  # (tl, 4, 3)
-        grad = np.asarray(S @ dX.reshape(-1, 3))
+        Z = z.reshape(-1, 3)
+        f, g, _ = _energy_grad(jacobians(Z), eps, lam)
+        grad = AT @ (g.transpose(2, 0, 1).reshape(3 * tl, 3) * w)
         e = float((vl * f).sum())
         if pen.any():
-            D = X[var[pen]] - target[pen]
+            D = Z[pen] - target[pen]
             e += wp * float((D * D).sum())
             grad[pen] += 2.0 * wp * D
         return e, grad.ravel()
 
     z = X[var].ravel().copy()
-    J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
+    J = jacobians(X[var])
     d_min = float(np.linalg.det(J).min())
     eps = 1.0
     for outer in range(max_outer):
@@ -121,11 +133,18 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
                        options={"maxiter": max_iter, "gtol": 1e-10, "ftol": 1e-12})
         z = res.x
         X[var] = z.reshape(-1, 3)
-        J = np.matmul(X[Tl].transpose(0, 2, 1), Gl) / s
+        J = jacobians(X[var])
         d_min = float(np.linalg.det(J).min())
         info["outer_iterations"] = outer + 1
         if d_min > 0 and outer > 0:
             break
+        if hand_on is not None and outer + 1 >= hand_on:
+            # what is still inverted touches constrained vertices only: most likely forced by them, which the
+            # caller's next round releases, so more eps levels here would mostly be spent in vain
+            still = np.linalg.det(J) <= 0
+            if is_fixed[Tl[still]].any(axis=1).all():
+                info["handed_on"] = True
+                break
         # the paper's schedule: shrink eps as fast as the energy decrease allows, keeping chi(d_min) positive
         sigma = max(1.0 - res.fun / e_prev, 0.1) if e_prev > 0 else 0.1
         root = np.sqrt(eps * eps + d_min * d_min)
@@ -139,7 +158,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     return X, info
 
 
-def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100):
+def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100, early_outer=4):
     """Untangle with constraints released where they force inversions: first only the constrained vertices of the
     inverted tets, then one and two vertex rings around them, until no tet is inverted (or ``max_rounds``).
 
@@ -159,7 +178,10 @@ def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100):
         seed = np.zeros(n, bool)
         seed[solver.T[inverted].ravel()] = True
         released |= grow_rings(solver.T, seed, k) & is_fixed
-        X, r = untangle(solver, X, s, rings=rings, max_iter=max_iter, release=released, anchor=anchor, h=h)
+        # rounds before the last hand on after a few eps levels when only tets at constrained vertices are left
+        # (MH head 01 with the short02 cards: round 0 took all 12 levels, 29 s, for 2 tets the next round frees)
+        X, r = untangle(solver, X, s, rings=rings, max_iter=max_iter, release=released, anchor=anchor, h=h,
+                        hand_on=early_outer if k < max_rounds - 1 else None)
         inverted = solver.inverted(X)
         info["rounds"].append({"released_rings": k, "inverted_after": int(inverted.sum()),
                                "moved_vertices": r["moved_vertices"]})
