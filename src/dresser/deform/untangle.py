@@ -100,7 +100,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     tl = tets.size
     # the solver's gradient operator restricted to these tets (rows j t + k: column j of tet k's gradient) and split
     # into the free columns and a constant part: J = (A z + c0) / s and dE/dz = A^T (dE/dJ): two sparse products
-    # per evaluation instead of batched 3x4 products (MH head 01, 1926 free vertices: 12 ms -> see docs per call)
+    # per evaluation instead of batched 3x4 products (MH head 01, 1926 free vertices: the untangling 26 s -> 15 s)
     t_all = T.shape[0]
     G_rows = solver.grad_op[(np.arange(3)[:, None] * t_all + tets[None, :]).ravel()]
     A = G_rows[:, var].tocsr()
@@ -124,8 +124,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
         return e, grad.ravel()
 
     z = X[var].ravel().copy()
-    J = jacobians(X[var])
-    d_min = float(np.linalg.det(J).min())
+    d_min = float(np.linalg.det(jacobians(X[var])).min())
     eps = 1.0
     for outer in range(max_outer):
         e_prev = fun(z, eps)[0]
@@ -133,15 +132,15 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
                        options={"maxiter": max_iter, "gtol": 1e-10, "ftol": 1e-12})
         z = res.x
         X[var] = z.reshape(-1, 3)
-        J = jacobians(X[var])
-        d_min = float(np.linalg.det(J).min())
+        dets = np.linalg.det(jacobians(X[var]))
+        d_min = float(dets.min())
         info["outer_iterations"] = outer + 1
         if d_min > 0 and outer > 0:
             break
         if hand_on is not None and outer + 1 >= hand_on:
             # what is still inverted touches constrained vertices only: most likely forced by them, which the
             # caller's next round releases, so more eps levels here would mostly be spent in vain
-            still = np.linalg.det(J) <= 0
+            still = dets <= 0
             if is_fixed[Tl[still]].any(axis=1).all():
                 info["handed_on"] = True
                 break

@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
+
+from .surface import segment_triangle_hits, triangle_size_classes
 
 
 def closed_manifold(F, n):
@@ -71,14 +72,9 @@ def clean_embedding(V, F):
 
 
 def _self_intersects(V, F, P, N):
-    cen = P.mean(axis=1)
-    r = np.linalg.norm(P - cen[:, None], axis=2).max(axis=1)
     # candidate pairs: triangles whose bounding balls meet, by size classes (radii within a factor of two)
-    lo = max(float(r.min()), 1e-12 * float(r.max()))
-    level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
-    classes = [np.flatnonzero(level == lv) for lv in np.unique(level)]
-    trees = [cKDTree(cen[m]) for m in classes]
-    rmax = [float(r[m].max()) for m in classes]
+    cen, r, size_classes = triangle_size_classes(P)
+    trees, classes, rmax = zip(*size_classes)
     I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
     for x in range(len(classes)):
         for y in range(x, len(classes)):
@@ -132,17 +128,5 @@ def _self_intersects(V, F, P, N):
         B += [FI[one][rows, (ki + 2) % 3], FJ[one][rows, (kj + 2) % 3]]
         T += [J[one], I[one]]
     a, b, t = V[np.concatenate(A)], V[np.concatenate(B)], np.concatenate(T)
-    # Moller-Trumbore with closed bounds: touching counts as meeting (the check then errs on the safe side)
-    Pt = P[t]
-    d = b - a
-    e1, e2 = Pt[:, 1] - Pt[:, 0], Pt[:, 2] - Pt[:, 0]
-    p = np.cross(d, e2)
-    det = np.einsum("qd,qd->q", e1, p)
-    ok = np.abs(det) > 1e-300
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tv = a - Pt[:, 0]
-    u = np.einsum("qd,qd->q", tv, p) * inv
-    q = np.cross(tv, e1)
-    v = np.einsum("qd,qd->q", d, q) * inv
-    s = np.einsum("qd,qd->q", e2, q) * inv
-    return bool((ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s >= 0) & (s <= 1)).any())
+    # closed bounds: touching counts as meeting (the check then errs on the safe side)
+    return bool(segment_triangle_hits(a, b - a, P[t])[0].any())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,12 +44,10 @@ class PieceStructure:
         """Total segment length of every piece (strand length, or summed card edges)."""
         e = self.segments
         n_pieces = int(self.piece.max()) + 1
-        if self.is_strands and P.shape[0] > 1 and e.shape[0] == self._consecutive(P.shape[0]):
+        if self.is_strands and P.shape[0] > 1 and self._consecutive_segments:
             # strands: the segments are the consecutive point pairs within each strand; differences of neighbours
             # instead of two gathers of every point (3.2M points: 0.1 s instead of 0.33 s)
-            d = np.diff(P, axis=0)
-            seg = np.sqrt(np.einsum("ij,ij->i", d, d))
-            seg[self.offsets[1:-1] - 1] = 0.0  # the step from one strand's last point to the next strand's root
+            seg = self._steps(P)
             starts = self.offsets[:-1]
             out = np.add.reduceat(np.concatenate([seg, [0.0]]), np.minimum(starts, P.shape[0] - 1))
             out[np.diff(self.offsets) == 0] = 0.0
@@ -56,20 +55,25 @@ class PieceStructure:
         seg = np.linalg.norm(P[e[:, 1]] - P[e[:, 0]], axis=1)
         return np.bincount(self.piece[e[:, 0]], weights=seg, minlength=n_pieces)
 
-    def _consecutive(self, k):
-        """Number of consecutive in-strand pairs (the segments of open strands), or -1 if ``segments`` is not
-        exactly those."""
+    def _steps(self, P):
+        """(k - 1,) distances between neighbouring points, 0 across a strand boundary (strands only)."""
+        d = np.diff(P, axis=0)
+        seg = np.sqrt(np.einsum("ij,ij->i", d, d))
+        seg[self.offsets[1:-1] - 1] = 0.0  # the step from one strand's last point to the next strand's root
+        return seg
+
+    @cached_property
+    def _consecutive_segments(self):
+        """Whether ``segments`` are exactly the consecutive in-strand point pairs (open strands); checked once."""
         e = self.segments
         if e.shape[0] == 0 or not (np.all(e[:, 1] - e[:, 0] == 1) and np.all(self.piece[e[:, 0]] == self.piece[e[:, 1]])):
-            return -1
-        return int(k - np.count_nonzero(np.diff(self.offsets) > 0))
+            return False
+        return e.shape[0] == int(self.piece.size - np.count_nonzero(np.diff(self.offsets) > 0))
 
     def arc_length(self, P):
         """(k,) distance along its strand from the root (strands), or zeros (cards)."""
         if not self.is_strands:
             return np.zeros(P.shape[0])
-        d = np.diff(P, axis=0)
-        seg = np.sqrt(np.einsum("ij,ij->i", d, d))
-        seg[self.offsets[1:-1] - 1] = 0.0
+        seg = self._steps(P)
         s = np.concatenate([[0.0], np.cumsum(seg)])
         return s - s[self.offsets[:-1]][self.piece]

@@ -51,6 +51,39 @@ def skin_face_mask(mesh, group=None):
     return labels[mesh.face_vertices[mesh.face_offsets[:-1]]] == 0
 
 
+def triangle_size_classes(P):
+    """Triangles ``P (f, 3, 3)`` by size: (centroids (f, 3), radii (f,), classes), the radius bounding each triangle
+    around its centroid and one class per factor of two in radius, each as (k-d tree of its centroids, members, the
+    class's largest radius)."""
+    from scipy.spatial import cKDTree
+
+    c = P.mean(axis=1)
+    r = np.linalg.norm(P - c[:, None], axis=2).max(axis=1)
+    lo = max(float(r.min()), 1e-12 * (float(r.max()) or 1.0))
+    level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
+    classes = []
+    for lv in np.unique(level):
+        members = np.flatnonzero(level == lv)
+        classes.append((cKDTree(c[members]), members, float(r[members].max())))
+    return c, r, classes
+
+
+def segment_triangle_hits(a, d, P):
+    """(q,) bool, (q,): does segment ``a -> a + d`` meet triangle ``P (q, 3, 3)``, and at which parameter t.
+    Moller-Trumbore with closed bounds (touching counts), exact in double precision."""
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    p = np.cross(d, e2)
+    det = np.einsum("qd,qd->q", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tv = a - P[:, 0]
+    u = np.einsum("qd,qd->q", tv, p) * inv
+    q = np.cross(tv, e1)
+    v = np.einsum("qd,qd->q", d, q) * inv
+    t = np.einsum("qd,qd->q", e2, q) * inv
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1), t
+
+
 @dataclass(frozen=True, eq=False)
 class Surface:
     """Skin triangles ``F (f, 3)`` over vertices ``V (n, 3)`` (indices into the whole head), hole-filled copy
@@ -117,7 +150,7 @@ class Surface:
         the feature the closest point lies on: the triangle, an edge (the sum of its two triangles' normals) or a
         vertex (Baerentzen & Aanaes 2005). Barycentric coordinates below 1e-12 put the point on an edge or vertex."""
         if "pseudonormals" not in self._trees:
-            FN = igl.per_face_normals(self.Vc, self.Fc, np.zeros(0))
+            FN = self._filled_normals()
             VN = igl.per_vertex_normals(self.Vc, self.Fc, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE, FN)
             EN, _, EMAP = igl.per_edge_normals(self.Vc, self.Fc, igl.PER_EDGE_NORMALS_WEIGHTING_TYPE_UNIFORM)
             self._trees["pseudonormals"] = (FN, VN, EN, EMAP.reshape(3, -1).T)  # edge k of a face: opposite corner k
@@ -186,9 +219,12 @@ class Surface:
         if Q.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         _, tri, C = self._tree(True).squared_distance(self.Vc, self.Fc, Q)
+        return C, self._filled_normals()[tri]
+
+    def _filled_normals(self):
         if "filled_normals" not in self._trees:
             self._trees["filled_normals"] = igl.per_face_normals(self.Vc, self.Fc, np.zeros(0))
-        return C, self._trees["filled_normals"][tri]
+        return self._trees["filled_normals"]
 
     def distance(self, Q, filled=False):
         """(q,) distance to the skin, or to its hole-filled copy (the surface the inside test is about)."""
@@ -202,18 +238,7 @@ class Surface:
         """k-d trees of the filled surface's triangle centroids, one per size class (radii within a factor of
         two), each with the radius that bounds its triangles around their centroids."""
         if "triangles" not in self._trees:
-            from scipy.spatial import cKDTree
-
-            P = self.Vc[self.Fc]
-            c = P.mean(axis=1)
-            r = np.linalg.norm(P - c[:, None], axis=2).max(axis=1)
-            lo = max(float(r.min()), 1e-12 * (float(r.max()) or 1.0))
-            level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
-            classes = []
-            for lv in np.unique(level):
-                members = np.flatnonzero(level == lv)
-                classes.append((cKDTree(c[members]), members, float(r[members].max())))
-            self._trees["triangles"] = classes
+            self._trees["triangles"] = triangle_size_classes(self.Vc[self.Fc])[2]
         return self._trees["triangles"]
 
     def segment_hits(self, A, B):
@@ -268,19 +293,10 @@ class Surface:
         pair = np.unique(seg * self.Fc.shape[0] + tri)
         seg, tri = pair // self.Fc.shape[0], pair % self.Fc.shape[0]
         P = self.Vc[self.Fc[tri]]
-        o, d = A[seg], B[seg] - A[seg]
-        e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
-        p = np.cross(d, e2)
-        det = np.einsum("qd,qd->q", e1, p)
-        ok = np.abs(det) > 1e-300
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tv = o - P[:, 0]
-        u = np.einsum("qd,qd->q", tv, p) * inv
-        q = np.cross(tv, e1)
-        v = np.einsum("qd,qd->q", d, q) * inv
-        t = np.einsum("qd,qd->q", e2, q) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
-        normal = np.cross(e1[hit], e2[hit])
+        d = B[seg] - A[seg]
+        hit, t = segment_triangle_hits(A[seg], d, P)
+        Ph = P[hit]
+        normal = np.cross(Ph[:, 1] - Ph[:, 0], Ph[:, 2] - Ph[:, 0])
         sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
         return seg[hit], tri[hit], t[hit], sign
 

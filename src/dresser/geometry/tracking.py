@@ -102,10 +102,6 @@ class CellBalls:
                 status[weak[better]] = self.insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
         return lb, status
 
-    def lower_bound(self, Q, cells):
-        """(q,) lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0)."""
-        return self.bounds(Q, cells)[0]
-
     def inside(self, Q, cells, points=None):
         """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number).
         ``points``: their indices, to :meth:`remember` the results."""

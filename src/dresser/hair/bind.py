@@ -190,17 +190,15 @@ class HairBinding:
         t = time.perf_counter()
         # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
         tucked = np.flatnonzero(self.inside_src & ~pinned)
-        # inside state of tucked points where it is known at their final position (for the QA)
+        # inside state and skin distance of tucked points where measured at their final position (NaN: not), for the QA
         tucked_in = np.zeros(P.shape[0], bool)
-        tucked_dist = np.full(P.shape[0], np.nan)  # distance to the skin where it was measured at the end
-        tucked_known = np.zeros(P.shape[0], bool)
+        tucked_dist = np.full(P.shape[0], np.nan)
 
         def clamp_depth(P, idx):
             if idx.size == 0:
                 return 0
             inside_t = balls.inside(P[idx], self.tets[idx])
             tucked_in[idx] = inside_t
-            tucked_known[idx] = True
             dist, tri, C, _ = skin_t.closest(P[idx])
             tucked_dist[idx] = dist
             allowed = self.depth_src[idx] * scale
@@ -209,7 +207,6 @@ class HairBinding:
                 i = idx[deep]
                 direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
                 P[i] = C[deep] - direction * allowed[deep, None]
-                tucked_known[i] = False
                 tucked_dist[i] = np.nan
             return int(deep.sum())
 
@@ -259,7 +256,7 @@ class HairBinding:
         counts["depth_clamped"] += clamp_depth(P, moved)
         timings["repair_push"] = time.perf_counter() - t
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
-                 "tucked_in": tucked_in, "tucked_known": tucked_known, "tucked_dist": tucked_dist}
+                 "tucked_in": tucked_in, "tucked_dist": tucked_dist}
         return P, counts, state
 
     def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
@@ -297,7 +294,7 @@ class HairBinding:
             retest = np.zeros(P.shape[0], bool)
             retest[self.inside_src] = True
             # tucked points tested where they ended (and not moved since)
-            known = state["tucked_known"]
+            known = ~np.isnan(state["tucked_dist"])
             inside_after[known] = state["tucked_in"][known]
             retest[known] = False
             if state["root_in"] is not None:
