@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .surface import segment_triangle_hits, triangle_size_classes
+from .intersections import mesh_crossings
 
 
 def closed_manifold(F, n):
@@ -68,65 +68,8 @@ def clean_embedding(V, F):
         return False
     if np.einsum("fd,fd->", N, P[:, 0]) <= 0:  # 6 x signed volume
         return False
-    return not _self_intersects(V, F, P, N)
+    return not _self_intersects(V, F)
 
 
-def _self_intersects(V, F, P, N):
-    # candidate pairs: triangles whose bounding balls meet, by size classes (radii within a factor of two)
-    cen, r, size_classes = triangle_size_classes(P)
-    trees, classes, rmax = zip(*size_classes)
-    I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-    for x in range(len(classes)):
-        for y in range(x, len(classes)):
-            reach = rmax[x] + rmax[y]
-            if x == y:
-                pairs = trees[x].query_pairs(reach, output_type="ndarray")
-                I.append(classes[x][pairs[:, 0]])
-                J.append(classes[x][pairs[:, 1]])
-            else:
-                m = trees[x].sparse_distance_matrix(trees[y], reach, output_type="ndarray")
-                I.append(classes[x][m["i"]])
-                J.append(classes[y][m["j"]])
-    I, J = np.concatenate(I), np.concatenate(J)
-    near = np.linalg.norm(cen[I] - cen[J], axis=1) <= (r[I] + r[J]) * (1 + 1e-9)
-    I, J = I[near], J[near]
-    FI, FJ = F[I], F[J]
-    # corner k of i is shared / corner k of j is shared (explicit ors: reductions over axes of three are slow)
-    eq = [[FI[:, a] == FJ[:, b] for b in range(3)] for a in range(3)]
-    shared_i = np.stack([eq[a][0] | eq[a][1] | eq[a][2] for a in range(3)], axis=1)
-    shared_j = np.stack([eq[0][b] | eq[1][b] | eq[2][b] for b in range(3)], axis=1)
-    n_shared = shared_i[:, 0].astype(np.int64) + shared_i[:, 1] + shared_i[:, 2]
-    off = np.einsum("fd,fd->f", N, P[:, 0])
-    reach = float(np.abs(V).max())
-    normN = np.linalg.norm(N, axis=1)
-
-    def separated(a, Fb, shared_b):
-        # the other triangle's unshared corners strictly on one side of this one's plane
-        s = np.stack([np.einsum("pd,pd->p", N[a], V[Fb[:, k]]) for k in range(3)], axis=1) - off[a][:, None]
-        tol = (1e-12 * (np.abs(off[a]) + normN[a] * reach))[:, None]
-        pos = (s > tol) | shared_b
-        neg = (s < -tol) | shared_b
-        return (pos[:, 0] & pos[:, 1] & pos[:, 2]) | (neg[:, 0] & neg[:, 1] & neg[:, 2])
-
-    keep = (n_shared < 2) & ~separated(I, FJ, shared_j) & ~separated(J, FI, shared_i)
-    I, J, FI, FJ, shared_i, shared_j, n_shared = (x[keep] for x in (I, J, FI, FJ, shared_i, shared_j, n_shared))
-    if I.size == 0:
-        return False
-    # edges to test: every edge of each against the other (disjoint pairs); the edge opposite the shared corner
-    # (pairs meeting at a vertex, which then intersect only if such an edge meets the other triangle)
-    A, B, T = [], [], []
-    free = np.flatnonzero(n_shared == 0)
-    for k in range(3):
-        A += [FI[free, k], FJ[free, k]]
-        B += [FI[free, (k + 1) % 3], FJ[free, (k + 1) % 3]]
-        T += [J[free], I[free]]
-    one = np.flatnonzero(n_shared == 1)
-    if one.size:
-        ki, kj = np.argmax(shared_i[one], axis=1), np.argmax(shared_j[one], axis=1)
-        rows = np.arange(one.size)
-        A += [FI[one][rows, (ki + 1) % 3], FJ[one][rows, (kj + 1) % 3]]
-        B += [FI[one][rows, (ki + 2) % 3], FJ[one][rows, (kj + 2) % 3]]
-        T += [J[one], I[one]]
-    a, b, t = V[np.concatenate(A)], V[np.concatenate(B)], np.concatenate(T)
-    # closed bounds: touching counts as meeting (the check then errs on the safe side)
-    return bool(segment_triangle_hits(a, b - a, P[t])[0].any())
+def _self_intersects(V, F):
+    return mesh_crossings(V, F).count > 0

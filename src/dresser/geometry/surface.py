@@ -84,6 +84,75 @@ def segment_triangle_hits(a, d, P):
     return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1), t
 
 
+class TriangleIndex:
+    """Triangles ``P (f, 3, 3)`` indexed for segment queries: k-d trees of their centroids, one per size class
+    (:func:`triangle_size_classes`). Immutable once built."""
+
+    def __init__(self, P):
+        self.P = np.ascontiguousarray(P, np.float64)
+        self.classes = triangle_size_classes(self.P)[2] if self.P.shape[0] else []
+
+    def segment_hits(self, A, B):
+        """Every crossing of the segments ``A (q, 3) -> B (q, 3)`` with the triangles, exact in double precision.
+
+        Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)): sign +1 where the segment runs
+        against the triangle's normal (enters, for an outward surface), -1 along it. Candidates come from the
+        k-d trees; the test is Moller-Trumbore with closed bounds.
+        """
+        A = np.asarray(A, np.float64).reshape(-1, 3)
+        B = np.asarray(B, np.float64).reshape(-1, 3)
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+        if A.shape[0] == 0 or not self.classes:
+            return empty
+        classes = self.classes
+        n_tri = self.P.shape[0]
+        # long segments are cut into pieces about as long as a typical triangle, so each piece's candidate ball
+        # stays small; the pieces' hits map back to their segment
+        typical = float(np.median([rmax for _, _, rmax in classes]))
+        length = np.linalg.norm(B - A, axis=1)
+        m = np.clip(np.ceil(length / (2.0 * typical)).astype(np.int64), 1, 256)
+        parent = np.repeat(np.arange(A.shape[0]), m)
+        j = np.arange(parent.size) - np.repeat(np.cumsum(m) - m, m)
+        t0, t1 = j / m[parent], (j + 1) / m[parent]
+        dAB = B - A
+        mid = A[parent] + (0.5 * (t0 + t1))[:, None] * dAB[parent]
+        half = 0.5 * length[parent] / m[parent]
+        segs, tris = [], []
+        K = 16
+        for tree, members, rmax in classes:
+            radius = half + rmax * (1 + 1e-9) + 1e-12
+            k = min(K, members.size)
+            dist, nb = tree.query(mid, k=k, distance_upper_bound=float(radius.max()))
+            dist, nb = dist.reshape(mid.shape[0], k), nb.reshape(mid.shape[0], k)
+            ok = dist <= radius[:, None]
+            rows, cols = np.nonzero(ok)
+            segs.append(rows)
+            tris.append(members[nb[rows, cols]])
+            full = np.flatnonzero(ok[:, -1]) if k < members.size else np.zeros(0, np.int64)
+            if full.size:  # more than k candidates: all of them, by radius
+                lists = tree.query_ball_point(mid[full], radius[full])
+                counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+                extra = np.fromiter((i for x in lists for i in x), np.int64, int(counts.sum()))
+                rep = np.repeat(full, counts)
+                # drop the ones the k nearest already gave
+                keep = ~np.isin(rep * members.size + extra, rows * members.size + nb[rows, cols])
+                segs.append(rep[keep])
+                tris.append(members[extra[keep]])
+        if not sum(x.size for x in segs):
+            return empty
+        seg, tri = parent[np.concatenate(segs)], np.concatenate(tris)
+        # a triangle near two pieces of one segment is tested once
+        pair = np.unique(seg * n_tri + tri)
+        seg, tri = pair // n_tri, pair % n_tri
+        P = self.P[tri]
+        d = B[seg] - A[seg]
+        hit, t = segment_triangle_hits(A[seg], d, P)
+        Ph = P[hit]
+        normal = np.cross(Ph[:, 1] - Ph[:, 0], Ph[:, 2] - Ph[:, 0])
+        sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
+        return seg[hit], tri[hit], t[hit], sign
+
+
 @dataclass(frozen=True, eq=False)
 class Surface:
     """Skin triangles ``F (f, 3)`` over vertices ``V (n, 3)`` (indices into the whole head), hole-filled copy
@@ -235,70 +304,19 @@ class Surface:
         return np.sqrt(self._tree(filled).squared_distance(V, F, Q)[0])
 
     def _triangle_index(self):
-        """k-d trees of the filled surface's triangle centroids, one per size class (radii within a factor of
-        two), each with the radius that bounds its triangles around their centroids."""
+        """The filled surface's :class:`TriangleIndex` (built on first use)."""
         if "triangles" not in self._trees:
-            self._trees["triangles"] = triangle_size_classes(self.Vc[self.Fc])[2]
+            self._trees["triangles"] = TriangleIndex(self.Vc[self.Fc])
         return self._trees["triangles"]
 
     def segment_hits(self, A, B):
         """Every crossing of the segments ``A -> B`` with the filled surface, exact in double precision.
 
         Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)): sign +1 where the segment enters
-        (against the outward normal), -1 where it leaves. Candidates come from a k-d tree of triangle centroids;
-        the test is Moller-Trumbore with closed bounds (libigl's ray casts, measured, miss some crossings here).
+        (against the outward normal), -1 where it leaves. See :class:`TriangleIndex` (libigl's ray casts, measured,
+        miss some crossings here).
         """
-        A = np.asarray(A, np.float64).reshape(-1, 3)
-        B = np.asarray(B, np.float64).reshape(-1, 3)
-        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-        if A.shape[0] == 0:
-            return empty
-        classes = self._triangle_index()
-        # long segments are cut into pieces about as long as a typical triangle, so each piece's candidate ball
-        # stays small; the pieces' hits map back to their segment
-        typical = float(np.median([rmax for _, _, rmax in classes]))
-        length = np.linalg.norm(B - A, axis=1)
-        m = np.clip(np.ceil(length / (2.0 * typical)).astype(np.int64), 1, 256)
-        parent = np.repeat(np.arange(A.shape[0]), m)
-        j = np.arange(parent.size) - np.repeat(np.cumsum(m) - m, m)
-        t0, t1 = j / m[parent], (j + 1) / m[parent]
-        dAB = B - A
-        mid = A[parent] + (0.5 * (t0 + t1))[:, None] * dAB[parent]
-        half = 0.5 * length[parent] / m[parent]
-        segs, tris = [], []
-        K = 16
-        for tree, members, rmax in classes:
-            radius = half + rmax * (1 + 1e-9) + 1e-12
-            k = min(K, members.size)
-            dist, nb = tree.query(mid, k=k, distance_upper_bound=float(radius.max()))
-            dist, nb = dist.reshape(mid.shape[0], k), nb.reshape(mid.shape[0], k)
-            ok = dist <= radius[:, None]
-            rows, cols = np.nonzero(ok)
-            segs.append(rows)
-            tris.append(members[nb[rows, cols]])
-            full = np.flatnonzero(ok[:, -1]) if k < members.size else np.zeros(0, np.int64)
-            if full.size:  # more than k candidates: all of them, by radius
-                lists = tree.query_ball_point(mid[full], radius[full])
-                counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-                extra = np.fromiter((i for x in lists for i in x), np.int64, int(counts.sum()))
-                rep = np.repeat(full, counts)
-                # drop the ones the k nearest already gave
-                keep = ~np.isin(rep * members.size + extra, rows * members.size + nb[rows, cols])
-                segs.append(rep[keep])
-                tris.append(members[extra[keep]])
-        if not sum(x.size for x in segs):
-            return empty
-        seg, tri = parent[np.concatenate(segs)], np.concatenate(tris)
-        # a triangle near two pieces of one segment is tested once
-        pair = np.unique(seg * self.Fc.shape[0] + tri)
-        seg, tri = pair // self.Fc.shape[0], pair % self.Fc.shape[0]
-        P = self.Vc[self.Fc[tri]]
-        d = B[seg] - A[seg]
-        hit, t = segment_triangle_hits(A[seg], d, P)
-        Ph = P[hit]
-        normal = np.cross(Ph[:, 1] - Ph[:, 0], Ph[:, 2] - Ph[:, 0])
-        sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
-        return seg[hit], tri[hit], t[hit], sign
+        return self._triangle_index().segment_hits(A, B)
 
     def winding_change(self, A, B):
         """(q,) exact change of the winding number from ``A (q, 3)`` to ``B (q, 3)``: +1 for every crossing of the

@@ -1,0 +1,173 @@
+"""Exact intersections of triangle meshes as surfaces: which edges of one mesh pass through triangles of another
+(or of the same mesh), in double precision.
+
+A garment can have every vertex outside the body and still show skin: the body bulges between garment vertices, so
+body edges pass through garment triangles; layers of one garment can pass through each other the same way. The
+test here is what the eye sees: two triangles meet exactly when an edge of one passes through the other (for
+triangles in general position), so checking the edges of each triangle of a candidate pair against the other finds
+every meeting, both ways.
+
+Candidate pairs come from bounding balls (a k-d tree of triangle centroids per size class, radii within a factor of
+two, so small and large triangles do not inflate each other's search radius); the narrow phase is the closed
+Moller-Trumbore test of :func:`~dresser.geometry.surface.segment_triangle_hits` (touching counts as meeting, which
+errs on the safe side). Triangles that share two vertices (an edge) never count; triangles of one mesh that share a
+vertex are tested only with the edge opposite that vertex (the only way they can meet elsewhere).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .surface import segment_triangle_hits, triangle_size_classes
+
+
+def _candidate_pairs(PA, PB=None):
+    """Triangle pairs (i into PA, j into PB, or i < j within PA) whose bounding balls meet."""
+    ca, ra, classes_a = triangle_size_classes(PA)
+    same = PB is None
+    cb, rb, classes_b = (ca, ra, classes_a) if same else triangle_size_classes(PB)
+    I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for x, (tree_a, mem_a, rmax_a) in enumerate(classes_a):
+        for y, (tree_b, mem_b, rmax_b) in enumerate(classes_b):
+            if same and y < x:
+                continue
+            reach = rmax_a + rmax_b
+            if same and x == y:
+                pairs = tree_a.query_pairs(reach, output_type="ndarray")
+                I.append(mem_a[pairs[:, 0]])
+                J.append(mem_a[pairs[:, 1]])
+            else:
+                m = tree_a.sparse_distance_matrix(tree_b, reach, output_type="ndarray")
+                I.append(mem_a[m["i"]])
+                J.append(mem_b[m["j"]])
+    I, J = np.concatenate(I), np.concatenate(J)
+    near = np.linalg.norm(ca[I] - cb[J], axis=1) <= (ra[I] + rb[J]) * (1 + 1e-9)
+    return I[near], J[near]
+
+
+def _shared_corners(FI, FJ):
+    """(q, 3) bool each: which corners of FI appear in FJ, and which of FJ in FI (explicit ors: reductions over
+    axes of three are slow)."""
+    eq = [[FI[:, a] == FJ[:, b] for b in range(3)] for a in range(3)]
+    shared_i = np.stack([eq[a][0] | eq[a][1] | eq[a][2] for a in range(3)], axis=1)
+    shared_j = np.stack([eq[0][b] | eq[1][b] | eq[2][b] for b in range(3)], axis=1)
+    return shared_i, shared_j
+
+
+def _separated(N, off, Q, tol, shared):
+    """(q,) bool: points ``Q (q, 3, 3)`` strictly on one side of the planes ``N . x = off`` (``tol`` absorbs
+    rounding); corners marked ``shared (q, 3)`` count as on both sides."""
+    s = np.einsum("qd,qkd->qk", N, Q) - off[:, None]
+    pos = (s > tol[:, None]) | shared
+    neg = (s < -tol[:, None]) | shared
+    return (pos[:, 0] & pos[:, 1] & pos[:, 2]) | (neg[:, 0] & neg[:, 1] & neg[:, 2])
+
+
+@dataclass(frozen=True)
+class Crossings:
+    """Edge-triangle crossings between mesh A (``VA, FA``) and mesh B (``VB, FB``), or of one mesh with itself.
+
+    a_edges (p, 2), b_tri (p,), a_t (p,): edges of A (vertex pairs of A) passing through triangles of B, and where
+    along the edge; b_edges (q, 2), a_tri (q,), b_t (q,): edges of B through triangles of A (for one mesh: the
+    same meaning, A = B). Each edge-triangle pair appears once (an edge shared by two triangles of A that both meet
+    the same triangle of B is one pair).
+    """
+
+    a_edges: np.ndarray
+    b_tri: np.ndarray
+    a_t: np.ndarray
+    b_edges: np.ndarray
+    a_tri: np.ndarray
+    b_t: np.ndarray
+
+    @property
+    def count(self):
+        return int(self.b_tri.size + self.a_tri.size)
+
+    def pairs(self):
+        """(count, 2) edge vertices and (count,) triangles of every crossing, both ways together (one mesh)."""
+        return np.concatenate([self.a_edges, self.b_edges]), np.concatenate([self.b_tri, self.a_tri])
+
+
+def _unique_crossings(edges, tri, t, n_tri):
+    if edges.shape[0] == 0:
+        return edges, tri, t
+    e = np.sort(edges, axis=1)
+    base = int(e.max()) + 1
+    key = (e[:, 0] * base + e[:, 1]) * n_tri + tri
+    _, first = np.unique(key, return_index=True)
+    return e[first], tri[first], t[first]
+
+
+def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
+    """Edges of A's triangles I against B's triangles J, and B's J against A's I, skipping shared corners."""
+    n_shared = shared_i.sum(axis=1)
+    out = []
+    for V1, F1, V2, F2, T1, T2, sh in ((VA, FA, VB, FB, I, J, shared_i), (VB, FB, VA, FA, J, I, shared_j)):
+        A, B, T = [], [], []
+        free = np.flatnonzero(n_shared == 0)
+        for k in range(3):
+            A.append(F1[T1[free], k])
+            B.append(F1[T1[free], (k + 1) % 3])
+            T.append(T2[free])
+        one = np.flatnonzero(n_shared == 1)
+        if one.size:  # a shared corner: only the edge opposite it can pass through the other triangle
+            k = np.argmax(sh[one], axis=1)
+            rows = F1[T1[one]]
+            r = np.arange(one.size)
+            A.append(rows[r, (k + 1) % 3])
+            B.append(rows[r, (k + 2) % 3])
+            T.append(T2[one])
+        a, b, t = np.concatenate(A), np.concatenate(B), np.concatenate(T)
+        if a.size == 0:
+            out.append((np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)))
+            continue
+        pa, pb = V1[a], V1[b]
+        hit, tt = segment_triangle_hits(pa, pb - pa, V2[F2[t]])
+        edges = np.stack([a[hit], b[hit]], axis=1)
+        out.append(_unique_crossings(edges, t[hit], tt[hit], F2.shape[0]))
+    return out
+
+
+def mesh_crossings(VA, FA, VB=None, FB=None):
+    """Every edge-triangle crossing between two triangle meshes, or of one mesh with itself (``VB, FB`` None).
+
+    Within one mesh, pairs of triangles sharing a vertex are tested only with the edge opposite it, and pairs
+    sharing an edge not at all, so a crossing is always between parts that do not touch in the mesh.
+    """
+    VA = np.ascontiguousarray(VA, np.float64)
+    FA = np.asarray(FA, np.int64)
+    same = VB is None
+    VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.asarray(FB, np.int64))
+    empty = (np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if FA.shape[0] == 0 or FB.shape[0] == 0:
+        return Crossings(*empty, *empty)
+    PA, PB = VA[FA], VB[FB]
+    I, J = _candidate_pairs(PA, None if same else PB)
+    if same:
+        shared_i, shared_j = _shared_corners(FA[I], FA[J])
+    else:
+        shared_i = shared_j = np.zeros((I.size, 3), bool)
+    n_shared = shared_i.sum(axis=1)
+    NA = np.cross(PA[:, 1] - PA[:, 0], PA[:, 2] - PA[:, 0])
+    NB = np.cross(PB[:, 1] - PB[:, 0], PB[:, 2] - PB[:, 0])
+    offA, offB = np.einsum("fd,fd->f", NA, PA[:, 0]), np.einsum("fd,fd->f", NB, PB[:, 0])
+    reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
+    tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
+    tolB = 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
+    # a pair whose triangles lie wholly on one side of the other's plane cannot meet (shared corners count as on
+    # both sides)
+    sep_j = _separated(NA[I], offA[I], PB[J], tolA[I], shared_j)
+    sep_i = _separated(NB[J], offB[J], PA[I], tolB[J], shared_i)
+    keep = (n_shared < 2) & ~sep_j & ~sep_i
+    I, J, shared_i, shared_j = I[keep], J[keep], shared_i[keep], shared_j[keep]
+    (ae, bt, at_), (be, atri, bt_) = _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j)
+    if same:  # one list: an edge of the mesh through a triangle of the mesh, once
+        e = np.concatenate([ae, be])
+        tri = np.concatenate([bt, atri])
+        t = np.concatenate([at_, bt_])
+        e, tri, t = _unique_crossings(e, tri, t, FA.shape[0])
+        return Crossings(e, tri, t, *empty)
+    return Crossings(ae, bt, at_, be, atri, bt_)
