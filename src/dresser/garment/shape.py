@@ -111,11 +111,29 @@ class ShapeSystem:
             B[t] += self.w_fit * self.vert_area[t, None, None] * np.einsum("ki,kj->kij", d_q[t], d_q[t])
         return B
 
-    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None):
+    def _constrained_factor(self, contacts, rows, w):
+        """Cholesky of L + diag(b) + sum over ``rows`` of w_r a_r a_r^T (the active contact rows' penalties)."""
+        base = self.L + sp.diags(self.b + self.reg)
+        if rows.size == 0:
+            return self.chol
+        S, C = contacts.slots[rows], contacts.coef[rows] * np.sqrt(w[rows])[:, None]
+        I = np.repeat(S, 4, axis=1).ravel()
+        J = np.tile(S, (1, 4)).ravel()
+        vals = (C[:, :, None] * C[:, None, :]).ravel()
+        keep = vals != 0
+        P = sp.csr_matrix((vals[keep], (I[keep], J[keep])), shape=(self.k, self.k))
+        return Cholesky(base + P)
+
+    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None,
+              contacts=None, rho=10.0, refactors=4):
         """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` (see module docstring).
 
-        ``inside(x) -> (k,) bool`` and ``push(x, idx) -> (len(idx), 3)`` keep vertices out of the real skin after
-        each global step. Returns (V (k, 3), energies per iteration).
+        Without ``contacts``: <x - p_m, d_q> >= eps is projected after each global step, and ``inside(x) -> (k,)
+        bool`` / ``push(x, idx)`` keep vertices out of the real skin half-way and at the end. With ``contacts``
+        (:class:`~dresser.garment.contact.Contacts`), every violated contact row joins an active set whose rows are
+        penalties in the global matrix (weight ``rho`` x the shape stiffness of their vertices) pulling toward
+        their feasible values, with ADMM's scaled dual so an active row is met exactly at convergence; the matrix
+        is refactored when rows join (at most ``refactors`` times). Returns (V (k, 3), energies, info).
         """
         k, F, g, a = self.k, self.F, self.g, self.a
         B = self.blocks(d_b, d_q)
@@ -131,6 +149,18 @@ class ShapeSystem:
         x4 = x[k:]
         energies = []
         prev = None
+        chol = self.chol
+        info = {"refactors": 0, "active_rows": 0}
+        if contacts is not None:
+            w_rows = rho * contacts.weights(self.L.diagonal())
+            skin_checks = {0, iterations // 3, (2 * iterations) // 3, iterations - 1}
+            contacts.check_skin(step1)
+            active = np.flatnonzero(contacts.violated(step1, 1e-3 * margin))
+            q = contacts.values(step1, active)
+            z = contacts.project(step1, active, q)
+            u = np.zeros_like(z)
+            chol = self._constrained_factor(contacts, active, w_rows)
+            info["refactors"] += 1
         for it in range(iterations):
             X = x[:k]
             # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
@@ -152,16 +182,44 @@ class ShapeSystem:
             rhs = rhs_fixed + np.einsum("kij,kj->ki", lag, X, optimize=True)
             for j in range(3):
                 rhs += self.GT[j] @ T[j]
-            x[:k] = self.chol.solve(rhs)
+            if contacts is not None and active.size:
+                W = (w_rows[active, None] * (z - u))[:, None, :] * contacts.coef[active][:, :, None]
+                for d in range(3):
+                    rhs[:, d] += np.bincount(contacts.slots[active].ravel(), weights=W[:, :, d].ravel(), minlength=k)
+            x[:k] = chol.solve(rhs)
             # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
             x4[:] = (sum(T[j] * self.ag4[:, j, None] for j in range(3)) - self.K34 @ x[:k]) / self.k44[:, None]
-            # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
-            gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
-            low = gap < 0
-            x[:k][low] -= gap[low, None] * d_q[low]
-            if inside is not None and it in (iterations // 2, iterations - 1):
-                # and of the real skin, half-way and at the end (the verification after the loop catches the rest): vertices inside go to the closest skin point plus the margin
-                ins = np.flatnonzero(inside(x[:k]))
-                if ins.size:
-                    x[ins] += push(x[:k], ins)
-        return x[:k], energies
+            if contacts is None:
+                # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
+                gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
+                low = gap < 0
+                x[:k][low] -= gap[low, None] * d_q[low]
+                if inside is not None and it in (iterations // 2, iterations - 1):
+                    # and of the real skin, half-way and at the end (the verification after the loop catches the
+                    # rest): vertices inside go to the closest skin point plus the margin
+                    ins = np.flatnonzero(inside(x[:k]))
+                    if ins.size:
+                        x[ins] += push(x[:k], ins)
+                continue
+            if active.size:  # ADMM: z = feasible value of c(x) + u, u += c(x) - z
+                q = contacts.values(x[:k], active)
+                z = contacts.project(x[:k], active, q + u)
+                u += q - z
+            if it in skin_checks and it > 0:
+                contacts.check_skin(x[:k])
+            if info["refactors"] < refactors:
+                new = contacts.violated(x[:k], 1e-3 * margin)
+                new[active] = False
+                new = np.flatnonzero(new)
+                if new.size:
+                    qn = contacts.values(x[:k], new)
+                    active = np.concatenate([active, new])
+                    z = np.concatenate([z, contacts.project(x[:k], new, qn)])
+                    u = np.concatenate([u, np.zeros_like(qn)])
+                    order = np.argsort(active, kind="stable")
+                    active, z, u = active[order], z[order], u[order]
+                    chol = self._constrained_factor(contacts, active, w_rows)
+                    info["refactors"] += 1
+        if contacts is not None:
+            info["active_rows"] = int(active.size)
+        return x[:k], energies, info

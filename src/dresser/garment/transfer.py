@@ -1,21 +1,28 @@
-"""Garment transfer, both steps and the verification (Brouet, Sheffer, Boissieux, Cani 2012).
+"""Garment transfer, both steps, the surface verification and the QA (Brouet, Sheffer, Boissieux, Cani 2012).
 
 Data flow::
 
     bind_garment(source_body, source_skeleton, garment)        once per garment
-      scaling = step-1 references (bone + parameter, surface point, offset) of every vertex
+      scaling  = step-1 references (bone + parameter, surface point, offset) of every vertex
+      contacts = body vertices under garment faces, layer pairs within the garment (contact.py)
+      parts    = small pieces riding rigidly on a host piece (parts.py)
+      system   = step-2 stiffness and its factorization (shape.py)
     binding.apply(target_body, target_skeleton)                per body (same topology as the source body)
       p^  = step 1 (proportional scaling)
-      p~  = step 2: local-global E_shape + E_rl + E_fit with <p~ - p^_m, d_q> >= eps and the real target skin
-            projected inside the loop, so both hold when it ends
-      verify against the real skin: no vertex inside (winding number), no edge crossing it (exact: rays along
-      the edges that are not certified clear, see geometry/tracking.py); offenders are pushed out with a smooth
-      falloff over their piece
+      p~  = step 2: local-global E_shape + E_rl + E_fit; every contact row that is violated (Brouet et al.'s
+            reference constraint, the real skin, coverage, layers) joins an active set of penalties solved with
+            the shape (ADMM), so corrections are smoothed by the shape term instead of pushed in afterwards
+      parts placed rigidly on their hosts
+      verify as surfaces (exact edge-triangle tests both ways: garment edges through body triangles and body
+            edges through garment triangles, plus every vertex's inside test): offending faces move outward along
+            the body normal with a smooth falloff over their piece, until clean
+      layers: new self-intersections (edge-triangle pairs the source does not have) are pushed apart, the outer
+            layer outward
       report = QA figures
 
-The step-2 system (shape stiffness, factorization) is built at bind time; per body only the right-hand sides, the
-directions and the inside tests change. Inside tests go through one :class:`InsideTracker` per body, which re-tests
-only vertices that moved farther than their distance to the skin since their last test.
+Per body only the right-hand sides, the directions, the active set (refactored a few times at most) and the
+tests change. Inside tests go through one :class:`InsideTracker` per body, which re-tests only vertices that moved
+farther than their distance to the skin since their last test.
 """
 
 from __future__ import annotations
@@ -28,11 +35,15 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
-from ..geometry.surface import Surface
-from ..geometry.pushout import Spreader, push_out
+from ..geometry.edges import unique_pairs
+from ..geometry.intersections import mesh_crossings
 from ..geometry.pieces import PieceStructure
-from ..geometry.tracking import EdgeChecker, InsideTracker, crossing_edges
+from ..geometry.pushout import Spreader, push_out
+from ..geometry.surface import Surface
+from ..geometry.tracking import InsideTracker
 from ..model import Mesh
+from .contact import Contacts, face_normals, find_coverage, find_layers, vertex_normals
+from .parts import find_rigid_parts
 from .scaling import bind_garment_scaling
 from .shape import ShapeSystem
 
@@ -45,6 +56,15 @@ class GarmentResult:
     garment: Mesh
     report: dict
     step1: np.ndarray | None = field(default=None, repr=False)  # step 1 (proportional scaling) positions
+    spots: dict = field(default_factory=dict, repr=False)  # QA spots: name -> (q, 3) points (crossings left)
+
+
+def _crossing_points(VA, VB, edges_of, t, same_mesh=True):
+    """Points where the edges ``edges_of (q, 2)`` (vertices of ``VA``) cross, at parameters ``t``."""
+    if edges_of.shape[0] == 0:
+        return np.zeros((0, 3))
+    a, b = VA[edges_of[:, 0]], VA[edges_of[:, 1]]
+    return a + t[:, None] * (b - a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +79,12 @@ class GarmentBinding:
     body_edge: float
     skin: Surface  # the source body's surface (targets reuse its topology and hole loops)
     timings: dict
+    coverage: object  # body vertices under garment faces (contact.Coverage)
+    layers: object  # layer pairs within the garment (contact.Layers)
+    parts: object  # small pieces riding on their hosts (parts.RigidParts)
+    body_distance: np.ndarray  # (k,) source distance of every garment vertex to the body
+    source_self: tuple  # (crossing keys (q,) int64 of the source's own self-intersections, count)
+    source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
 
     def system(self, w_rl, w_fit):
@@ -79,40 +105,55 @@ class GarmentBinding:
         timings["step1"] = time.perf_counter() - t
         t = time.perf_counter()
         skin = self.skin.with_positions(target_body.V)
+        body_N = vertex_normals(target_body.V, target_body.F)
         tracker = InsideTracker(skin, step1)
         step1_inside = int(tracker.ins.sum())
-        step1_crossing = int(crossing_edges(tracker, step1, self.structure.segments)[0].sum())
         timings["skin_index"] = time.perf_counter() - t
         t = time.perf_counter()
-
-        def push(x, idx):
-            return push_out(skin, x[idx], self.margin)
-
-        V, energies = system.solve(step1, p_m, d_b, d_q, margin=self.margin, iterations=iterations, inside=tracker,
-                                   push=push)
+        contacts = Contacts(self.coverage, self.layers, self.garment.F, target_body.V, body_N, (p_m, d_q),
+                            self.margin, tracker=tracker)
+        V, energies, solve_info = system.solve(step1, p_m, d_b, d_q, margin=self.margin, iterations=iterations,
+                                               contacts=contacts)
+        if self.parts.count:
+            V = self.parts.place(self.garment.V, V, self.garment.F)
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
-        V, fixes, crossing = self._verify(V, skin, tracker)
+        V, fixes, cr_body = self._verify(V, target_body, skin, body_N, tracker)
         timings["verify"] = time.perf_counter() - t
+        t = time.perf_counter()
+        V, layer_fixes = self._untangle(V)
+        if layer_fixes["pushed"]:  # the layers moved: the body check again
+            V, again, cr_body = self._verify(V, target_body, skin, body_N, tracker)
+            for key in ("vertices_pushed", "garment_edges_pushed", "garment_faces_pushed", "rounds"):
+                fixes[key] += again[key]
+            fixes["left"] = again["left"]
+        timings["layers"] = time.perf_counter() - t
         t = time.perf_counter()
         tracker(V)
         final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
-        report = self._report(V, step1, skin, d_q, energies, fixes,
-                              {"step1_inside": step1_inside, "step1_crossing": step1_crossing,
-                               "final_in": final_in, "final_crossing": crossing, "inside_tests": tracker.tested})
+        report, spots = self._report(V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
+                                     {"step1_inside": step1_inside, "final_in": final_in,
+                                      "inside_tests": tracker.tested}, target_body, cr_body)
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
-        return GarmentResult(self.garment.with_points(V), report, step1)
+        return GarmentResult(self.garment.with_points(V), report, step1, spots)
 
-    def _verify(self, V, skin, tracker, rounds=10):
-        """Push out vertices inside the skin and edges through it until none is left (or ``rounds`` run out); the
-        last check recomputes every vertex's winding number from scratch, so the tracker's bookkeeping is checked too.
+    def _verify(self, V, body, skin, body_N, tracker, rounds=12):
+        """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
+        no garment edge through a body triangle, no body edge through a garment triangle (both tested by
+        :func:`~dresser.geometry.intersections.mesh_crossings`). Offenders move out with a raised-cosine falloff
+        over their piece: a vertex to the margin outside its closest skin point; a garment edge by the push that
+        takes the middle of its inside stretch out; a garment triangle that a body edge passes through along that
+        body edge's normal until both its ends are the margin behind it. The last round recomputes every vertex's
+        winding number from scratch.
 
-        Returns (V, counts, number of crossing edges left)."""
+        Returns (V, counts): counts has the crossings found before the first push ('before'), what was pushed,
+        the rounds, and the crossings left ('left': body edges, garment edges, inside vertices)."""
         spread = Spreader(self.structure, self.garment.V, 3.0 * self.body_edge)
-        E = self.structure.segments
-        edges = EdgeChecker(tracker, E)
-        pushed_v = pushed_e = 0
+        F = self.garment.F
+        m = self.margin
+        pushed_v = pushed_ge = pushed_bf = 0
+        before = None
         fresh = False
         for r in range(rounds):
             if fresh:
@@ -120,24 +161,128 @@ class GarmentBinding:
                 ins = tracker.refresh()
             else:
                 ins = tracker(V)
+            cr = mesh_crossings(body.V, body.F, V, F)
+            if before is None:
+                before = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
+                          "inside_vertices": int(ins.sum())}
+            idx, moves = [], []
             bad = np.flatnonzero(ins)
             if bad.size:
-                V = spread.apply(V, bad, push_out(skin, V[bad], self.margin))
+                idx.append(bad)
+                moves.append(push_out(skin, V[bad], m))
                 pushed_v += bad.size
-            crossing, segs, Q = edges(V)
-            if segs.size:
-                d = push_out(skin, Q, self.margin)
-                seg = E[segs]
-                V = spread.apply(V, np.concatenate([seg[:, 0], seg[:, 1]]), np.concatenate([d, d]))
-                pushed_e += segs.size
-            if not bad.size and not segs.size:
+            # garment edges through the body with both ends outside: the middle of the first inside stretch out
+            ge, gt = cr.b_edges, cr.b_t
+            both_out = ~ins[ge[:, 0]] & ~ins[ge[:, 1]] if ge.size else np.zeros(0, bool)
+            ge, gt = ge[both_out], gt[both_out]
+            if ge.shape[0]:
+                key = ge[:, 0] * V.shape[0] + ge[:, 1]
+                order = np.lexsort((gt, key))
+                key, ge, gt = key[order], ge[order], gt[order]
+                first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+                nxt = np.minimum(first + 1, key.size - 1)
+                t_out = np.where((nxt > first) & (key[nxt] == key[first]), gt[nxt], 1.0)
+                t_mid = 0.5 * (gt[first] + t_out)
+                e = ge[first]
+                Q = V[e[:, 0]] + t_mid[:, None] * (V[e[:, 1]] - V[e[:, 0]])
+                d = push_out(skin, Q, m)
+                idx += [e[:, 0], e[:, 1]]
+                moves += [d, d]
+                pushed_ge += e.shape[0]
+            # body edges through garment triangles: the triangle goes out along the edge's normal
+            be, bt = cr.a_edges, cr.b_tri
+            if be.shape[0]:
+                n = body_N[be[:, 0]] + body_N[be[:, 1]]
+                n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+                h = body.V[be[:, 0]] + cr.a_t[:, None] * (body.V[be[:, 1]] - body.V[be[:, 0]])
+                depth = np.maximum(np.einsum("qd,qd->q", body.V[be[:, 0]] - h, n),
+                                   np.einsum("qd,qd->q", body.V[be[:, 1]] - h, n))
+                d = (np.maximum(depth, 0.0) + m)[:, None] * n
+                corners = F[bt]
+                for j in range(3):
+                    idx.append(corners[:, j])
+                    moves.append(d)
+                pushed_bf += be.shape[0]
+            if not idx:
                 if fresh:
                     break
                 fresh = True  # clean by the tracker: confirm with a full winding-number pass
-        left = int(edges(V)[0].sum())
-        return V, {"vertices_pushed": int(pushed_v), "edges_pushed": int(pushed_e), "rounds": r + 1}, left
+                continue
+            fresh = False
+            V = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+        else:
+            tracker(V)
+            ins = tracker.refresh()
+            cr = mesh_crossings(body.V, body.F, V, F)
+        left = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
+                "inside_vertices": int(ins.sum())}
+        return V, {"before": before, "vertices_pushed": int(pushed_v), "garment_edges_pushed": int(pushed_ge),
+                   "garment_faces_pushed": int(pushed_bf), "rounds": r + 1, "left": left}, cr
 
-    def _report(self, V, step1, skin, d_q, energies, fixes, checks):
+    def _crossing_keys(self, cr):
+        """One int64 key per self-crossing (edge, triangle) of the garment."""
+        e, tri = cr.pairs()
+        k = self.garment.n_vertices
+        return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
+
+    def _untangle(self, V, rounds=6):
+        """Push apart the layers that cross each other where the source does not: for every edge-triangle pair
+        crossing on the target and not in the source, the side the edge had in the source (at the closest point of
+        the triangle's plane) is restored, by moving the outer of the two (farther from the body in the source)
+        through to that side plus half the margin, with the falloff over its piece.
+
+        Returns (V, counts)."""
+        F = self.garment.F
+        V0 = self.garment.V
+        src_keys = self.source_self[0]
+        spread = Spreader(self.structure, V0, 3.0 * self.body_edge)
+        found = pushed = 0
+        left = None
+        for r in range(rounds):
+            cr = mesh_crossings(V, F)
+            keys = self._crossing_keys(cr)
+            new = ~np.isin(keys, src_keys)
+            if r == 0:
+                found = int(new.sum())
+            e, tri = cr.pairs()
+            t = np.concatenate([cr.a_t, cr.b_t])
+            e, tri, t = e[new], tri[new], t[new]
+            left = int(e.shape[0])
+            if left == 0:
+                break
+            # the edge's side of the triangle in the source
+            P0 = V0[F[tri]]
+            n0 = face_normals(V0, F[tri])
+            mid0 = 0.5 * (V0[e[:, 0]] + V0[e[:, 1]])
+            side = np.sign(np.einsum("qd,qd->q", mid0 - P0.mean(axis=1), n0))
+            ok = side != 0
+            # the outer layer moves: the edge if it was farther from the body than the triangle
+            db = self.body_distance
+            edge_outer = db[e].mean(axis=1) >= db[F[tri]].mean(axis=1)
+            n = face_normals(V, F[tri]) * side[:, None]
+            h = V[e[:, 0]] + t[:, None] * (V[e[:, 1]] - V[e[:, 0]])
+            # how far each end of the edge is on the wrong side of the triangle's plane
+            wrong = np.maximum(-np.einsum("qd,qd->q", V[e[:, 0]] - h, n), -np.einsum("qd,qd->q", V[e[:, 1]] - h, n))
+            amount = (np.maximum(wrong, 0.0) + 0.5 * self.margin)[:, None]
+            idx, moves = [], []
+            eo = ok & edge_outer
+            if eo.any():
+                d = amount[eo] * n[eo]
+                idx += [e[eo, 0], e[eo, 1]]
+                moves += [d, d]
+            fo = ok & ~edge_outer
+            if fo.any():  # the triangle is the outer layer: it moves to the edge's other side
+                d = -amount[fo] * n[fo]
+                for j in range(3):
+                    idx.append(F[tri[fo], j])
+                    moves.append(d)
+            if not idx:
+                break
+            pushed += int(ok.sum())
+            V = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+        return V, {"new_found": found, "pushed": pushed, "rounds": r + 1}
+
+    def _report(self, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info, checks, body, cr_body):
         G = self.garment
 
         def normals(P):
@@ -159,12 +304,36 @@ class GarmentBinding:
         if self.tight.size:
             r = np.einsum("ki,ki->k", V[self.tight] - step1[self.tight], d_q[self.tight])
             tight_res = float(np.sqrt(np.mean(r * r)))
-        return {
+        cr_self = mesh_crossings(V, G.F)
+        keys = self._crossing_keys(cr_self)
+        new_self = int((~np.isin(keys, self.source_self[0])).sum())
+        violations = contacts.count_violations(V, tol=1e-6 * self.margin)
+        e_self, _ = cr_self.pairs()
+        t_self = np.concatenate([cr_self.a_t, cr_self.b_t])
+        spots = {"body_crossings": np.concatenate([
+                     _crossing_points(body.V, None, cr_body.a_edges, cr_body.a_t),
+                     _crossing_points(V, None, cr_body.b_edges, cr_body.b_t)]),
+                 "self_intersections": _crossing_points(V, None, e_self, t_self)}
+        before = fixes["before"]
+        left = fixes["left"]
+        report = {
             "vertices": int(V.shape[0]),
             "penetrating_vertices": {"source": int(self.scaling.inside_source.sum()),
                                      "step1": checks["step1_inside"],
                                      "final": int(checks["final_in"].sum())},
-            "crossing_edges": {"step1": checks["step1_crossing"], "final": checks["final_crossing"]},
+            "crossing_edges": {"final": left["garment_edges"]},
+            "body_garment_crossings": {
+                "source": self.source_body_crossings,
+                "before_repair": before["body_edges"] + before["garment_edges"],
+                "final": left["body_edges"] + left["garment_edges"],
+                "body_edges_through_garment": {"before_repair": before["body_edges"], "final": left["body_edges"]},
+                "garment_edges_through_body": {"before_repair": before["garment_edges"],
+                                               "final": left["garment_edges"]}},
+            "self_intersections": {"source": self.source_self[1], "final": cr_self.count, "new": new_self,
+                                   "new_before_repair": layer_fixes["new_found"]},
+            "layer_pairs": {"pairs": int(self.layers.face.size), "violated": violations["layers"]},
+            "covered_body_vertices": {"pairs": int(self.coverage.face.size), "violated": violations["coverage"]},
+            "rigid_parts": int(self.parts.count),
             "inside_tests": {"vertex_tests": checks["inside_tests"], "vertices": int(V.shape[0])},
             "min_clearance": float(sd.min()),
             "margin": self.margin,
@@ -175,10 +344,13 @@ class GarmentBinding:
             "edge_length_ratio": {"p05": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
                                   "p95": float(np.percentile(ratio, 95))},
             "energy": energies,
-            "verification": fixes,
+            "solve": solve_info,
+            "verification": {k: v for k, v in fixes.items() if k not in ("before", "left")},
+            "layer_repair": layer_fixes,
             "reference_bones": {"kept": int(self.scaling.refs.bone.size), "dropped": list(self.scaling.refs.dropped)},
             "off_ray_vertices": int(self.scaling.off_ray.sum()),
         }
+        return report, spots
 
 
 def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_group=None, margin=None):
@@ -213,8 +385,25 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin)
     timings = {"references": time.perf_counter() - t0}
     t = time.perf_counter()
-    binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, PieceStructure.of(garment),
-                             body_edge, scaling.body, timings)
+    structure = PieceStructure.of(garment)
+    G_F = garment.F
+    parts = find_rigid_parts(garment.V, G_F, structure.piece, reach=3.0 * body_edge)
+    cover_faces = np.flatnonzero(~parts.vertex_mask[G_F].any(axis=1))
+    coverage = find_coverage(source_body.V, source_body.F, garment.V, G_F, depth=1.5 * body_edge,
+                             reach=6.0 * body_edge, faces=cover_faces)
+    body_distance = scaling.body.distance(garment.V)
+    layers = find_layers(garment.V, G_F, body_distance, reach=4.0 * body_edge, margin=margin, body=scaling.body,
+                         exclude=parts.vertex_mask)
+    timings["contacts"] = time.perf_counter() - t
+    t = time.perf_counter()
+    src_self = mesh_crossings(garment.V, G_F)
+    src_body = mesh_crossings(source_body.V, source_body.F, garment.V, G_F).count
+    timings["source_checks"] = time.perf_counter() - t
+    t = time.perf_counter()
+    binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
+                             scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
+                             src_body)
+    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count))
     binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
     timings["step2_system"] = time.perf_counter() - t
     return binding

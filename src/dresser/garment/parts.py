@@ -1,0 +1,107 @@
+"""Small parts that ride rigidly on the panel they sit on: buttons, buckles, badges, pockets modelled as pieces.
+
+A buckle is a few dozen vertices folded into a small, stiff shape; deformed like cloth (its own step-1 rays, the
+shape energy over a handful of triangles, contacts with the strap it sits on) it crumples. A small part is a
+connected piece of the garment whose area is a small share of the garment's and that lies on another piece (its
+host): most of its vertices are within ``reach`` of the host's surface. At bind time every vertex of the part keeps
+its closest host point (triangle + barycentric coordinates); on a target the part moves by the rigid motion that
+best carries those host points from the source to the target (Kabsch, least squares), so its shape, thickness and
+its relation to the host are kept exactly up to how much the host patch under it bends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class RigidParts:
+    """``pieces``: tuple of (vertices (v,) int64, host triangles (v,) int64, host barycentric (v, 3)) per part,
+    host triangles indexing the garment's triangles; ``vertex_mask (k,)`` marks every vertex of a part."""
+
+    pieces: tuple
+    vertex_mask: np.ndarray
+
+    @property
+    def count(self):
+        return len(self.pieces)
+
+    def place(self, V_source, V_target, F):
+        """Garment positions with every part moved rigidly with its host: ``V_target`` (k, 3) copied, parts
+        replaced."""
+        out = np.array(V_target, np.float64, copy=True)
+        for verts, tri, bary in self.pieces:
+            # host points and, one part-size above each, the point along the host triangle's normal: the normals
+            # fix the rotation even where the host points are nearly collinear (a narrow strap)
+            size = float(np.linalg.norm(np.ptp(V_source[verts], axis=0))) or 1.0
+            a = np.einsum("vk,vkd->vd", bary, V_source[F[tri]])
+            b = np.einsum("vk,vkd->vd", bary, V_target[F[tri]])
+            a = np.vstack([a, a + size * _normals(V_source, F[tri])])
+            b = np.vstack([b, b + size * _normals(V_target, F[tri])])
+            R, t = _kabsch(a, b)
+            out[verts] = V_source[verts] @ R.T + t
+        return out
+
+
+def _normals(V, F):
+    P = V[F]
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def _kabsch(A, B):
+    """Rotation R (3, 3) and translation t (3,) minimizing sum |R a + t - b|^2 over rows of ``A``, ``B``."""
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    H = (A - ca).T @ (B - cb)
+    U, _, Wt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Wt.T @ U.T)) or 1.0
+    R = Wt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cb - R @ ca
+
+
+def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):
+    """Small parts of a garment (see the module docstring).
+
+    Parameters
+    ----------
+    V (k, 3), F (m, 3): the garment's vertices and triangles; piece (k,): connected piece of every vertex.
+    reach : float
+        How close to its host a part's vertex must be to count as sitting on it (body units).
+    max_share : float
+        Largest share of the garment's area a part may have.
+    min_on_host : float
+        Share of the part's vertices that must lie within ``reach`` of the host.
+    """
+    k = V.shape[0]
+    mask = np.zeros(k, bool)
+    face_piece = piece[F[:, 0]]
+    n_pieces = int(piece.max()) + 1 if piece.size else 0
+    if n_pieces < 2:
+        return RigidParts((), mask)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    piece_area = np.bincount(face_piece, weights=area, minlength=n_pieces)
+    total = float(piece_area.sum())
+    parts = []
+    for p in np.flatnonzero((piece_area > 0) & (piece_area <= max_share * total)):
+        verts = np.flatnonzero(piece == p)
+        others = np.flatnonzero(face_piece != p)
+        if others.size == 0:
+            continue
+        d2, tri, C = igl.point_mesh_squared_distance(np.ascontiguousarray(V[verts]), V, F[others])
+        near = np.sqrt(d2) <= reach
+        if near.mean() < min_on_host:
+            continue
+        tri = others[tri.astype(np.int64)]
+        # the host is the piece most of the near vertices sit on; every vertex of the part follows that piece
+        host = np.bincount(face_piece[tri[near]]).argmax()
+        host_faces = np.flatnonzero(face_piece == host)
+        _, tri, C = igl.point_mesh_squared_distance(np.ascontiguousarray(V[verts]), V, F[host_faces])
+        tri = host_faces[tri.astype(np.int64)]
+        P = V[F[tri]]
+        bary = igl.barycentric_coordinates(np.ascontiguousarray(C), *(np.ascontiguousarray(P[:, j]) for j in range(3)))
+        parts.append((verts, tri, bary))
+        mask[verts] = True
+    return RigidParts(tuple(parts), mask)
