@@ -110,7 +110,8 @@ def find_coverage(body_V, body_F, garment_V, garment_F, *, depth, reach, min_cos
 class Layers:
     """Garment vertices ``vertex (l,)`` over (``side`` +1) or under (-1) garment faces ``face (l,)`` of another
     part, at ``bary (l, 3)``; ``gap (l,)`` the distance to keep on a target: min(source gap, margin);
-    ``outer (l,)``: the vertex is the layer farther from the body (it takes most of a correction)."""
+    ``outer (l,)``: the vertex is the layer farther from the body; ``offset (l, 3)``: the source's vector from the face
+    point to the vertex in the face's frame (:func:`face_frames`)."""
 
     vertex: np.ndarray
     face: np.ndarray
@@ -118,6 +119,20 @@ class Layers:
     side: np.ndarray
     gap: np.ndarray
     outer: np.ndarray
+    offset: np.ndarray
+
+    def subset(self, keep):
+        return Layers(*(getattr(self, f)[keep] for f in ("vertex", "face", "bary", "side", "gap", "outer", "offset")))
+
+
+def face_frames(V, F):
+    """(m, 3, 3) orthonormal frames of triangles ``F``: rows first edge, in-plane perpendicular, normal."""
+    P = V[F]
+    e1 = P[:, 1] - P[:, 0]
+    e1 = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.stack([e1, np.cross(n, e1), n], axis=1)
 
 
 def ring_neighbourhood(F, n, rings):
@@ -196,7 +211,38 @@ def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, 
     gap = np.minimum(np.abs(offset), margin)
     db_face = np.einsum("qk,qk->q", bary, body_distance[F[tri]])
     outer = body_distance[v] >= db_face
-    return Layers(v.astype(np.int64), tri.astype(np.int64), bary, side.astype(np.int64), gap, outer)
+    local = np.einsum("qcd,qd->qc", face_frames(V, F[tri]), V[v] - c)
+    return Layers(v.astype(np.int64), tri.astype(np.int64), bary, side.astype(np.int64), gap, outer, local)
+
+
+class LayerCoupling:
+    """Close layers ride on each other: for layer pairs closer than ``close`` in the source (a brim's two sides, a
+    lapel on its panel, a strap on a shirt), the term w |x_v - sum_j beta_j x_j - R_f o|^2, o the source offset
+    in the face's frame and R_f that frame now, keeps the vertex where it was relative to the face (a local step:
+    the frame is taken from the current positions). The rows are fixed at bind time, so they join the binding's
+    factorization. Rows: ``slots (c, 4)`` vertex then the face's corners, ``coef (c, 4)`` 1 then -beta."""
+
+    def __init__(self, layers, F, close):
+        keep = np.linalg.norm(layers.offset, axis=1) <= close
+        # a pair whose side the neighbours' vote turned is a source intersection: no offset to keep there
+        keep &= np.sign(layers.offset[:, 2]) == layers.side
+        self.pairs = layers.subset(keep)
+        self.F = F
+        c = self.pairs.face.size
+        self.slots = np.zeros((c, 4), np.int64)
+        self.coef = np.zeros((c, 4))
+        self.slots[:, 0] = self.pairs.vertex
+        self.coef[:, 0] = 1.0
+        self.slots[:, 1:] = F[self.pairs.face]
+        self.coef[:, 1:] = -self.pairs.bary
+
+    @property
+    def size(self):
+        return int(self.pairs.face.size)
+
+    def targets(self, x):
+        """(c, 3) the source offsets in the faces' current frames."""
+        return np.einsum("qc,qcd->qd", self.pairs.offset, face_frames(x, self.F[self.pairs.face]))
 
 
 def _majority_side(v, tri, side, F, R):
@@ -215,18 +261,27 @@ def _majority_side(v, tri, side, F, R):
     return np.where(vote > 0, 1, np.where(vote < 0, -1, side)).astype(np.int64)
 
 
+VERTEX, PLANE, LAYER = 0, 1, 2  # kinds of contact rows
+
+
 class Contacts:
-    """The contact rows of a garment on one target, for the constrained step 2 (see :mod:`.shape`).
+    """The contact rows of a garment on one target, for the constrained step 2 (:class:`~.shape.ConstrainedSolve`).
 
     Every row r is a linear combination c_r(x) = sum_s coef[r, s] x[slots[r, s]] of up to four garment vertices
-    that must stay in a feasible set: vertex rows (one per garment vertex: Brouet et al.'s <x - p_m, d_q> >= eps and,
-    with ``skin``, outside the real target skin by the margin), coverage rows (the garment point over a body vertex,
-    eps above it along the body normal), layer rows (vertex minus face point, on its side by the pair's gap).
-    :meth:`project` gives the closest feasible value of each asked row (the local step of the constraint).
+    that must stay in a feasible set, by kind:
+
+    - VERTEX (one per garment vertex, rows 0..k-1): Brouet et al.'s <x - p_m, d_q> >= eps and the real skin
+      (outside it by the margin, linearized at the closest skin point where :meth:`check_skin` found the vertex near);
+    - PLANE: <c_r(x) - point_r, normal_r> >= eps with a fixed point and normal: a covered body vertex under a
+      garment face, or a point of a garment edge that was found inside the body;
+    - LAYER: side_r <c_r(x), n_f(x)> >= gap_r, c_r = vertex minus face point and n_f the face's current normal.
+
+    Rows can be appended (:meth:`add_plane_rows`, :meth:`add_layer_rows`) while solving: indices of existing rows
+    never change. :meth:`project` gives the closest feasible value of each asked row.
     """
 
     def __init__(self, coverage, layers, F, body_V, body_N, reference, margin, tracker=None):
-        self.cov, self.lay, self.F = coverage, layers, F
+        self.F = F
         self.margin = margin
         self.p_m, self.d_q = reference
         self.tracker = tracker
@@ -236,21 +291,56 @@ class Contacts:
         self.skin_point = np.zeros((k, 3))
         self.skin_normal = np.zeros((k, 3))
         self.near_skin = np.zeros(k, bool)
-        self.b = body_V[coverage.body_vertex]
-        self.n = body_N[coverage.body_vertex]
-        c, l = coverage.face.size, layers.face.size
-        slots = np.zeros((k + c + l, 4), np.int64)
-        coef = np.zeros((k + c + l, 4))
-        slots[:k, 0] = np.arange(k)
-        coef[:k, 0] = 1.0
-        slots[k:k + c, :3] = F[coverage.face]
-        coef[k:k + c, :3] = coverage.bary
-        slots[k + c:, 0] = layers.vertex
-        coef[k + c:, 0] = 1.0
-        slots[k + c:, 1:] = F[layers.face]
-        coef[k + c:, 1:] = -layers.bary
-        self.slots, self.coef = slots, coef
-        self.kind_slices = {"vertex": slice(0, k), "coverage": slice(k, k + c), "layers": slice(k + c, k + c + l)}
+        self.kind = np.full(k, VERTEX, np.int8)
+        self.slots = np.zeros((k, 4), np.int64)
+        self.slots[:, 0] = np.arange(k)
+        self.coef = np.zeros((k, 4))
+        self.coef[:, 0] = 1.0
+        self.point = np.zeros((k, 3))
+        self.normal = np.zeros((k, 3))
+        self.face = np.full(k, -1, np.int64)
+        self.side = np.zeros(k)
+        self.gap = np.zeros(k)
+        cov = np.ascontiguousarray(coverage.body_vertex)
+        self.cov_rows = self.add_plane_rows(F[coverage.face], coverage.bary, body_V[cov], body_N[cov])
+        self.layer_rows = self.add_layer_rows(layers.vertex, layers.face, layers.bary, layers.side, layers.gap)
+
+    def _append(self, kind, slots, coef, point=None, normal=None, face=None, side=None, gap=None):
+        q = slots.shape[0]
+        start = self.n_rows
+        z3 = np.zeros((q, 3))
+        self.kind = np.concatenate([self.kind, np.full(q, kind, np.int8)])
+        self.slots = np.concatenate([self.slots, slots])
+        self.coef = np.concatenate([self.coef, coef])
+        self.point = np.concatenate([self.point, z3 if point is None else point])
+        self.normal = np.concatenate([self.normal, z3 if normal is None else normal])
+        self.face = np.concatenate([self.face, np.full(q, -1, np.int64) if face is None else face])
+        self.side = np.concatenate([self.side, np.zeros(q) if side is None else side])
+        self.gap = np.concatenate([self.gap, np.zeros(q) if gap is None else gap])
+        return np.arange(start, start + q)
+
+    def add_plane_rows(self, corners, weights, point, normal):
+        """Rows <sum_j weights_j x[corners_j] - point, normal> >= eps; ``corners (q, c)``, ``weights (q, c)`` with
+        c <= 4. Returns their indices."""
+        q, c = corners.shape
+        slots = np.zeros((q, 4), np.int64)
+        coef = np.zeros((q, 4))
+        slots[:, :c] = corners
+        coef[:, :c] = weights
+        return self._append(PLANE, slots, coef, point=np.asarray(point, np.float64),
+                            normal=np.asarray(normal, np.float64))
+
+    def add_layer_rows(self, vertex, face, bary, side, gap):
+        """Rows side <x_v - sum_j bary_j x_j, n_face> >= gap (``face`` indexes the garment triangles)."""
+        q = np.asarray(vertex).size
+        slots = np.zeros((q, 4), np.int64)
+        coef = np.zeros((q, 4))
+        slots[:, 0] = vertex
+        coef[:, 0] = 1.0
+        slots[:, 1:] = self.F[face]
+        coef[:, 1:] = -np.asarray(bary)
+        return self._append(LAYER, slots, coef, face=np.asarray(face, np.int64),
+                            side=np.asarray(side, np.float64), gap=np.asarray(gap, np.float64))
 
     @property
     def n_rows(self):
@@ -290,10 +380,9 @@ class Contacts:
         """Closest feasible values (len(rows), 3) of row values ``q`` (len(rows), 3) at garment positions ``x`` (the
         layer rows' face normals come from ``x``); rows already feasible keep their value."""
         z = q.copy()
-        k, c = self.k, self.cov.face.size
-        vert = rows < k
-        if vert.any():
-            i = np.flatnonzero(vert)
+        kind = self.kind[rows]
+        i = np.flatnonzero(kind == VERTEX)
+        if i.size:
             v = rows[i]
             for _ in range(2):  # two half-spaces (reference surface, real skin): alternate projections
                 gap = np.einsum("qd,qd->q", z[i] - self.p_m[v], self.d_q[v]) - self.margin
@@ -306,37 +395,37 @@ class Contacts:
                 gap = np.einsum("qd,qd->q", z[j] - self.skin_point[w], self.skin_normal[w]) - self.margin
                 low = gap < 0
                 z[j[low]] -= gap[low, None] * self.skin_normal[w[low]]
-        cov = (rows >= k) & (rows < k + c)
-        if cov.any():
-            i = np.flatnonzero(cov)
-            r = rows[i] - k
-            gap = np.einsum("qd,qd->q", z[i] - self.b[r], self.n[r]) - self.margin
+        i = np.flatnonzero(kind == PLANE)
+        if i.size:
+            r = rows[i]
+            gap = np.einsum("qd,qd->q", z[i] - self.point[r], self.normal[r]) - self.margin
             low = gap < 0
-            z[i[low]] -= gap[low, None] * self.n[r[low]]
-        lay = rows >= k + c
-        if lay.any():
-            i = np.flatnonzero(lay)
-            r = rows[i] - k - c
-            P = x[self.F[self.lay.face[r]]]
-            fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-            fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
-            fn *= self.lay.side[r, None]
-            gap = np.einsum("qd,qd->q", z[i], fn) - self.lay.gap[r]
+            z[i[low]] -= gap[low, None] * self.normal[r[low]]
+        i = np.flatnonzero(kind == LAYER)
+        if i.size:
+            r = rows[i]
+            fn = face_normals(x, self.F[self.face[r]]) * self.side[r, None]
+            gap = np.einsum("qd,qd->q", z[i], fn) - self.gap[r]
             low = gap < 0
             z[i[low]] -= gap[low, None] * fn[low]
         return z
 
-    def violated(self, x, tol):
-        """(n_rows,) bool: rows whose value is farther than ``tol`` from their feasible set at ``x``."""
-        rows = np.arange(self.n_rows)
+    def violated(self, x, tol, rows=None):
+        """(q,) bool: ``rows`` (all by default) whose value is farther than ``tol`` from their feasible set."""
+        rows = np.arange(self.n_rows) if rows is None else rows
         q = self.values(x, rows)
         return np.linalg.norm(self.project(x, rows, q) - q, axis=1) > tol
 
     def count_violations(self, x, tol=1e-9):
+        """Violated rows at ``x`` by what they keep: 'vertex', 'coverage', 'layers', 'added' (rows added while
+        solving)."""
         bad = self.violated(x, tol)
-        return {name: int(bad[sl].sum()) for name, sl in self.kind_slices.items()}
+        out = {"vertex": int(bad[:self.k].sum()), "coverage": int(bad[self.cov_rows].sum()),
+               "layers": int(bad[self.layer_rows].sum())}
+        out["added"] = int(bad.sum()) - sum(out.values())
+        return out
 
-    def weights(self, stiffness):
-        """(n_rows,) penalty weight of every row: ``stiffness (k,)`` per vertex, averaged over the row's vertices."""
-        w = np.abs(self.coef)
-        return (w * stiffness[self.slots]).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
+    def weights(self, stiffness, rows):
+        """(q,) penalty weight of ``rows``: ``stiffness (k,)`` per vertex, averaged over the row's vertices."""
+        w = np.abs(self.coef[rows])
+        return (w * stiffness[self.slots[rows]]).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)

@@ -40,6 +40,16 @@ def _frames(V, F, n):
     return M, area2
 
 
+def _row_penalties(slots, coef, w, k):
+    """(k, k) sum of w_r a_r a_r^T over rows with up to four entries each (``slots``, ``coef`` (r, 4))."""
+    C = coef * np.sqrt(w)[:, None]
+    I = np.repeat(slots, slots.shape[1], axis=1).ravel()
+    J = np.tile(slots, (1, slots.shape[1])).ravel()
+    vals = (C[:, :, None] * C[:, None, :]).ravel()
+    keep = vals != 0
+    return sp.csr_matrix((vals[keep], (I[keep], J[keep])), shape=(k, k))
+
+
 def _unit(v):
     n = np.linalg.norm(v, axis=1, keepdims=True)
     return v / np.maximum(n, 1e-300)
@@ -49,12 +59,15 @@ class ShapeSystem:
     """The target-independent part of step 2 for one garment: frames, the eliminated shape stiffness and its
     factorization (built once per binding and per weights; :meth:`solve` per target)."""
 
-    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0):
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, coupling=None, w_coupling=1.0, in_plane=0.0):
         k = src_V.shape[0]
+        self.in_plane = float(in_plane)
         m = F.shape[0]
         self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
         P = src_V[F]
         self.n_src = _unit(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
+        t1 = _unit(P[:, 1] - P[:, 0])
+        self.plane_basis = (t1, np.cross(self.n_src, t1))  # orthonormal basis of every source triangle's plane
         M, self.area2 = _frames(src_V, F, self.n_src)
         Minv = np.linalg.inv(M)
         # D_t = sum_a x_a g_a^T over the 4 nodes (3 vertices, then the 4th vertex, index k + t)
@@ -79,7 +92,17 @@ class ShapeSystem:
         # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
         self.reg = 1e-9 * float(a.mean())
         self.L = L
-        self.chol = Cholesky(L + sp.diags(self.b + self.reg))
+        base = L + sp.diags(self.b + self.reg)
+        # close layers riding on each other (contact.LayerCoupling): fixed rows, weighted like the contact rows
+        self.coupling = coupling if coupling is not None and coupling.size else None
+        if self.coupling is not None:
+            c = self.coupling
+            stiff = L.diagonal()
+            wa = np.abs(c.coef)
+            self.w_coupling = w_coupling * (wa * stiff[c.slots]).sum(axis=1) / np.maximum(wa.sum(axis=1), 1e-300)
+            base = base + _row_penalties(c.slots, c.coef, self.w_coupling, k)
+        self.base = base.tocsr()
+        self.chol = Cholesky(self.base)
         # the shape term's right-hand side per global step is G_t T_t^T (three vertices, fourth eliminated) and the
         # fourth vertex is recovered from a_t T_t g_4
         ratio = self.k34 / self.k44[:, None]
@@ -111,115 +134,198 @@ class ShapeSystem:
             B[t] += self.w_fit * self.vert_area[t, None, None] * np.einsum("ki,kj->kij", d_q[t], d_q[t])
         return B
 
-    def _constrained_factor(self, contacts, rows, w):
-        """Cholesky of L + diag(b) + sum over ``rows`` of w_r a_r a_r^T (the active contact rows' penalties)."""
-        base = self.L + sp.diags(self.b + self.reg)
-        if rows.size == 0:
-            return self.chol
-        S, C = contacts.slots[rows], contacts.coef[rows] * np.sqrt(w[rows])[:, None]
-        I = np.repeat(S, 4, axis=1).ravel()
-        J = np.tile(S, (1, 4)).ravel()
-        vals = (C[:, :, None] * C[:, None, :]).ravel()
-        keep = vals != 0
-        P = sp.csr_matrix((vals[keep], (I[keep], J[keep])), shape=(self.k, self.k))
-        return Cholesky(base + P)
+    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None):
+        """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` with Brouet et al.'s
+        <x - p_m, d_q> >= eps projected after each global step, and ``inside(x) -> (k,) bool`` / ``push(x, idx)``
+        keeping vertices out of the real skin half-way and at the end (the method of the paper; the transfer uses
+        :class:`ConstrainedSolve`). Returns (V (k, 3), energies per iteration)."""
+        state = _State(self, step1, d_b, d_q)
+        for it in range(iterations):
+            if not state.step(tol):
+                break
+            x = state.X
+            gap = np.einsum("ki,ki->k", x - p_m, d_q) - margin
+            low = gap < 0
+            x[low] -= gap[low, None] * d_q[low]
+            if inside is not None and it in (iterations // 2, iterations - 1):
+                ins = np.flatnonzero(inside(x))
+                if ins.size:
+                    x[ins] += push(x, ins)
+        return state.X.copy(), state.energies
 
-    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None,
-              contacts=None, rho=10.0, refactors=4):
-        """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` (see module docstring).
 
-        Without ``contacts``: <x - p_m, d_q> >= eps is projected after each global step, and ``inside(x) -> (k,)
-        bool`` / ``push(x, idx)`` keep vertices out of the real skin half-way and at the end. With ``contacts``
-        (:class:`~dresser.garment.contact.Contacts`), every violated contact row joins an active set whose rows are
-        penalties in the global matrix (weight ``rho`` x the shape stiffness of their vertices) pulling toward
-        their feasible values, with ADMM's scaled dual so an active row is met exactly at convergence; the matrix
-        is refactored when rows join (at most ``refactors`` times). Returns (V (k, 3), energies, info).
-        """
-        k, F, g, a = self.k, self.F, self.g, self.a
-        B = self.blocks(d_b, d_q)
-        rhs_fixed = np.einsum("kij,kj->ki", B, step1)  # B p^
-        lag = self.b[:, None, None] * np.eye(3)[None] - B  # (b I - B): moved to the right-hand side
-        x = np.zeros((k + F.shape[0], 3))
-        x[:k] = step1
+class _State:
+    """One target's local-global iteration: positions with the fourth vertices, energies, the fixed right-hand
+    side. :meth:`step` runs one local step and one global solve (``extra_rhs`` added, ``chol`` the factorization to
+    use, the binding's by default)."""
+
+    def __init__(self, system, step1, d_b, d_q):
+        self.s = system
+        k, F = system.k, system.F
+        self.B = system.blocks(d_b, d_q)
+        self.step1 = step1
+        self.rhs_fixed = np.einsum("kij,kj->ki", self.B, step1)  # B p^
+        self.lag = system.b[:, None, None] * np.eye(3)[None] - self.B  # (b I - B): moved to the right-hand side
+        self.x = np.zeros((k + F.shape[0], 3))
+        self.x[:k] = step1
         # initial 4th vertices from the step-1 triangles
         Q = step1[F]
         c = np.cross(Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0])
-        x[k:] = Q[:, 0] + _unit(c) * np.sqrt(np.linalg.norm(c, axis=1))[:, None]
-        n = self.n_src
-        x4 = x[k:]
-        energies = []
-        prev = None
-        chol = self.chol
-        info = {"refactors": 0, "active_rows": 0}
-        if contacts is not None:
-            w_rows = rho * contacts.weights(self.L.diagonal())
-            skin_checks = {0, iterations // 3, (2 * iterations) // 3, iterations - 1}
-            contacts.check_skin(step1)
-            active = np.flatnonzero(contacts.violated(step1, 1e-3 * margin))
-            q = contacts.values(step1, active)
-            z = contacts.project(step1, active, q)
-            u = np.zeros_like(z)
-            chol = self._constrained_factor(contacts, active, w_rows)
-            info["refactors"] += 1
-        for it in range(iterations):
-            X = x[:k]
-            # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
-            D = [self.S3[j] @ X + x4 * g[:, 3, j, None] for j in range(3)]
-            area_now = np.linalg.norm(np.cross(self.E1 @ X, self.E2 @ X), axis=1)
-            s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(self.area2, 1e-300))
-            # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
-            r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
-            T = [D[j] - n * r[:, j, None] for j in range(3)]
-            e_shape = float(a @ np.einsum("tj,tj->t", r, r))
-            dv = X - step1
-            e_rest = float(np.einsum("ki,kij,kj->", dv, B, dv, optimize=True))
-            e = e_shape + e_rest
-            energies.append(e)
-            if prev is not None and abs(prev - e) <= tol * max(prev, 1e-300):
-                break
-            prev = e
-            # right-hand side of the three vertices with the fourth eliminated: sum_j G_j^T T[:, :, j]
-            rhs = rhs_fixed + np.einsum("kij,kj->ki", lag, X, optimize=True)
+        self.x[k:] = Q[:, 0] + _unit(c) * np.sqrt(np.linalg.norm(c, axis=1))[:, None]
+        self.energies = []
+        self.prev = None
+        # step 1's deformation gradients: the in-plane part the local step blends in (see step)
+        x4 = self.x[k:]
+        self.D1 = [system.S3[j] @ step1 + x4 * system.g[:, 3, j, None] for j in range(3)]
+
+    @property
+    def X(self):
+        return self.x[:self.s.k]
+
+    def step(self, tol, chol=None, extra_rhs=None):
+        """One iteration; False (and no solve) when the energy changed by less than ``tol`` (relative)."""
+        s = self.s
+        k, g, a, n = s.k, s.g, s.a, s.n_src
+        X = self.X
+        x4 = self.x[k:]
+        # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
+        D = [s.S3[j] @ X + x4 * g[:, 3, j, None] for j in range(3)]
+        area_now = np.linalg.norm(np.cross(s.E1 @ X, s.E2 @ X), axis=1)
+        s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(s.area2, 1e-300))
+        # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
+        r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
+        T = [D[j] - n * r[:, j, None] for j in range(3)]
+        self._unflip(D, T)
+        e_shape = float(sum(a @ np.einsum("ti,ti->t", D[j] - T[j], D[j] - T[j]) for j in range(3)))
+        lam = s.in_plane
+        if lam:
+            # the in-plane part of T blends toward step 1's (Brouet et al. leave it free: nothing then stops a
+            # triangle from shearing flat or flipping within its plane when a contact pulls on it)
             for j in range(3):
-                rhs += self.GT[j] @ T[j]
-            if contacts is not None and active.size:
-                W = (w_rows[active, None] * (z - u))[:, None, :] * contacts.coef[active][:, :, None]
-                for d in range(3):
-                    rhs[:, d] += np.bincount(contacts.slots[active].ravel(), weights=W[:, :, d].ravel(), minlength=k)
-            x[:k] = chol.solve(rhs)
-            # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
-            x4[:] = (sum(T[j] * self.ag4[:, j, None] for j in range(3)) - self.K34 @ x[:k]) / self.k44[:, None]
-            if contacts is None:
-                # no penetration of the reference surface: project onto <x - p_m, d_q> >= eps
-                gap = np.einsum("ki,ki->k", x[:k] - p_m, d_q) - margin
-                low = gap < 0
-                x[:k][low] -= gap[low, None] * d_q[low]
-                if inside is not None and it in (iterations // 2, iterations - 1):
-                    # and of the real skin, half-way and at the end (the verification after the loop catches the
-                    # rest): vertices inside go to the closest skin point plus the margin
-                    ins = np.flatnonzero(inside(x[:k]))
-                    if ins.size:
-                        x[ins] += push(x[:k], ins)
-                continue
-            if active.size:  # ADMM: z = feasible value of c(x) + u, u += c(x) - z
-                q = contacts.values(x[:k], active)
-                z = contacts.project(x[:k], active, q + u)
-                u += q - z
-            if it in skin_checks and it > 0:
-                contacts.check_skin(x[:k])
-            if info["refactors"] < refactors:
-                new = contacts.violated(x[:k], 1e-3 * margin)
-                new[active] = False
-                new = np.flatnonzero(new)
-                if new.size:
-                    qn = contacts.values(x[:k], new)
-                    active = np.concatenate([active, new])
-                    z = np.concatenate([z, contacts.project(x[:k], new, qn)])
-                    u = np.concatenate([u, np.zeros_like(qn)])
-                    order = np.argsort(active, kind="stable")
-                    active, z, u = active[order], z[order], u[order]
-                    chol = self._constrained_factor(contacts, active, w_rows)
-                    info["refactors"] += 1
-        if contacts is not None:
-            info["active_rows"] = int(active.size)
-        return x[:k], energies, info
+                d = self.D1[j] - D[j]
+                d -= n * np.einsum("ti,ti->t", n, d)[:, None]
+                T[j] = T[j] + lam * d
+        dv = X - self.step1
+        e_rest = float(np.einsum("ki,kij,kj->", dv, self.B, dv, optimize=True))
+        e = e_shape + e_rest
+        self.energies.append(e)
+        if self.prev is not None and abs(self.prev - e) <= tol * max(self.prev, 1e-300):
+            return False
+        self.prev = e
+        # right-hand side of the three vertices with the fourth eliminated: sum_j G_j^T T[:, :, j]
+        rhs = self.rhs_fixed + np.einsum("kij,kj->ki", self.lag, X, optimize=True)
+        for j in range(3):
+            rhs += s.GT[j] @ T[j]
+        if s.coupling is not None:
+            rhs += _row_rhs(s.coupling.slots, s.coupling.coef, s.w_coupling, s.coupling.targets(X), k)
+        if extra_rhs is not None:
+            rhs += extra_rhs
+        self.x[:k] = (chol or s.chol).solve(rhs)
+        # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
+        x4[:] = (sum(T[j] * s.ag4[:, j, None] for j in range(3)) - s.K34 @ self.x[:k]) / s.k44[:, None]
+        return True
+
+
+    def _unflip(self, D, T):
+        """Where a triangle is mirrored within its plane (the in-plane part A = B^T D B of its gradient, B the
+        source plane's basis, has det A < 0), the target's in-plane part becomes U S diag(1, -1) V^T (A = U S V^T):
+        the same stretches, orientation kept. Brouet et al.'s target keeps any in-plane transform, a mirror
+        included, because the free fourth vertex carries the normal: nothing would stop a contact from folding a
+        triangle over its neighbours, nor unfold one that step 1 folded."""
+        t1, t2 = self.s.plane_basis
+        Dt1 = D[0] * t1[:, 0, None] + D[1] * t1[:, 1, None] + D[2] * t1[:, 2, None]
+        Dt2 = D[0] * t2[:, 0, None] + D[1] * t2[:, 1, None] + D[2] * t2[:, 2, None]
+        A = np.stack([np.stack([np.einsum("ti,ti->t", t1, Dt1), np.einsum("ti,ti->t", t1, Dt2)], axis=1),
+                      np.stack([np.einsum("ti,ti->t", t2, Dt1), np.einsum("ti,ti->t", t2, Dt2)], axis=1)], axis=1)
+        flipped = np.flatnonzero(A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0] < 0)
+        self.flipped = int(flipped.size)
+        if flipped.size == 0:
+            return
+        U, S, Vt = np.linalg.svd(A[flipped])
+        U[:, :, 1] *= -1.0  # U S diag(1, -1) V^T = (U diag(1, -1)) S V^T
+        dA = np.einsum("tab,tb,tbc->tac", U, S, Vt) - A[flipped]
+        B = np.stack([t1[flipped], t2[flipped]], axis=1)  # (f, 2, 3): rows t1, t2
+        dM = np.einsum("tai,tab,tbj->tij", B, dA, B)  # B^T dA B as a 3x3 acting on the plane
+        for j in range(3):
+            T[j][flipped] += dM[:, :, j]
+
+
+def _row_rhs(slots, coef, w, z, k):
+    """(k, 3) sum over rows of w_r a_r z_r^T (rows of up to four entries)."""
+    W = (w[:, None] * z)[:, None, :] * coef[:, :, None]
+    flat = slots.ravel()
+    return np.stack([np.bincount(flat, weights=W[:, :, d].ravel(), minlength=k) for d in range(3)], axis=1)
+
+
+class ConstrainedSolve:
+    """Step 2 on one target with the garment's contacts (:class:`~dresser.garment.contact.Contacts`).
+
+    Every contact row found violated joins an active set; active rows are penalties in the global matrix (weight
+    ``rho`` x the shape stiffness of their vertices) pulling each row's value toward its feasible value, with
+    ADMM's scaled dual u (z = feasible value of c(x) + u, u += c(x) - z), so an active row is met exactly at
+    convergence and the shape term smooths every correction. The matrix is refactored when rows join. Rows that are
+    not active cost nothing: no damping where nothing touches.
+    """
+
+    def __init__(self, system, step1, d_b, d_q, contacts, margin, *, rho=1.0):
+        self.s, self.c, self.margin, self.rho = system, contacts, margin, rho
+        self.state = _State(system, step1, d_b, d_q)
+        self.stiffness = system.L.diagonal()
+        self.active = np.zeros(0, np.int64)
+        self.w = np.zeros(0)
+        self.z = np.zeros((0, 3))
+        self.u = np.zeros((0, 3))
+        self.chol = system.chol
+        self.refactors = 0
+
+    @property
+    def X(self):
+        return self.state.X
+
+    @property
+    def energies(self):
+        return self.state.energies
+
+    def violated(self, rows=None):
+        return self.c.violated(self.X, 1e-3 * self.margin, rows)
+
+    def activate(self, rows):
+        """Add ``rows`` (indices of contact rows) to the active set and refactor; returns how many were new."""
+        rows = np.setdiff1d(np.asarray(rows, np.int64), self.active)
+        if rows.size == 0:
+            return 0
+        q = self.c.values(self.X, rows)
+        self.active = np.concatenate([self.active, rows])
+        self.w = np.concatenate([self.w, self.rho * self.c.weights(self.stiffness, rows)])
+        self.z = np.concatenate([self.z, self.c.project(self.X, rows, q)])
+        self.u = np.concatenate([self.u, np.zeros_like(q)])
+        self.chol = Cholesky(self.s.base + _row_penalties(self.c.slots[self.active], self.c.coef[self.active],
+                                                          self.w, self.s.k))
+        self.refactors += 1
+        return int(rows.size)
+
+    def run(self, iterations, *, tol=1e-5, refactors=4, skin_checks=()):
+        """Up to ``iterations`` local-global steps; newly violated rows join after a step while fewer than
+        ``refactors`` refactorizations were spent in this run; the skin is linearized again at the steps in
+        ``skin_checks``."""
+        c = self.c
+        budget = self.refactors + refactors
+        for it in range(iterations):
+            extra = None
+            if self.active.size:
+                extra = _row_rhs(c.slots[self.active], c.coef[self.active], self.w, self.z - self.u, self.s.k)
+            if not self.state.step(tol, self.chol, extra):
+                break
+            if self.active.size:  # ADMM: z = feasible value of c(x) + u, u += c(x) - z
+                q = c.values(self.X, self.active)
+                self.z = c.project(self.X, self.active, q + self.u)
+                self.u += q - self.z
+            if it in skin_checks:
+                c.check_skin(self.X)
+            if self.refactors < budget:
+                self.activate(np.flatnonzero(self.violated()))
+        return self
+
+    def info(self):
+        return {"refactors": int(self.refactors), "active_rows": int(self.active.size),
+                "rows": int(self.c.n_rows), "iterations": len(self.state.energies)}

@@ -42,13 +42,15 @@ from ..geometry.pushout import Spreader, push_out
 from ..geometry.surface import Surface
 from ..geometry.tracking import InsideTracker
 from ..model import Mesh
-from .contact import Contacts, face_normals, find_coverage, find_layers, vertex_normals
+from .contact import (Contacts, LayerCoupling, _in_rows, face_normals, find_coverage, find_layers, ring_neighbourhood,
+                      vertex_normals)
 from .parts import find_rigid_parts
 from .scaling import bind_garment_scaling
-from .shape import ShapeSystem
+from .shape import ConstrainedSolve, ShapeSystem
 
 
 W_RL, W_FIT = 0.05, 10.0  # default weights of E_rl and E_fit (E_shape has weight 1)
+RHO = 1.0  # contact penalty weight, relative to the shape stiffness of the row's vertices
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +59,26 @@ class GarmentResult:
     report: dict
     step1: np.ndarray | None = field(default=None, repr=False)  # step 1 (proportional scaling) positions
     spots: dict = field(default_factory=dict, repr=False)  # QA spots: name -> (q, 3) points (crossings left)
+
+
+def _bary_in(V, corners, Q):
+    """(q, 3) barycentric coordinates of points ``Q`` in triangles ``corners (q, 3)`` over ``V``, clipped inside."""
+    P = V[corners]
+    b = igl.barycentric_coordinates(np.ascontiguousarray(Q), *(np.ascontiguousarray(P[:, j]) for j in range(3)))
+    b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, 1.0)
+    return b / np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _inside_stretches(edges, t, k):
+    """One (edge, parameter) per crossing edge: the middle between its first crossing and the next one (or its
+    far end). ``edges (q, 2)`` with the crossings' parameters ``t (q,)``, possibly several per edge."""
+    key = edges[:, 0] * k + edges[:, 1]
+    order = np.lexsort((t, key))
+    key, edges, t = key[order], edges[order], t[order]
+    first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    nxt = np.minimum(first + 1, key.size - 1)
+    t_out = np.where((nxt > first) & (key[nxt] == key[first]), t[nxt], 1.0)
+    return edges[first], 0.5 * (t[first] + t_out)
 
 
 def _crossing_points(VA, VB, edges_of, t, same_mesh=True):
@@ -87,11 +109,21 @@ class GarmentBinding:
     source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
 
+    @property
+    def falloff_radius(self):
+        """Reach of a repair push over its piece: three body edges, or one and a half garment edges on a garment
+        coarser than that (a push must carry the neighbours of the face it moves)."""
+        E = self.structure.segments
+        garment_edge = float(np.linalg.norm(self.garment.V[E[:, 1]] - self.garment.V[E[:, 0]], axis=1).mean())
+        return max(3.0 * self.body_edge, 1.5 * garment_edge)
+
     def system(self, w_rl, w_fit):
         """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
         key = (float(w_rl), float(w_fit))
         if key not in self.systems:
-            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit)
+            coupling = LayerCoupling(self.layers, self.garment.F, close=3.0 * self.margin)
+            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit,
+                                            coupling=coupling, in_plane=float(__import__("os").environ.get("INPLANE", 0.3)))
         return self.systems[key]
 
     def apply(self, target_body, target_skeleton, *, iterations=10, w_rl=W_RL, w_fit=W_FIT):
@@ -102,6 +134,18 @@ class GarmentBinding:
             raise ValidationError("target skeleton's bones differ from the source skeleton's (names or order)")
         system = self.system(w_rl, w_fit)
         step1, p_m, d_b, d_q = self.scaling.apply(target_body, target_skeleton, details=True)
+        sm = float(__import__("os").environ.get("SMOOTH", 0))
+        if sm:
+            import scipy.sparse as sp
+            from scipy.sparse.linalg import spsolve
+            F = self.garment.F
+            A = igl.adjacency_matrix(F).astype(float)
+            deg = np.asarray(A.sum(axis=1)).ravel()
+            Lg = sp.diags(deg) - A
+            Lg = sp.diags(1.0 / np.maximum(deg, 1)) @ Lg
+            M = (sp.identity(F.max() + 1) + sm * Lg).tocsc()
+            u = step1 - self.garment.V
+            step1 = self.garment.V + np.stack([spsolve(M, u[:, d]) for d in range(3)], axis=1)
         timings["step1"] = time.perf_counter() - t
         t = time.perf_counter()
         skin = self.skin.with_positions(target_body.V)
@@ -112,23 +156,26 @@ class GarmentBinding:
         t = time.perf_counter()
         contacts = Contacts(self.coverage, self.layers, self.garment.F, target_body.V, body_N, (p_m, d_q),
                             self.margin, tracker=tracker)
-        V, energies, solve_info = system.solve(step1, p_m, d_b, d_q, margin=self.margin, iterations=iterations,
-                                               contacts=contacts)
-        if self.parts.count:
-            V = self.parts.place(self.garment.V, V, self.garment.F)
+        solver = ConstrainedSolve(system, step1, d_b, d_q, contacts, self.margin, rho=RHO)
+        contacts.check_skin(step1)
+        solver.activate(np.flatnonzero(solver.violated()))
+        solver.run(iterations, skin_checks={iterations // 3, (2 * iterations) // 3, iterations - 1})
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
+        V, resolve = self._resolve(solver, target_body, skin, body_N, tracker, rounds=int(__import__("os").environ.get("RESOLVE", 4)))
+        timings["contacts"] = time.perf_counter() - t
+        t = time.perf_counter()
+        # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
+        V, fold_fixes = self._smooth_folds(V, rounds=int(__import__("os").environ.get("FOLDS", 8)))
+        V, layer_fixes = self._untangle(V, d_q, rounds=int(__import__("os").environ.get("UNTANGLE", 6)))
+        layer_fixes["folds"] = fold_fixes
+        layer_fixes["new_found_before_resolve"] = resolve["new_self"]
         V, fixes, cr_body = self._verify(V, target_body, skin, body_N, tracker)
+        fixes["before"] = resolve["before"]
         timings["verify"] = time.perf_counter() - t
         t = time.perf_counter()
-        V, layer_fixes = self._untangle(V)
-        if layer_fixes["pushed"]:  # the layers moved: the body check again
-            V, again, cr_body = self._verify(V, target_body, skin, body_N, tracker)
-            for key in ("vertices_pushed", "garment_edges_pushed", "garment_faces_pushed", "rounds"):
-                fixes[key] += again[key]
-            fixes["left"] = again["left"]
-        timings["layers"] = time.perf_counter() - t
-        t = time.perf_counter()
+        solve_info = {**solver.info(), "resolve_rounds": resolve["rounds"]}
+        energies = solver.energies
         tracker(V)
         final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
         report, spots = self._report(V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
@@ -137,6 +184,84 @@ class GarmentBinding:
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
+
+    def _resolve(self, solver, body, skin, body_N, tracker, rounds=4, iterations=6):
+        """Turn what the solve left into contact rows and solve again (warm), instead of pushing afterwards: a body
+        edge through a garment triangle gives a row keeping that triangle's point the margin above the body vertex
+        that pokes through; a garment edge through the body a row keeping the middle of its inside stretch the
+        margin outside the closest skin point; a vertex inside the skin its vertex row; an edge-triangle crossing of
+        the garment with itself that the source does not have a layer row restoring the edge's source side.
+
+        Returns (V, counts): crossings at the first check ('before', 'new_self') and the rounds run."""
+        F = self.garment.F
+        c = solver.c
+        part = self.parts.vertex_mask
+        before = new_self = None
+        for r in range(rounds + 1):
+            V = solver.X.copy()
+            if self.parts.count:
+                V = self.parts.place(self.garment.V, V, F)
+            ins = tracker(V)
+            cr = mesh_crossings(body.V, body.F, V, F)
+            sc = mesh_crossings(V, F)
+            e_s, tri_s = sc.pairs()
+            t_s = np.concatenate([sc.a_t, sc.b_t])
+            new = ~np.isin(self._crossing_keys(sc), self.source_self[0])
+            new &= ~part[e_s].any(axis=1) & ~part[F[tri_s]].any(axis=1)
+            if before is None:
+                before = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
+                          "inside_vertices": int(ins.sum())}
+                new_self = int(new.sum())
+            if r == rounds or (not ins.any() and cr.count == 0 and not new.any()):
+                break
+            rows = []
+            if ins.any():
+                c.check_skin(V)
+                rows.append(np.flatnonzero(solver.violated(np.arange(c.k))))
+            # body edges through garment triangles
+            be, bt = cr.a_edges, cr.b_tri
+            keep = ~part[F[bt]].any(axis=1)
+            be, bt, ta = be[keep], bt[keep], cr.a_t[keep]
+            if be.shape[0]:
+                n0, n1 = body_N[be[:, 0]], body_N[be[:, 1]]
+                h = body.V[be[:, 0]] + ta[:, None] * (body.V[be[:, 1]] - body.V[be[:, 0]])
+                out0 = np.einsum("qd,qd->q", body.V[be[:, 0]] - h, n0) >= np.einsum("qd,qd->q", body.V[be[:, 1]] - h, n1)
+                bv = np.where(out0, be[:, 0], be[:, 1])
+                bary = _bary_in(V, F[bt], h)
+                rows.append(c.add_plane_rows(F[bt], bary, body.V[bv], body_N[bv]))
+            # garment edges through the body (both ends outside): the middle of the inside stretch
+            ge, gt = cr.b_edges, cr.b_t
+            keep = ~part[ge].any(axis=1) & ~ins[ge[:, 0]] & ~ins[ge[:, 1]] if ge.size else np.zeros(0, bool)
+            ge, gt = ge[keep], gt[keep]
+            if ge.shape[0]:
+                e, tm = _inside_stretches(ge, gt, V.shape[0])
+                Q = V[e[:, 0]] + tm[:, None] * (V[e[:, 1]] - V[e[:, 0]])
+                C, N = skin.closest_filled(np.ascontiguousarray(Q))
+                u = C - Q
+                d = np.linalg.norm(u, axis=1, keepdims=True)
+                u = np.where(d > 1e-12, u / np.maximum(d, 1e-300), N)
+                rows.append(c.add_plane_rows(e, np.stack([1.0 - tm, tm], axis=1), C, u))
+            # new self-intersections: each end of the edge on the wrong side of the triangle goes back
+            if new.any():
+                e, tri = e_s[new], tri_s[new]
+                V0 = self.garment.V
+                side = np.sign(np.einsum("qd,qd->q", 0.5 * (V0[e[:, 0]] + V0[e[:, 1]]) - V0[F[tri]].mean(axis=1),
+                                         face_normals(V0, F[tri])))
+                n = face_normals(V, F[tri]) * side[:, None]
+                c0 = V[F[tri]].mean(axis=1)
+                for j in range(2):
+                    wrong = (side != 0) & (np.einsum("qd,qd->q", V[e[:, j]] - c0, n) < 0.5 * self.margin)
+                    if wrong.any():
+                        P = V[e[wrong, j]]
+                        proj = P - np.einsum("qd,qd->q", P - c0[wrong], n[wrong])[:, None] * n[wrong]
+                        rows.append(c.add_layer_rows(e[wrong, j], tri[wrong], _bary_in(V, F[tri[wrong]], proj),
+                                                     side[wrong], np.full(int(wrong.sum()), 0.5 * self.margin)))
+            if not rows:
+                break
+            solver.activate(np.concatenate(rows))
+            solver.state.prev = None  # new rows: the energy is another one
+            solver.run(iterations, refactors=1)
+        return V, {"before": before, "new_self": new_self, "rounds": r}
 
     def _verify(self, V, body, skin, body_N, tracker, rounds=12):
         """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
@@ -149,7 +274,7 @@ class GarmentBinding:
 
         Returns (V, counts): counts has the crossings found before the first push ('before'), what was pushed,
         the rounds, and the crossings left ('left': body edges, garment edges, inside vertices)."""
-        spread = Spreader(self.structure, self.garment.V, 3.0 * self.body_edge)
+        spread = Spreader(self.structure, self.garment.V, self.falloff_radius)
         F = self.garment.F
         m = self.margin
         pushed_v = pushed_ge = pushed_bf = 0
@@ -225,19 +350,72 @@ class GarmentBinding:
         k = self.garment.n_vertices
         return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
 
-    def _untangle(self, V, rounds=6):
-        """Push apart the layers that cross each other where the source does not: for every edge-triangle pair
-        crossing on the target and not in the source, the side the edge had in the source (at the closest point of
-        the triangle's plane) is restored, by moving the outer of the two (farther from the body in the source)
-        through to that side plus half the margin, with the falloff over its piece.
+    def _new_self_crossings(self, V):
+        """The garment's edge-triangle crossings at ``V`` that the source does not have, leaving out rigid parts:
+        (edges (q, 2), triangles (q,), parameters (q,))."""
+        F = self.garment.F
+        sc = mesh_crossings(V, F)
+        e, tri = sc.pairs()
+        t = np.concatenate([sc.a_t, sc.b_t])
+        part = self.parts.vertex_mask
+        new = ~np.isin(self._crossing_keys(sc), self.source_self[0]) & ~part[e].any(axis=1) & ~part[F[tri]].any(axis=1)
+        return e[new], tri[new], t[new]
+
+    def _smooth_folds(self, V, rounds=8, rings=2, sweeps=10):
+        """Unfold where the garment folds over itself locally: around every new crossing whose edge and triangle
+        are within a few edge rings of each other (a fold, not a layer), the displacement from the source is
+        smoothed (Jacobi averaging over neighbours, the rest of the garment held) until no such crossing is left.
+        Smoothing the displacement and not the positions keeps the source's own shape there.
+
+        Returns (V, counts)."""
+        F = self.garment.F
+        V0 = self.garment.V
+        k = V0.shape[0]
+        R = self.rings(rings)
+        A = self.rings(1)
+        deg = np.asarray(A.sum(axis=1)).ravel() - 1.0
+        found = smoothed = r = 0
+        for r in range(rounds):
+            e, tri, _ = self._new_self_crossings(V)
+            near = _in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2])
+            if r == 0:
+                found = int(near.sum())
+            if not near.any():
+                break
+            seeds = np.zeros(k, bool)
+            seeds[e[near].ravel()] = True
+            seeds[F[tri[near]].ravel()] = True
+            region = np.asarray(R @ seeds.astype(np.float64) > 0).ravel() & ~self.parts.vertex_mask
+            u = V - V0
+            for _ in range(sweeps):
+                avg = (A @ u - u) / np.maximum(deg, 1.0)[:, None]
+                u[region] = avg[region]
+            V = V0 + u
+            smoothed += int(region.sum())
+        return V, {"folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
+
+    def rings(self, n):
+        """(k, k) bool CSR: garment vertices within ``n`` edge rings (cached)."""
+        cache = self.systems.setdefault("_rings", {})
+        if n not in cache:
+            cache[n] = ring_neighbourhood(self.garment.F, self.garment.n_vertices, n)
+        return cache[n]
+
+    def _untangle(self, V, outward, rounds=6):
+        """Push apart the layers that cross each other where the source does not. For every edge-triangle pair
+        crossing on the target and not in the source, the outer of the two (farther from the body in the source)
+        moves outward (``outward (k, 3)``: away from the body at every vertex) until the edge is back on the side of
+        the triangle it had in the source, plus half the margin; the falloff spreads the move over its piece. Pairs
+        whose source side and layer order disagree (no clear order) are left alone. Moving only outward never pushes
+        cloth into the body.
 
         Returns (V, counts)."""
         F = self.garment.F
         V0 = self.garment.V
         src_keys = self.source_self[0]
-        spread = Spreader(self.structure, V0, 3.0 * self.body_edge)
-        found = pushed = 0
-        left = None
+        spread = Spreader(self.structure, V0, self.falloff_radius)
+        found = pushed = r = 0
+        db = self.body_distance
         for r in range(rounds):
             cr = mesh_crossings(V, F)
             keys = self._crossing_keys(cr)
@@ -247,35 +425,34 @@ class GarmentBinding:
             e, tri = cr.pairs()
             t = np.concatenate([cr.a_t, cr.b_t])
             e, tri, t = e[new], tri[new], t[new]
-            left = int(e.shape[0])
-            if left == 0:
+            if e.shape[0] == 0:
                 break
             # the edge's side of the triangle in the source
             P0 = V0[F[tri]]
-            n0 = face_normals(V0, F[tri])
             mid0 = 0.5 * (V0[e[:, 0]] + V0[e[:, 1]])
-            side = np.sign(np.einsum("qd,qd->q", mid0 - P0.mean(axis=1), n0))
-            ok = side != 0
-            # the outer layer moves: the edge if it was farther from the body than the triangle
-            db = self.body_distance
-            edge_outer = db[e].mean(axis=1) >= db[F[tri]].mean(axis=1)
-            n = face_normals(V, F[tri]) * side[:, None]
+            side = np.sign(np.einsum("qd,qd->q", mid0 - P0.mean(axis=1), face_normals(V0, F[tri])))
+            n = face_normals(V, F[tri]) * side[:, None]  # toward where the edge belongs
             h = V[e[:, 0]] + t[:, None] * (V[e[:, 1]] - V[e[:, 0]])
-            # how far each end of the edge is on the wrong side of the triangle's plane
             wrong = np.maximum(-np.einsum("qd,qd->q", V[e[:, 0]] - h, n), -np.einsum("qd,qd->q", V[e[:, 1]] - h, n))
-            amount = (np.maximum(wrong, 0.0) + 0.5 * self.margin)[:, None]
+            need = np.maximum(wrong, 0.0) + 0.5 * self.margin
+            edge_outer = db[e].mean(axis=1) >= db[F[tri]].mean(axis=1)
             idx, moves = [], []
-            eo = ok & edge_outer
+            u_e = outward[e].mean(axis=1)
+            u_f = outward[F[tri]].mean(axis=1)
+            u = np.where(edge_outer[:, None], u_e, u_f)
+            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+            # the mover must go the way the order asks: the edge toward +n, the triangle toward -n
+            along = np.einsum("qd,qd->q", u, n) * np.where(edge_outer, 1.0, -1.0)
+            ok = (side != 0) & (along > 0.3)
+            d = (need / np.maximum(along, 0.3))[:, None] * u
+            eo, fo = ok & edge_outer, ok & ~edge_outer
             if eo.any():
-                d = amount[eo] * n[eo]
                 idx += [e[eo, 0], e[eo, 1]]
-                moves += [d, d]
-            fo = ok & ~edge_outer
-            if fo.any():  # the triangle is the outer layer: it moves to the edge's other side
-                d = -amount[fo] * n[fo]
+                moves += [d[eo], d[eo]]
+            if fo.any():
                 for j in range(3):
                     idx.append(F[tri[fo], j])
-                    moves.append(d)
+                    moves.append(d[fo])
             if not idx:
                 break
             pushed += int(ok.sum())
@@ -330,7 +507,7 @@ class GarmentBinding:
                 "garment_edges_through_body": {"before_repair": before["garment_edges"],
                                                "final": left["garment_edges"]}},
             "self_intersections": {"source": self.source_self[1], "final": cr_self.count, "new": new_self,
-                                   "new_before_repair": layer_fixes["new_found"]},
+                                   "new_before_repair": layer_fixes["new_found_before_resolve"]},
             "layer_pairs": {"pairs": int(self.layers.face.size), "violated": violations["layers"]},
             "covered_body_vertices": {"pairs": int(self.coverage.face.size), "violated": violations["coverage"]},
             "rigid_parts": int(self.parts.count),
