@@ -195,7 +195,8 @@ class _State:
         # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
         r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
         T = [D[j] - n * r[:, j, None] for j in range(3)]
-        self._unflip(D, T)
+        if not __import__('os').environ.get('NOUNFLIP'):
+            self._unflip(D, T)
         e_shape = float(sum(a @ np.einsum("ti,ti->t", D[j] - T[j], D[j] - T[j]) for j in range(3)))
         lam = s.in_plane
         if lam:

@@ -121,7 +121,7 @@ class GarmentBinding:
         """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
         key = (float(w_rl), float(w_fit))
         if key not in self.systems:
-            coupling = LayerCoupling(self.layers, self.garment.F, close=3.0 * self.margin)
+            coupling = LayerCoupling(self.layers, self.garment.F, close=float(__import__('os').environ.get('CLOSE', 3.0)) * self.margin)
             self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit,
                                             coupling=coupling, in_plane=float(__import__("os").environ.get("INPLANE", 0.3)))
         return self.systems[key]
@@ -166,11 +166,25 @@ class GarmentBinding:
         timings["contacts"] = time.perf_counter() - t
         t = time.perf_counter()
         # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
-        V, fold_fixes = self._smooth_folds(V, rounds=int(__import__("os").environ.get("FOLDS", 8)))
-        V, layer_fixes = self._untangle(V, d_q, rounds=int(__import__("os").environ.get("UNTANGLE", 6)))
-        layer_fixes["folds"] = fold_fixes
-        layer_fixes["new_found_before_resolve"] = resolve["new_self"]
-        V, fixes, cr_body = self._verify(V, target_body, skin, body_N, tracker)
+        # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
+        layer_fixes = {"new_found_before_resolve": resolve["new_self"], "passes": 0}
+        fixes = None
+        for p in range(3):
+            V, fold_fixes = self._smooth_folds(V, skin, tracker, rounds=int(__import__("os").environ.get("FOLDS", 8)))
+            V, untangled = self._untangle(V, d_q, rounds=int(__import__("os").environ.get("UNTANGLE", 6)))
+            V, verified, cr_body = self._verify(V, target_body, skin, body_N, tracker)
+            layer_fixes["passes"] = p + 1
+            if p == 0:
+                layer_fixes.update(untangled)
+                layer_fixes["folds"] = fold_fixes
+                fixes = verified
+            else:
+                for key in ("vertices_pushed", "garment_edges_pushed", "garment_faces_pushed", "rounds"):
+                    fixes[key] += verified[key]
+                fixes["left"] = verified["left"]
+            moved = verified["vertices_pushed"] + verified["garment_edges_pushed"] + verified["garment_faces_pushed"]
+            if moved == 0:
+                break
         fixes["before"] = resolve["before"]
         timings["verify"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -212,7 +226,7 @@ class GarmentBinding:
                 before = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
                           "inside_vertices": int(ins.sum())}
                 new_self = int(new.sum())
-            if r == rounds or (not ins.any() and cr.count == 0 and not new.any()):
+            if r == rounds or (not ins.any() and cr.count == 0):
                 break
             rows = []
             if ins.any():
@@ -242,7 +256,7 @@ class GarmentBinding:
                 u = np.where(d > 1e-12, u / np.maximum(d, 1e-300), N)
                 rows.append(c.add_plane_rows(e, np.stack([1.0 - tm, tm], axis=1), C, u))
             # new self-intersections: each end of the edge on the wrong side of the triangle goes back
-            if new.any():
+            if new.any() and __import__("os").environ.get("SELFROWS"):
                 e, tri = e_s[new], tri_s[new]
                 V0 = self.garment.V
                 side = np.sign(np.einsum("qd,qd->q", 0.5 * (V0[e[:, 0]] + V0[e[:, 1]]) - V0[F[tri]].mean(axis=1),
@@ -350,22 +364,38 @@ class GarmentBinding:
         k = self.garment.n_vertices
         return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
 
-    def _new_self_crossings(self, V):
+    def _new_self_crossings(self, V, clear_order=False):
         """The garment's edge-triangle crossings at ``V`` that the source does not have, leaving out rigid parts:
-        (edges (q, 2), triangles (q,), parameters (q,))."""
+        (edges (q, 2), triangles (q,), parameters (q,)). With ``clear_order``, also those near an intersection of
+        the source (within three edge rings): there the source has no layer order to restore, and an intersection
+        that moved by a triangle is not a new one."""
         F = self.garment.F
         sc = mesh_crossings(V, F)
         e, tri = sc.pairs()
         t = np.concatenate([sc.a_t, sc.b_t])
-        part = self.parts.vertex_mask
-        new = ~np.isin(self._crossing_keys(sc), self.source_self[0]) & ~part[e].any(axis=1) & ~part[F[tri]].any(axis=1)
+        skip = self.parts.vertex_mask
+        if clear_order:
+            skip = skip | self.source_tangled
+        new = ~np.isin(self._crossing_keys(sc), self.source_self[0]) & ~skip[e].any(axis=1) & ~skip[F[tri]].any(axis=1)
         return e[new], tri[new], t[new]
 
-    def _smooth_folds(self, V, rounds=8, rings=2, sweeps=10):
+    @property
+    def source_tangled(self):
+        """(k,) bool: vertices within three edge rings of an intersection of the source garment with itself."""
+        cache = self.systems.setdefault("_tangled", {})
+        if "mask" not in cache:
+            k = self.garment.n_vertices
+            seeds = np.zeros(k, bool)
+            seeds[self.source_self[2].ravel()] = True
+            cache["mask"] = np.asarray(self.rings(3) @ seeds.astype(np.float64) > 0).ravel()
+        return cache["mask"]
+
+    def _smooth_folds(self, V, skin=None, tracker=None, rounds=8, rings=2, sweeps=10):
         """Unfold where the garment folds over itself locally: around every new crossing whose edge and triangle
         are within a few edge rings of each other (a fold, not a layer), the displacement from the source is
         smoothed (Jacobi averaging over neighbours, the rest of the garment held) until no such crossing is left.
-        Smoothing the displacement and not the positions keeps the source's own shape there.
+        Smoothing the displacement and not the positions keeps the source's own shape there; smoothed vertices that
+        come inside the skin or nearer than the margin (``skin``, ``tracker`` given) go to the margin outside it.
 
         Returns (V, counts)."""
         F = self.garment.F
@@ -391,6 +421,19 @@ class GarmentBinding:
                 avg = (A @ u - u) / np.maximum(deg, 1.0)[:, None]
                 u[region] = avg[region]
             V = V0 + u
+            if skin is not None:
+                idx = np.flatnonzero(region)
+                ins = tracker(V)[idx]
+                d = skin.distance(V[idx], filled=True)
+                close = np.flatnonzero(ins | (d < self.margin))
+                if close.size:
+                    j = idx[close]
+                    C, N = skin.closest_filled(np.ascontiguousarray(V[j]))
+                    out = V[j] - C
+                    n = np.linalg.norm(out, axis=1, keepdims=True)
+                    w = np.where(n > 1e-12, out / np.maximum(n, 1e-300), N)
+                    w[ins[close]] *= -1.0
+                    V[j] = C + self.margin * w
             smoothed += int(region.sum())
         return V, {"folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
 
@@ -416,15 +459,15 @@ class GarmentBinding:
         spread = Spreader(self.structure, V0, self.falloff_radius)
         found = pushed = r = 0
         db = self.body_distance
+        R = self.rings(2)
+        e, tri, t = self._new_self_crossings(V, clear_order=True)
         for r in range(rounds):
-            cr = mesh_crossings(V, F)
-            keys = self._crossing_keys(cr)
-            new = ~np.isin(keys, src_keys)
+            # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
+            far = ~(_in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2]))
+            count = int(e.shape[0])
+            e, tri, t = e[far], tri[far], t[far]
             if r == 0:
-                found = int(new.sum())
-            e, tri = cr.pairs()
-            t = np.concatenate([cr.a_t, cr.b_t])
-            e, tri, t = e[new], tri[new], t[new]
+                found = int(e.shape[0])
             if e.shape[0] == 0:
                 break
             # the edge's side of the triangle in the source
@@ -455,8 +498,12 @@ class GarmentBinding:
                     moves.append(d[fo])
             if not idx:
                 break
+            V_try = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+            e_try, tri_try, t_try = self._new_self_crossings(V_try, clear_order=True)
+            if e_try.shape[0] >= count:  # a push that tangles more than it frees is not taken
+                break
+            V, e, tri, t = V_try, e_try, tri_try, t_try
             pushed += int(ok.sum())
-            V = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
         return V, {"new_found": found, "pushed": pushed, "rounds": r + 1}
 
     def _report(self, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info, checks, body, cr_body):
@@ -580,7 +627,12 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
                              src_body)
-    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count))
+    e_src, tri_src = src_self.pairs()
+    # the source's own tangles, rigid parts aside (a buckle sunk into its strap moves with the strap)
+    free = ~parts.vertex_mask[e_src].any(axis=1) & ~parts.vertex_mask[G_F[tri_src]].any(axis=1)
+    e_src, tri_src = e_src[free], tri_src[free]
+    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count,
+                                                np.concatenate([e_src.ravel(), G_F[tri_src].ravel()])))
     binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
     timings["step2_system"] = time.perf_counter() - t
     return binding
