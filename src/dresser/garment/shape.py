@@ -290,28 +290,56 @@ class ConstrainedSolve:
     def violated(self, rows=None):
         return self.c.violated(self.X, 1e-3 * self.margin, rows)
 
-    def activate(self, rows):
-        """Add ``rows`` (indices of contact rows) to the active set and refactor; returns how many were new."""
+    def activate(self, rows, drop=None):
+        """Add ``rows`` (indices of contact rows) to the active set, remove the active set's entries ``drop`` (a
+        mask over it), and refactor when anything changed; returns how many rows joined or left."""
         rows = np.setdiff1d(np.asarray(rows, np.int64), self.active)
-        if rows.size == 0:
+        keep = np.ones(self.active.size, bool) if drop is None else ~drop
+        if rows.size == 0 and keep.all():
             return 0
         q = self.c.values(self.X, rows)
-        self.active = np.concatenate([self.active, rows])
-        self.w = np.concatenate([self.w, self.rho * self.c.weights(self.stiffness, rows)])
-        self.z = np.concatenate([self.z, self.c.project(self.X, rows, q)])
-        self.u = np.concatenate([self.u, np.zeros_like(q)])
-        self.chol = Cholesky(self.s.base + _row_penalties(self.c.slots[self.active], self.c.coef[self.active],
-                                                          self.w, self.s.k))
+        self.active = np.concatenate([self.active[keep], rows])
+        self.w = np.concatenate([self.w[keep], self.rho * self.c.weights(self.stiffness, rows)])
+        self.z = np.concatenate([self.z[keep], self.c.project(self.X, rows, q)])
+        self.u = np.concatenate([self.u[keep], np.zeros_like(q)])
+        if self.active.size:
+            self.chol = Cholesky(self.s.base + _row_penalties(self.c.slots[self.active], self.c.coef[self.active],
+                                                              self.w, self.s.k))
+        else:
+            self.chol = self.s.chol
         self.refactors += 1
-        return int(rows.size)
+        return int(rows.size + (~keep).sum())
 
-    def run(self, iterations, *, tol=1e-5, refactors=4, skin_checks=()):
-        """Up to ``iterations`` local-global steps; newly violated rows join after a step while fewer than
-        ``refactors`` refactorizations were spent in this run; the skin is linearized again at the steps in
-        ``skin_checks``."""
+    def update_active(self):
+        """Rows violated now join; active rows whose dual is zero (feasible without being pushed) leave, so they
+        stop damping motion. Returns how many changed."""
+        return self.activate(np.flatnonzero(self.violated()), drop=~self.pushing())
+
+    def _pack(self):
+        st = self.state
+        return np.concatenate([st.x.ravel(), self.z.ravel(), self.u.ravel()])
+
+    def _unpack(self, v):
+        st = self.state
+        n, a = st.x.size, self.z.size
+        st.x[:] = v[:n].reshape(st.x.shape)
+        self.z = v[n:n + a].reshape(self.z.shape).copy()
+        self.u = v[n + a:].reshape(self.u.shape).copy()
+
+    def run(self, iterations, *, tol=1e-5, checkpoints=(), anderson=5):
+        """Up to ``iterations`` local-global steps. At the steps in ``checkpoints`` the skin is linearized again and
+        the active set updated (:meth:`update_active`: one refactorization when it changed); between them the set is
+        fixed.
+
+        ``anderson``: depth of Anderson acceleration (Walker & Ni 2011; Peng et al. 2018 for local-global solvers)
+        of the fixed-point map (positions, fourth vertices, ADMM's z and u) -> one step, 0 for none. The history
+        restarts whenever the map changes (a checkpoint changed the set) and whenever a residual grows by more than
+        half (then the plain step is taken)."""
         c = self.c
-        budget = self.refactors + refactors
+        F_hist, G_hist = [], []
+        last_res = np.inf
         for it in range(iterations):
+            s_k = self._pack()
             extra = None
             if self.active.size:
                 extra = _row_rhs(c.slots[self.active], c.coef[self.active], self.w, self.z - self.u, self.s.k)
@@ -321,11 +349,38 @@ class ConstrainedSolve:
                 q = c.values(self.X, self.active)
                 self.z = c.project(self.X, self.active, q + self.u)
                 self.u += q - self.z
-            if it in skin_checks:
+            changed = False
+            if it in checkpoints:
                 c.check_skin(self.X)
-            if self.refactors < budget:
-                self.activate(np.flatnonzero(self.violated()))
+                changed = self.update_active() > 0
+            if changed:
+                F_hist, G_hist = [], []
+                last_res = np.inf
+                continue
+            if not anderson:
+                continue
+            g_k = self._pack()
+            f_k = g_k - s_k
+            res = float(np.linalg.norm(f_k))
+            if res > 1.5 * last_res:  # the extrapolation overshot: plain step, fresh history
+                F_hist, G_hist = [], []
+            else:
+                if F_hist:
+                    dF = np.stack([f_k - f for f in F_hist], axis=1)
+                    dG = np.stack([g_k - g for g in G_hist], axis=1)
+                    gamma = np.linalg.lstsq(dF, f_k, rcond=None)[0]
+                    self._unpack(g_k - dG @ gamma)
+                F_hist.append(f_k)
+                G_hist.append(g_k)
+                if len(F_hist) > anderson:
+                    F_hist.pop(0)
+                    G_hist.pop(0)
+            last_res = res
         return self
+
+    def pushing(self, tol=1e-9):
+        """(active,) bool: active rows whose dual is nonzero (the constraint pushes) or whose value is infeasible."""
+        return np.linalg.norm(self.u, axis=1) > tol * max(self.margin, 1e-300)
 
     def info(self):
         return {"refactors": int(self.refactors), "active_rows": int(self.active.size),

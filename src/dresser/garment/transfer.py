@@ -61,6 +61,12 @@ class GarmentResult:
     spots: dict = field(default_factory=dict, repr=False)  # QA spots: name -> (q, 3) points (crossings left)
 
 
+def _checkpoints(iterations):
+    """Steps of the main solve at which the active set is updated: early and often while step 1's violations
+    settle, then rarely, so most steps run with one factorization and Anderson's history intact."""
+    return {it for it in (1, 3, 6, 10, 16, 25, 40, 60) if it < iterations - 2}
+
+
 def _bary_in(V, corners, Q):
     """(q, 3) barycentric coordinates of points ``Q`` in triangles ``corners (q, 3)`` over ``V``, clipped inside."""
     P = V[corners]
@@ -159,7 +165,7 @@ class GarmentBinding:
         solver = ConstrainedSolve(system, step1, d_b, d_q, contacts, self.margin, rho=RHO)
         contacts.check_skin(step1)
         solver.activate(np.flatnonzero(solver.violated()))
-        solver.run(iterations, skin_checks={iterations // 3, (2 * iterations) // 3, iterations - 1})
+        solver.run(iterations, checkpoints=_checkpoints(iterations))
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
         V, resolve = self._resolve(solver, target_body, skin, body_N, tracker, rounds=int(__import__("os").environ.get("RESOLVE", 4)))
@@ -274,7 +280,7 @@ class GarmentBinding:
                 break
             solver.activate(np.concatenate(rows))
             solver.state.prev = None  # new rows: the energy is another one
-            solver.run(iterations, refactors=1)
+            solver.run(iterations, checkpoints={iterations // 2})
         return V, {"before": before, "new_self": new_self, "rounds": r}
 
     def _verify(self, V, body, skin, body_N, tracker, rounds=12):
