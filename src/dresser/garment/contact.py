@@ -215,36 +215,6 @@ def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, 
     return Layers(v.astype(np.int64), tri.astype(np.int64), bary, side.astype(np.int64), gap, outer, local)
 
 
-class LayerCoupling:
-    """Close layers ride on each other: for layer pairs closer than ``close`` in the source (a brim's two sides, a
-    lapel on its panel, a strap on a shirt), the term w |x_v - sum_j beta_j x_j - R_f o|^2, o the source offset
-    in the face's frame and R_f that frame now, keeps the vertex where it was relative to the face (a local step:
-    the frame is taken from the current positions). The rows are fixed at bind time, so they join the binding's
-    factorization. Rows: ``slots (c, 4)`` vertex then the face's corners, ``coef (c, 4)`` 1 then -beta."""
-
-    def __init__(self, layers, F, close):
-        keep = np.linalg.norm(layers.offset, axis=1) <= close
-        # a pair whose side the neighbours' vote turned is a source intersection: no offset to keep there
-        keep &= np.sign(layers.offset[:, 2]) == layers.side
-        self.pairs = layers.subset(keep)
-        self.F = F
-        c = self.pairs.face.size
-        self.slots = np.zeros((c, 4), np.int64)
-        self.coef = np.zeros((c, 4))
-        self.slots[:, 0] = self.pairs.vertex
-        self.coef[:, 0] = 1.0
-        self.slots[:, 1:] = F[self.pairs.face]
-        self.coef[:, 1:] = -self.pairs.bary
-
-    @property
-    def size(self):
-        return int(self.pairs.face.size)
-
-    def targets(self, x):
-        """(c, 3) the source offsets in the faces' current frames."""
-        return np.einsum("qc,qcd->qd", self.pairs.offset, face_frames(x, self.F[self.pairs.face]))
-
-
 def _majority_side(v, tri, side, F, R):
     """Each pair's side, replaced by the majority of the pairs of the vertex's ring neighbours with faces near the
     same face (the source's own intersections have a minority side: a vertex poking through a panel)."""

@@ -59,9 +59,8 @@ class ShapeSystem:
     """The target-independent part of step 2 for one garment: frames, the eliminated shape stiffness and its
     factorization (built once per binding and per weights; :meth:`solve` per target)."""
 
-    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, coupling=None, w_coupling=1.0, in_plane=0.0):
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0):
         k = src_V.shape[0]
-        self.in_plane = float(in_plane)
         m = F.shape[0]
         self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
         P = src_V[F]
@@ -92,16 +91,7 @@ class ShapeSystem:
         # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
         self.reg = 1e-9 * float(a.mean())
         self.L = L
-        base = L + sp.diags(self.b + self.reg)
-        # close layers riding on each other (contact.LayerCoupling): fixed rows, weighted like the contact rows
-        self.coupling = coupling if coupling is not None and coupling.size else None
-        if self.coupling is not None:
-            c = self.coupling
-            stiff = L.diagonal()
-            wa = np.abs(c.coef)
-            self.w_coupling = w_coupling * (wa * stiff[c.slots]).sum(axis=1) / np.maximum(wa.sum(axis=1), 1e-300)
-            base = base + _row_penalties(c.slots, c.coef, self.w_coupling, k)
-        self.base = base.tocsr()
+        self.base = (L + sp.diags(self.b + self.reg)).tocsr()
         self.chol = Cholesky(self.base)
         # the shape term's right-hand side per global step is G_t T_t^T (three vertices, fourth eliminated) and the
         # fourth vertex is recovered from a_t T_t g_4
@@ -174,9 +164,6 @@ class _State:
         self.x[k:] = Q[:, 0] + _unit(c) * np.sqrt(np.linalg.norm(c, axis=1))[:, None]
         self.energies = []
         self.prev = None
-        # step 1's deformation gradients: the in-plane part the local step blends in (see step)
-        x4 = self.x[k:]
-        self.D1 = [system.S3[j] @ step1 + x4 * system.g[:, 3, j, None] for j in range(3)]
 
     @property
     def X(self):
@@ -195,17 +182,8 @@ class _State:
         # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
         r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
         T = [D[j] - n * r[:, j, None] for j in range(3)]
-        if not __import__('os').environ.get('NOUNFLIP'):
-            self._unflip(D, T)
+        self._unflip(D, T)
         e_shape = float(sum(a @ np.einsum("ti,ti->t", D[j] - T[j], D[j] - T[j]) for j in range(3)))
-        lam = s.in_plane
-        if lam:
-            # the in-plane part of T blends toward step 1's (Brouet et al. leave it free: nothing then stops a
-            # triangle from shearing flat or flipping within its plane when a contact pulls on it)
-            for j in range(3):
-                d = self.D1[j] - D[j]
-                d -= n * np.einsum("ti,ti->t", n, d)[:, None]
-                T[j] = T[j] + lam * d
         dv = X - self.step1
         e_rest = float(np.einsum("ki,kij,kj->", dv, self.B, dv, optimize=True))
         e = e_shape + e_rest
@@ -217,8 +195,6 @@ class _State:
         rhs = self.rhs_fixed + np.einsum("kij,kj->ki", self.lag, X, optimize=True)
         for j in range(3):
             rhs += s.GT[j] @ T[j]
-        if s.coupling is not None:
-            rhs += _row_rhs(s.coupling.slots, s.coupling.coef, s.w_coupling, s.coupling.targets(X), k)
         if extra_rhs is not None:
             rhs += extra_rhs
         self.x[:k] = (chol or s.chol).solve(rhs)

@@ -42,7 +42,7 @@ from ..geometry.pushout import Spreader, push_out
 from ..geometry.surface import Surface
 from ..geometry.tracking import InsideTracker
 from ..model import Mesh
-from .contact import (Contacts, LayerCoupling, _in_rows, face_normals, find_coverage, find_layers, ring_neighbourhood,
+from .contact import (Contacts, _in_rows, face_normals, find_coverage, find_layers, ring_neighbourhood,
                       vertex_normals)
 from .parts import find_rigid_parts
 from .scaling import bind_garment_scaling
@@ -127,12 +127,10 @@ class GarmentBinding:
         """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
         key = (float(w_rl), float(w_fit))
         if key not in self.systems:
-            coupling = LayerCoupling(self.layers, self.garment.F, close=float(__import__('os').environ.get('CLOSE', 3.0)) * self.margin)
-            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit,
-                                            coupling=coupling, in_plane=float(__import__("os").environ.get("INPLANE", 0.3)))
+            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit)
         return self.systems[key]
 
-    def apply(self, target_body, target_skeleton, *, iterations=10, w_rl=W_RL, w_fit=W_FIT):
+    def apply(self, target_body, target_skeleton, *, iterations=40, w_rl=W_RL, w_fit=W_FIT):
         timings = {}
         t = time.perf_counter()
         check_same_topology(self.source_body, target_body, "source body", "target body")
@@ -140,18 +138,6 @@ class GarmentBinding:
             raise ValidationError("target skeleton's bones differ from the source skeleton's (names or order)")
         system = self.system(w_rl, w_fit)
         step1, p_m, d_b, d_q = self.scaling.apply(target_body, target_skeleton, details=True)
-        sm = float(__import__("os").environ.get("SMOOTH", 0))
-        if sm:
-            import scipy.sparse as sp
-            from scipy.sparse.linalg import spsolve
-            F = self.garment.F
-            A = igl.adjacency_matrix(F).astype(float)
-            deg = np.asarray(A.sum(axis=1)).ravel()
-            Lg = sp.diags(deg) - A
-            Lg = sp.diags(1.0 / np.maximum(deg, 1)) @ Lg
-            M = (sp.identity(F.max() + 1) + sm * Lg).tocsc()
-            u = step1 - self.garment.V
-            step1 = self.garment.V + np.stack([spsolve(M, u[:, d]) for d in range(3)], axis=1)
         timings["step1"] = time.perf_counter() - t
         t = time.perf_counter()
         skin = self.skin.with_positions(target_body.V)
@@ -168,21 +154,22 @@ class GarmentBinding:
         solver.run(iterations, checkpoints=_checkpoints(iterations))
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
-        V, resolve = self._resolve(solver, target_body, skin, body_N, tracker, rounds=int(__import__("os").environ.get("RESOLVE", 4)))
-        timings["contacts"] = time.perf_counter() - t
-        t = time.perf_counter()
+        V = solver.X.copy()
+        if self.parts.count:
+            V = self.parts.place(self.garment.V, V, self.garment.F)
         # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
-        layer_fixes = {"new_found_before_resolve": resolve["new_self"], "passes": 0}
+        layer_fixes = {"passes": 0}
         fixes = None
         for p in range(3):
-            V, fold_fixes = self._smooth_folds(V, skin, tracker, rounds=int(__import__("os").environ.get("FOLDS", 8)))
-            V, untangled = self._untangle(V, d_q, rounds=int(__import__("os").environ.get("UNTANGLE", 6)))
+            V, fold_fixes = self._smooth_folds(V, skin, tracker)
+            V, untangled = self._untangle(V, d_q)
             V, verified, cr_body = self._verify(V, target_body, skin, body_N, tracker)
             layer_fixes["passes"] = p + 1
             if p == 0:
                 layer_fixes.update(untangled)
                 layer_fixes["folds"] = fold_fixes
+                layer_fixes["new_before_repair"] = fold_fixes["new_found"]
                 fixes = verified
             else:
                 for key in ("vertices_pushed", "garment_edges_pushed", "garment_faces_pushed", "rounds"):
@@ -191,10 +178,9 @@ class GarmentBinding:
             moved = verified["vertices_pushed"] + verified["garment_edges_pushed"] + verified["garment_faces_pushed"]
             if moved == 0:
                 break
-        fixes["before"] = resolve["before"]
         timings["verify"] = time.perf_counter() - t
         t = time.perf_counter()
-        solve_info = {**solver.info(), "resolve_rounds": resolve["rounds"]}
+        solve_info = solver.info()
         energies = solver.energies
         tracker(V)
         final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
@@ -204,84 +190,6 @@ class GarmentBinding:
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
-
-    def _resolve(self, solver, body, skin, body_N, tracker, rounds=4, iterations=6):
-        """Turn what the solve left into contact rows and solve again (warm), instead of pushing afterwards: a body
-        edge through a garment triangle gives a row keeping that triangle's point the margin above the body vertex
-        that pokes through; a garment edge through the body a row keeping the middle of its inside stretch the
-        margin outside the closest skin point; a vertex inside the skin its vertex row; an edge-triangle crossing of
-        the garment with itself that the source does not have a layer row restoring the edge's source side.
-
-        Returns (V, counts): crossings at the first check ('before', 'new_self') and the rounds run."""
-        F = self.garment.F
-        c = solver.c
-        part = self.parts.vertex_mask
-        before = new_self = None
-        for r in range(rounds + 1):
-            V = solver.X.copy()
-            if self.parts.count:
-                V = self.parts.place(self.garment.V, V, F)
-            ins = tracker(V)
-            cr = mesh_crossings(body.V, body.F, V, F)
-            sc = mesh_crossings(V, F)
-            e_s, tri_s = sc.pairs()
-            t_s = np.concatenate([sc.a_t, sc.b_t])
-            new = ~np.isin(self._crossing_keys(sc), self.source_self[0])
-            new &= ~part[e_s].any(axis=1) & ~part[F[tri_s]].any(axis=1)
-            if before is None:
-                before = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
-                          "inside_vertices": int(ins.sum())}
-                new_self = int(new.sum())
-            if r == rounds or (not ins.any() and cr.count == 0):
-                break
-            rows = []
-            if ins.any():
-                c.check_skin(V)
-                rows.append(np.flatnonzero(solver.violated(np.arange(c.k))))
-            # body edges through garment triangles
-            be, bt = cr.a_edges, cr.b_tri
-            keep = ~part[F[bt]].any(axis=1)
-            be, bt, ta = be[keep], bt[keep], cr.a_t[keep]
-            if be.shape[0]:
-                n0, n1 = body_N[be[:, 0]], body_N[be[:, 1]]
-                h = body.V[be[:, 0]] + ta[:, None] * (body.V[be[:, 1]] - body.V[be[:, 0]])
-                out0 = np.einsum("qd,qd->q", body.V[be[:, 0]] - h, n0) >= np.einsum("qd,qd->q", body.V[be[:, 1]] - h, n1)
-                bv = np.where(out0, be[:, 0], be[:, 1])
-                bary = _bary_in(V, F[bt], h)
-                rows.append(c.add_plane_rows(F[bt], bary, body.V[bv], body_N[bv]))
-            # garment edges through the body (both ends outside): the middle of the inside stretch
-            ge, gt = cr.b_edges, cr.b_t
-            keep = ~part[ge].any(axis=1) & ~ins[ge[:, 0]] & ~ins[ge[:, 1]] if ge.size else np.zeros(0, bool)
-            ge, gt = ge[keep], gt[keep]
-            if ge.shape[0]:
-                e, tm = _inside_stretches(ge, gt, V.shape[0])
-                Q = V[e[:, 0]] + tm[:, None] * (V[e[:, 1]] - V[e[:, 0]])
-                C, N = skin.closest_filled(np.ascontiguousarray(Q))
-                u = C - Q
-                d = np.linalg.norm(u, axis=1, keepdims=True)
-                u = np.where(d > 1e-12, u / np.maximum(d, 1e-300), N)
-                rows.append(c.add_plane_rows(e, np.stack([1.0 - tm, tm], axis=1), C, u))
-            # new self-intersections: each end of the edge on the wrong side of the triangle goes back
-            if new.any() and __import__("os").environ.get("SELFROWS"):
-                e, tri = e_s[new], tri_s[new]
-                V0 = self.garment.V
-                side = np.sign(np.einsum("qd,qd->q", 0.5 * (V0[e[:, 0]] + V0[e[:, 1]]) - V0[F[tri]].mean(axis=1),
-                                         face_normals(V0, F[tri])))
-                n = face_normals(V, F[tri]) * side[:, None]
-                c0 = V[F[tri]].mean(axis=1)
-                for j in range(2):
-                    wrong = (side != 0) & (np.einsum("qd,qd->q", V[e[:, j]] - c0, n) < 0.5 * self.margin)
-                    if wrong.any():
-                        P = V[e[wrong, j]]
-                        proj = P - np.einsum("qd,qd->q", P - c0[wrong], n[wrong])[:, None] * n[wrong]
-                        rows.append(c.add_layer_rows(e[wrong, j], tri[wrong], _bary_in(V, F[tri[wrong]], proj),
-                                                     side[wrong], np.full(int(wrong.sum()), 0.5 * self.margin)))
-            if not rows:
-                break
-            solver.activate(np.concatenate(rows))
-            solver.state.prev = None  # new rows: the energy is another one
-            solver.run(iterations, checkpoints={iterations // 2})
-        return V, {"before": before, "new_self": new_self, "rounds": r}
 
     def _verify(self, V, body, skin, body_N, tracker, rounds=12):
         """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
@@ -321,14 +229,7 @@ class GarmentBinding:
             both_out = ~ins[ge[:, 0]] & ~ins[ge[:, 1]] if ge.size else np.zeros(0, bool)
             ge, gt = ge[both_out], gt[both_out]
             if ge.shape[0]:
-                key = ge[:, 0] * V.shape[0] + ge[:, 1]
-                order = np.lexsort((gt, key))
-                key, ge, gt = key[order], ge[order], gt[order]
-                first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-                nxt = np.minimum(first + 1, key.size - 1)
-                t_out = np.where((nxt > first) & (key[nxt] == key[first]), gt[nxt], 1.0)
-                t_mid = 0.5 * (gt[first] + t_out)
-                e = ge[first]
+                e, t_mid = _inside_stretches(ge, gt, V.shape[0])
                 Q = V[e[:, 0]] + t_mid[:, None] * (V[e[:, 1]] - V[e[:, 0]])
                 d = push_out(skin, Q, m)
                 idx += [e[:, 0], e[:, 1]]
@@ -410,12 +311,12 @@ class GarmentBinding:
         R = self.rings(rings)
         A = self.rings(1)
         deg = np.asarray(A.sum(axis=1)).ravel() - 1.0
-        found = smoothed = r = 0
+        found = found_all = smoothed = r = 0
         for r in range(rounds):
             e, tri, _ = self._new_self_crossings(V)
             near = _in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2])
             if r == 0:
-                found = int(near.sum())
+                found, found_all = int(near.sum()), int(e.shape[0])
             if not near.any():
                 break
             seeds = np.zeros(k, bool)
@@ -441,7 +342,7 @@ class GarmentBinding:
                     w[ins[close]] *= -1.0
                     V[j] = C + self.margin * w
             smoothed += int(region.sum())
-        return V, {"folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
+        return V, {"new_found": found_all, "folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
 
     def rings(self, n):
         """(k, k) bool CSR: garment vertices within ``n`` edge rings (cached)."""
@@ -560,7 +461,7 @@ class GarmentBinding:
                 "garment_edges_through_body": {"before_repair": before["garment_edges"],
                                                "final": left["garment_edges"]}},
             "self_intersections": {"source": self.source_self[1], "final": cr_self.count, "new": new_self,
-                                   "new_before_repair": layer_fixes["new_found_before_resolve"]},
+                                   "new_before_repair": layer_fixes["new_before_repair"]},
             "layer_pairs": {"pairs": int(self.layers.face.size), "violated": violations["layers"]},
             "covered_body_vertices": {"pairs": int(self.coverage.face.size), "violated": violations["coverage"]},
             "rigid_parts": int(self.parts.count),
