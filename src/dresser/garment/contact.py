@@ -29,7 +29,6 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry.surface import TriangleIndex
 
 
 def vertex_normals(V, F):
@@ -51,10 +50,27 @@ def face_normals(V, F):
     return c / np.maximum(n, 1e-300)
 
 
-def _first_hits(index, A, B):
-    """For segments A -> B (q, 3) against ``index``: (segment (h,), triangle (h,), t (h,)) of every hit, sorted by
-    segment then t."""
-    seg, tri, t, _ = index.segment_hits(A, B)
+def segment_hits(V, F, A, B):
+    """Every hit of the segments ``A -> B (q, 3)`` with triangles ``F`` over ``V``: (segment (h,), triangle (h,),
+    t (h,)), sorted by segment then t. libigl's AABB ray casts (single-precision hit tests: a hit exactly on an
+    edge may be missed; used where a pair is only *recorded*, the exact tests come later), about 50x faster than
+    :meth:`~dresser.geometry.surface.TriangleIndex.segment_hits` for segments much longer than the triangles."""
+    V = np.ascontiguousarray(V, np.float64)
+    F = np.ascontiguousarray(F, np.int64)
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if A.shape[0] == 0 or F.shape[0] == 0:
+        return empty
+    tree = igl.AABB()
+    tree.init(V, F)
+    hits = tree.intersect_ray(V, F, np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B - A, np.float64))
+    count = np.fromiter((len(h) for h in hits), np.int64, len(hits))
+    if count.sum() == 0:
+        return empty
+    flat = np.array([x[:2] for h in hits for x in h], np.float64).reshape(-1, 2)
+    seg = np.repeat(np.arange(len(hits)), count)
+    tri, t = flat[:, 0].astype(np.int64), flat[:, 1]
+    keep = (t >= 0.0) & (t <= 1.0)
+    seg, tri, t = seg[keep], tri[keep], t[keep]
     order = np.lexsort((t, seg))
     return seg[order], tri[order], t[order]
 
@@ -88,10 +104,9 @@ def find_coverage(body_V, body_F, garment_V, garment_F, *, depth, reach, min_cos
     N = vertex_normals(body_V, body_F)
     used = np.flatnonzero(np.linalg.norm(N, axis=1) > 0)
     faces = np.arange(garment_F.shape[0]) if faces is None else np.asarray(faces, np.int64)
-    index = TriangleIndex(garment_V[garment_F[faces]])
     A = body_V[used] - depth * N[used]
     B = body_V[used] + reach * N[used]
-    seg, tri, t = _first_hits(index, A, B)
+    seg, tri, t = segment_hits(garment_V, garment_F[faces], A, B)
     tri = faces[tri]
     if seg.size:
         fn = face_normals(garment_V, garment_F)
@@ -177,10 +192,9 @@ def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, 
     k = V.shape[0]
     N = vertex_normals(V, F)
     used = np.flatnonzero(np.linalg.norm(N, axis=1) > 0)
-    index = TriangleIndex(V[F])
     A = V[used] - reach * N[used]
     B = V[used] + reach * N[used]
-    seg, tri, t, _ = index.segment_hits(A, B)
+    seg, tri, t = segment_hits(V, F, A, B)
     v = used[seg]
     if exclude is not None:
         keep = ~exclude[v] & ~exclude[F[tri]].any(axis=1)
@@ -197,7 +211,7 @@ def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, 
     v, tri, s = v[first], tri[first], s[first]
     if body is not None and v.size:
         through = np.zeros(v.size, bool)
-        hit_seg = body.segment_hits(V[v], V[v] + s[:, None] * N[v])[0]
+        hit_seg = segment_hits(body.Vc, body.Fc, V[v], V[v] + s[:, None] * N[v])[0]
         through[hit_seg] = True
         v, tri, s = v[~through], tri[~through], s[~through]
     P = V[F[tri]]

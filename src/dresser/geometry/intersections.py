@@ -8,9 +8,9 @@ triangles in general position), so checking the edges of each triangle of a cand
 every meeting, both ways.
 
 Candidate pairs come from bounding balls (a k-d tree of triangle centroids per size class, radii within a factor of
-two, so small and large triangles do not inflate each other's search radius); the narrow phase is the closed
-Moller-Trumbore test of :func:`~dresser.geometry.surface.segment_triangle_hits` (touching counts as meeting, which
-errs on the safe side). Triangles that share two vertices (an edge) never count; triangles of one mesh that share a
+two, so small and large triangles do not inflate each other's search radius), kept where the bounding boxes
+overlap; the narrow phase is :func:`segment_crosses_triangle` (orientation predicates: an edge crosses when its ends
+are strictly on both sides of the triangle's plane and the line passes through the closed triangle). Triangles that share two vertices (an edge) never count; triangles of one mesh that share a
 vertex are tested only with the edge opposite that vertex (the only way they can meet elsewhere).
 """
 
@@ -20,7 +20,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .surface import segment_triangle_hits, triangle_size_classes
+from .surface import triangle_size_classes
+
+
+def _orient(a, b, c, d):
+    """(q,) 6 x the signed volume of tetrahedra (a, b, c, d): the side of d relative to the plane of abc."""
+    return np.einsum("qi,qi->q", a - d, np.cross(b - d, c - d))
+
+
+def segment_crosses_triangle(p, q, P):
+    """(n,) bool, (n,): does segment ``p -> q`` (n, 3) pass through triangle ``P (n, 3, 3)``, and where (parameter
+    along the segment). Orientation predicates in double precision: the ends strictly on opposite sides of the
+    triangle's plane and the line through the closed triangle. A segment lying in the plane (coplanar
+    neighbours of a flat panel) never counts, where Moller-Trumbore's division by a near-zero determinant would
+    report anything."""
+    a, b, c = P[:, 0], P[:, 1], P[:, 2]
+    # volumes below rounding of the configuration's own size are zero (coplanar): L^3 * 1e-12
+    L = np.maximum(np.maximum(np.abs(q - p).max(axis=1), np.abs(b - a).max(axis=1)),
+                   np.maximum(np.abs(c - a).max(axis=1), np.abs(p - a).max(axis=1)))
+    tol = 1e-12 * L ** 3
+
+    def sign(x):
+        return np.where(x > tol, 1, np.where(x < -tol, -1, 0))
+
+    s1, s2 = _orient(a, b, c, p), _orient(a, b, c, q)
+    apart = sign(s1) * sign(s2) < 0
+    o1, o2, o3 = sign(_orient(p, q, a, b)), sign(_orient(p, q, b, c)), sign(_orient(p, q, c, a))
+    through = ((o1 >= 0) & (o2 >= 0) & (o3 >= 0)) | ((o1 <= 0) & (o2 <= 0) & (o3 <= 0))
+    hit = apart & through & ~((o1 == 0) & (o2 == 0) & (o3 == 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(hit, s1 / np.where(hit, s1 - s2, 1.0), 0.0)
+    return hit, t
 
 
 def _candidate_pairs(PA, PB=None):
@@ -43,7 +73,13 @@ def _candidate_pairs(PA, PB=None):
                 I.append(mem_a[m["i"]])
                 J.append(mem_b[m["j"]])
     I, J = np.concatenate(I), np.concatenate(J)
-    near = np.linalg.norm(ca[I] - cb[J], axis=1) <= (ra[I] + rb[J]) * (1 + 1e-9)
+    # the balls are loose: keep the pairs whose bounding boxes overlap (16x fewer unconnected pairs on a garment)
+    lo_a, hi_a = PA.min(axis=1), PA.max(axis=1)
+    lo_b, hi_b = (lo_a, hi_a) if same else (PB.min(axis=1), PB.max(axis=1))
+    tol = 1e-9 * (float(np.abs(hi_a).max()) + 1.0)
+    near = np.ones(I.size, bool)
+    for d in range(3):
+        near &= (lo_a[I, d] <= hi_b[J, d] + tol) & (lo_b[J, d] <= hi_a[I, d] + tol)
     return I[near], J[near]
 
 
@@ -124,8 +160,7 @@ def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
         if a.size == 0:
             out.append((np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)))
             continue
-        pa, pb = V1[a], V1[b]
-        hit, tt = segment_triangle_hits(pa, pb - pa, V2[F2[t]])
+        hit, tt = segment_crosses_triangle(V1[a], V1[b], V2[F2[t]])
         edges = np.stack([a[hit], b[hit]], axis=1)
         out.append(_unique_crossings(edges, t[hit], tt[hit], F2.shape[0]))
     return out
