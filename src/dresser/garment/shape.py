@@ -107,12 +107,16 @@ class ShapeSystem:
 
         self.S3 = [tk(g[:, :3, j]) for j in range(3)]
         self.GT = [tk(G[:, :, j]).T.tocsr() for j in range(3)]
+        # the same stacked, one sparse product per step each: (3m x k) and (k x 3m)
+        self.S_all = sp.vstack(self.S3).tocsr()
+        self.GT_all = sp.hstack(self.GT).tocsr()
         self.K34 = tk(self.k34)
         one = np.ones(m)
         self.E1 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 1], F[:, 0]]))),
                                 shape=(m, k))
         self.E2 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 2], F[:, 0]]))),
                                 shape=(m, k))
+        self.E_all = sp.vstack([self.E1, self.E2]).tocsr()
 
     def blocks(self, d_b, d_q):
         """Per-vertex 3x3 blocks B_p of E_rl + E_fit for the target directions."""
@@ -173,17 +177,27 @@ class _State:
         """One iteration; False (and no solve) when the energy changed by less than ``tol`` (relative)."""
         s = self.s
         k, g, a, n = s.k, s.g, s.a, s.n_src
+        m = n.shape[0]
         X = self.X
         x4 = self.x[k:]
         # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
-        D = [s.S3[j] @ X + x4 * g[:, 3, j, None] for j in range(3)]
-        area_now = np.linalg.norm(np.cross(s.E1 @ X, s.E2 @ X), axis=1)
+        SX = s.S_all @ X
+        D = [SX[j * m:(j + 1) * m] + x4 * g[:, 3, j, None] for j in range(3)]
+        EX = s.E_all @ X
+        c = _cross(EX[:m], EX[m:])  # the triangles' area vectors now
+        area_now = np.sqrt(np.einsum("ti,ti->t", c, c))
         s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(s.area2, 1e-300))
         # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
-        r = np.stack([np.einsum("ti,ti->t", n, D[j]) for j in range(3)], axis=1) - s_t[:, None] * n
+        r = np.empty((m, 3))
+        for j in range(3):
+            r[:, j] = np.einsum("ti,ti->t", n, D[j]) - s_t * n[:, j]
         T = [D[j] - n * r[:, j, None] for j in range(3)]
-        self._unflip(D, T)
-        e_shape = float(sum(a @ np.einsum("ti,ti->t", D[j] - T[j], D[j] - T[j]) for j in range(3)))
+        e_shape = float(a @ np.einsum("tj,tj->t", r, r))
+        # a triangle whose area vector now points against its source normal is mirrored within the source plane
+        flipped = np.flatnonzero(np.einsum("ti,ti->t", c, n) < 0)
+        self.flipped = int(flipped.size)
+        if flipped.size:
+            e_shape += self._unflip(D, T, flipped)
         dv = X - self.step1
         e_rest = float(np.einsum("ki,kij,kj->", dv, self.B, dv, optimize=True))
         e = e_shape + e_rest
@@ -192,39 +206,46 @@ class _State:
             return False
         self.prev = e
         # right-hand side of the three vertices with the fourth eliminated: sum_j G_j^T T[:, :, j]
-        rhs = self.rhs_fixed + np.einsum("kij,kj->ki", self.lag, X, optimize=True)
-        for j in range(3):
-            rhs += s.GT[j] @ T[j]
+        rhs = self.rhs_fixed + np.einsum("kij,kj->ki", self.lag, X, optimize=True) + s.GT_all @ np.concatenate(T)
         if extra_rhs is not None:
             rhs += extra_rhs
         self.x[:k] = (chol or s.chol).solve(rhs)
         # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
-        x4[:] = (sum(T[j] * s.ag4[:, j, None] for j in range(3)) - s.K34 @ self.x[:k]) / s.k44[:, None]
+        x4[:] = (T[0] * s.ag4[:, 0, None] + T[1] * s.ag4[:, 1, None] + T[2] * s.ag4[:, 2, None]
+                 - s.K34 @ self.x[:k]) / s.k44[:, None]
         return True
 
-
-    def _unflip(self, D, T):
-        """Where a triangle is mirrored within its plane (the in-plane part A = B^T D B of its gradient, B the
-        source plane's basis, has det A < 0), the target's in-plane part becomes U S diag(1, -1) V^T (A = U S V^T):
-        the same stretches, orientation kept. Brouet et al.'s target keeps any in-plane transform, a mirror
-        included, because the free fourth vertex carries the normal: nothing would stop a contact from folding a
-        triangle over its neighbours, nor unfold one that step 1 folded."""
-        t1, t2 = self.s.plane_basis
-        Dt1 = D[0] * t1[:, 0, None] + D[1] * t1[:, 1, None] + D[2] * t1[:, 2, None]
-        Dt2 = D[0] * t2[:, 0, None] + D[1] * t2[:, 1, None] + D[2] * t2[:, 2, None]
+    def _unflip(self, D, T, f):
+        """The triangles ``f`` are mirrored within their plane: the in-plane part A = B^T D B of their gradient (B
+        the source plane's basis) has det A < 0. Their target's in-plane part becomes U S diag(1, -1) V^T
+        (A = U S V^T): the same stretches, orientation kept. Brouet et al.'s target keeps any in-plane transform, a
+        mirror included, because the free fourth vertex carries the normal: nothing would stop a contact from
+        folding a triangle over its neighbours, nor unfold one that step 1 folded. Returns the energy added."""
+        t1, t2 = self.s.plane_basis[0][f], self.s.plane_basis[1][f]
+        Df = [D[j][f] for j in range(3)]
+        Dt1 = Df[0] * t1[:, 0, None] + Df[1] * t1[:, 1, None] + Df[2] * t1[:, 2, None]
+        Dt2 = Df[0] * t2[:, 0, None] + Df[1] * t2[:, 1, None] + Df[2] * t2[:, 2, None]
         A = np.stack([np.stack([np.einsum("ti,ti->t", t1, Dt1), np.einsum("ti,ti->t", t1, Dt2)], axis=1),
                       np.stack([np.einsum("ti,ti->t", t2, Dt1), np.einsum("ti,ti->t", t2, Dt2)], axis=1)], axis=1)
-        flipped = np.flatnonzero(A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0] < 0)
-        self.flipped = int(flipped.size)
-        if flipped.size == 0:
-            return
-        U, S, Vt = np.linalg.svd(A[flipped])
+        U, S, Vt = np.linalg.svd(A)
         U[:, :, 1] *= -1.0  # U S diag(1, -1) V^T = (U diag(1, -1)) S V^T
-        dA = np.einsum("tab,tb,tbc->tac", U, S, Vt) - A[flipped]
-        B = np.stack([t1[flipped], t2[flipped]], axis=1)  # (f, 2, 3): rows t1, t2
+        dA = np.einsum("tab,tb,tbc->tac", U, S, Vt) - A
+        B = np.stack([t1, t2], axis=1)  # (f, 2, 3): rows t1, t2
         dM = np.einsum("tai,tab,tbj->tij", B, dA, B)  # B^T dA B as a 3x3 acting on the plane
+        before = sum(np.einsum("ti,ti->t", Df[j] - T[j][f], Df[j] - T[j][f]) for j in range(3))
         for j in range(3):
-            T[j][flipped] += dM[:, :, j]
+            T[j][f] += dM[:, :, j]
+        after = sum(np.einsum("ti,ti->t", Df[j] - T[j][f], Df[j] - T[j][f]) for j in range(3))
+        return float(self.s.a[f] @ (after - before))
+
+
+def _cross(u, v):
+    """Row-wise cross product of (q, 3) arrays (numpy's cross is several times slower on many short rows)."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
 
 
 def _row_rhs(slots, coef, w, z, k):
@@ -344,7 +365,10 @@ class ConstrainedSolve:
                 if F_hist:
                     dF = np.stack([f_k - f for f in F_hist], axis=1)
                     dG = np.stack([g_k - g for g in G_hist], axis=1)
-                    gamma = np.linalg.lstsq(dF, f_k, rcond=None)[0]
+                    # least squares through the small normal equations (a few columns of 10^5 rows), regularized
+                    M = dF.T @ dF
+                    M[np.diag_indices_from(M)] += 1e-12 * np.trace(M) + 1e-300
+                    gamma = np.linalg.solve(M, dF.T @ f_k)
                     self._unpack(g_k - dG @ gamma)
                 F_hist.append(f_k)
                 G_hist.append(g_k)

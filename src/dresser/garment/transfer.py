@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.edges import unique_pairs
-from ..geometry.intersections import mesh_crossings
+from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
 from ..geometry.pushout import Spreader, push_out
 from ..geometry.surface import Surface
@@ -161,10 +161,12 @@ class GarmentBinding:
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
         layer_fixes = {"passes": 0}
         fixes = None
+        selfx = CrossingTracker(self.garment.F, V)  # one full check each; the repairs re-test what they move
+        bodyx = CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F))
         for p in range(3):
-            V, fold_fixes = self._smooth_folds(V, skin, tracker)
-            V, untangled = self._untangle(V, d_q)
-            V, verified, cr_body = self._verify(V, target_body, skin, body_N, tracker)
+            V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
+            V, untangled = self._untangle(V, selfx, d_q)
+            V, verified, cr_body = self._verify(V, bodyx, target_body, skin, body_N, tracker)
             layer_fixes["passes"] = p + 1
             if p == 0:
                 layer_fixes.update(untangled)
@@ -186,12 +188,12 @@ class GarmentBinding:
         final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
         report, spots = self._report(V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
                                      {"step1_inside": step1_inside, "final_in": final_in,
-                                      "inside_tests": tracker.tested}, target_body, cr_body)
+                                      "inside_tests": tracker.tested}, target_body, cr_body, selfx.update(V))
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
 
-    def _verify(self, V, body, skin, body_N, tracker, rounds=12):
+    def _verify(self, V, crossings, body, skin, body_N, tracker, rounds=12):
         """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
         no garment edge through a body triangle, no body edge through a garment triangle (both tested by
         :func:`~dresser.geometry.intersections.mesh_crossings`). Offenders move out with a raised-cosine falloff
@@ -214,7 +216,7 @@ class GarmentBinding:
                 ins = tracker.refresh()
             else:
                 ins = tracker(V)
-            cr = mesh_crossings(body.V, body.F, V, F)
+            cr = crossings.update(V)
             if before is None:
                 before = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
                           "inside_vertices": int(ins.sum())}
@@ -259,7 +261,7 @@ class GarmentBinding:
         else:
             tracker(V)
             ins = tracker.refresh()
-            cr = mesh_crossings(body.V, body.F, V, F)
+            cr = crossings.update(V)
         left = {"body_edges": int(cr.b_tri.size), "garment_edges": int(cr.a_tri.size),
                 "inside_vertices": int(ins.sum())}
         return V, {"before": before, "vertices_pushed": int(pushed_v), "garment_edges_pushed": int(pushed_ge),
@@ -271,13 +273,13 @@ class GarmentBinding:
         k = self.garment.n_vertices
         return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
 
-    def _new_self_crossings(self, V, clear_order=False):
+    def _new_self_crossings(self, V, crossings, clear_order=False):
         """The garment's edge-triangle crossings at ``V`` that the source does not have, leaving out rigid parts:
         (edges (q, 2), triangles (q,), parameters (q,)). With ``clear_order``, also those near an intersection of
         the source (within three edge rings): there the source has no layer order to restore, and an intersection
         that moved by a triangle is not a new one."""
         F = self.garment.F
-        sc = mesh_crossings(V, F)
+        sc = crossings.update(V)
         e, tri = sc.pairs()
         t = np.concatenate([sc.a_t, sc.b_t])
         skip = self.parts.vertex_mask
@@ -297,7 +299,7 @@ class GarmentBinding:
             cache["mask"] = np.asarray(self.rings(3) @ seeds.astype(np.float64) > 0).ravel()
         return cache["mask"]
 
-    def _smooth_folds(self, V, skin=None, tracker=None, rounds=8, rings=2, sweeps=10):
+    def _smooth_folds(self, V, crossings, skin=None, tracker=None, rounds=8, rings=2, sweeps=10):
         """Unfold where the garment folds over itself locally: around every new crossing whose edge and triangle
         are within a few edge rings of each other (a fold, not a layer), the displacement from the source is
         smoothed (Jacobi averaging over neighbours, the rest of the garment held) until no such crossing is left.
@@ -313,7 +315,7 @@ class GarmentBinding:
         deg = np.asarray(A.sum(axis=1)).ravel() - 1.0
         found = found_all = smoothed = r = 0
         for r in range(rounds):
-            e, tri, _ = self._new_self_crossings(V)
+            e, tri, _ = self._new_self_crossings(V, crossings)
             near = _in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2])
             if r == 0:
                 found, found_all = int(near.sum()), int(e.shape[0])
@@ -351,7 +353,7 @@ class GarmentBinding:
             cache[n] = ring_neighbourhood(self.garment.F, self.garment.n_vertices, n)
         return cache[n]
 
-    def _untangle(self, V, outward, rounds=6):
+    def _untangle(self, V, crossings, outward, rounds=6):
         """Push apart the layers that cross each other where the source does not. For every edge-triangle pair
         crossing on the target and not in the source, the outer of the two (farther from the body in the source)
         moves outward (``outward (k, 3)``: away from the body at every vertex) until the edge is back on the side of
@@ -367,7 +369,7 @@ class GarmentBinding:
         found = pushed = r = 0
         db = self.body_distance
         R = self.rings(2)
-        e, tri, t = self._new_self_crossings(V, clear_order=True)
+        e, tri, t = self._new_self_crossings(V, crossings, clear_order=True)
         for r in range(rounds):
             # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
             far = ~(_in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2]))
@@ -406,14 +408,16 @@ class GarmentBinding:
             if not idx:
                 break
             V_try = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
-            e_try, tri_try, t_try = self._new_self_crossings(V_try, clear_order=True)
+            e_try, tri_try, t_try = self._new_self_crossings(V_try, crossings, clear_order=True)
             if e_try.shape[0] >= count:  # a push that tangles more than it frees is not taken
+                crossings.update(V)
                 break
             V, e, tri, t = V_try, e_try, tri_try, t_try
             pushed += int(ok.sum())
         return V, {"new_found": found, "pushed": pushed, "rounds": r + 1}
 
-    def _report(self, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info, checks, body, cr_body):
+    def _report(self, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info, checks, body, cr_body,
+                cr_self):
         G = self.garment
 
         def normals(P):
@@ -435,7 +439,6 @@ class GarmentBinding:
         if self.tight.size:
             r = np.einsum("ki,ki->k", V[self.tight] - step1[self.tight], d_q[self.tight])
             tight_res = float(np.sqrt(np.mean(r * r)))
-        cr_self = mesh_crossings(V, G.F)
         keys = self._crossing_keys(cr_self)
         new_self = int((~np.isin(keys, self.source_self[0])).sum())
         violations = contacts.count_violations(V, tol=1e-6 * self.margin)

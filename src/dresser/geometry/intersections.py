@@ -166,32 +166,44 @@ def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
     return out
 
 
-def mesh_crossings(VA, FA, VB=None, FB=None):
+def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None):
     """Every edge-triangle crossing between two triangle meshes, or of one mesh with itself (``VB, FB`` None).
 
     Within one mesh, pairs of triangles sharing a vertex are tested only with the edge opposite it, and pairs
     sharing an edge not at all, so a crossing is always between parts that do not touch in the mesh.
+    ``subset``: only the pairs with a triangle among these (of the one mesh, or of B) are tested (the crossings of
+    the other triangles are known from an earlier call: :class:`CrossingTracker`).
     """
     VA = np.ascontiguousarray(VA, np.float64)
     FA = np.asarray(FA, np.int64)
     same = VB is None
     VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.asarray(FB, np.int64))
     empty = (np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0))
-    if FA.shape[0] == 0 or FB.shape[0] == 0:
+    if FA.shape[0] == 0 or FB.shape[0] == 0 or (subset is not None and len(subset) == 0):
         return Crossings(*empty, *empty)
     PA, PB = VA[FA], VB[FB]
-    I, J = _candidate_pairs(PA, None if same else PB)
+    if subset is None:
+        I, J = _candidate_pairs(PA, None if same else PB)
+    else:
+        subset = np.asarray(subset, np.int64)
+        Js, I = _candidate_pairs(PB[subset], PA)
+        J = subset[Js]
+        if same:  # each unordered pair once, a triangle never with itself
+            both = np.isin(I, subset)
+            keep = (I != J) & (~both | (I < J))
+            I, J = I[keep], J[keep]
     if same:
         shared_i, shared_j = _shared_corners(FA[I], FA[J])
     else:
         shared_i = shared_j = np.zeros((I.size, 3), bool)
     n_shared = shared_i.sum(axis=1)
     NA = np.cross(PA[:, 1] - PA[:, 0], PA[:, 2] - PA[:, 0])
-    NB = np.cross(PB[:, 1] - PB[:, 0], PB[:, 2] - PB[:, 0])
-    offA, offB = np.einsum("fd,fd->f", NA, PA[:, 0]), np.einsum("fd,fd->f", NB, PB[:, 0])
+    NB = NA if same else np.cross(PB[:, 1] - PB[:, 0], PB[:, 2] - PB[:, 0])
+    offA = np.einsum("fd,fd->f", NA, PA[:, 0])
+    offB = offA if same else np.einsum("fd,fd->f", NB, PB[:, 0])
     reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
     tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
-    tolB = 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
+    tolB = tolA if same else 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
     # a pair whose triangles lie wholly on one side of the other's plane cannot meet (shared corners count as on
     # both sides)
     sep_j = _separated(NA[I], offA[I], PB[J], tolA[I], shared_j)
@@ -206,3 +218,52 @@ def mesh_crossings(VA, FA, VB=None, FB=None):
         e, tri, t = _unique_crossings(e, tri, t, FA.shape[0])
         return Crossings(e, tri, t, *empty)
     return Crossings(ae, bt, at_, be, atri, bt_)
+
+
+class CrossingTracker:
+    """The crossings of a moving mesh B with a fixed mesh A (``A`` given), or of a moving mesh with itself, kept
+    current: after one full check, :meth:`update` re-tests only the pairs with a triangle that has a moved vertex
+    (a repair moves a few hundred vertices of a 33k-vertex garment; the full check is 20x the cost)."""
+
+    def __init__(self, F, V, A=None):
+        self.F = np.asarray(F, np.int64)
+        self.A = A  # (VA, FA) or None
+        self.V = np.array(V, np.float64)
+        self.cr = self._check(self.V, None)
+
+    def _check(self, V, subset):
+        if self.A is None:
+            return mesh_crossings(V, self.F, subset=subset)
+        return mesh_crossings(self.A[0], self.A[1], V, self.F, subset=subset)
+
+    def update(self, V):
+        """The crossings at ``V`` (:class:`Crossings`, as :func:`mesh_crossings` would give)."""
+        V = np.asarray(V, np.float64)
+        moved = np.any(V != self.V, axis=1)
+        if not moved.any():
+            return self.cr
+        tri = np.flatnonzero(moved[self.F].any(axis=1))
+        new = self._check(V, tri)
+        cr = self.cr
+        F = self.F
+        if self.A is None:  # drop what touches a moved vertex, then add what the moved triangles give
+            keep = ~moved[cr.a_edges].any(axis=1) & ~moved[F[cr.b_tri]].any(axis=1)
+            e = np.concatenate([cr.a_edges[keep], new.a_edges])
+            t = np.concatenate([cr.b_tri[keep], new.b_tri])
+            p = np.concatenate([cr.a_t[keep], new.a_t])
+            e, t, p = _unique_crossings(e, t, p, F.shape[0])
+            empty = (np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0))
+            self.cr = Crossings(e, t, p, *empty)
+        else:
+            nA = self.A[1].shape[0]
+            ka = ~moved[F[cr.b_tri]].any(axis=1)  # A's edges through B's triangles: B's triangle moved
+            kb = ~moved[cr.b_edges].any(axis=1)  # B's edges through A's triangles: B's edge moved
+            ae, bt, at_ = _unique_crossings(np.concatenate([cr.a_edges[ka], new.a_edges]),
+                                            np.concatenate([cr.b_tri[ka], new.b_tri]),
+                                            np.concatenate([cr.a_t[ka], new.a_t]), F.shape[0])
+            be, atri, bt_ = _unique_crossings(np.concatenate([cr.b_edges[kb], new.b_edges]),
+                                              np.concatenate([cr.a_tri[kb], new.a_tri]),
+                                              np.concatenate([cr.b_t[kb], new.b_t]), nA)
+            self.cr = Crossings(ae, bt, at_, be, atri, bt_)
+        self.V = V.copy()
+        return self.cr
