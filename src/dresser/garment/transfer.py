@@ -64,7 +64,7 @@ class GarmentResult:
 def _checkpoints(iterations):
     """Steps of the main solve at which the active set is updated: early and often while step 1's violations
     settle, then rarely, so most steps run with one factorization and Anderson's history intact."""
-    return {it for it in (1, 3, 6, 10, 16, 25, 40, 60) if it < iterations - 2}
+    return {it for it in (2, 6, 14, 30, 50) if it < iterations - 2}
 
 
 def _bary_in(V, corners, Q):
@@ -130,7 +130,7 @@ class GarmentBinding:
             self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit)
         return self.systems[key]
 
-    def apply(self, target_body, target_skeleton, *, iterations=40, w_rl=W_RL, w_fit=W_FIT):
+    def apply(self, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
         timings = {}
         t = time.perf_counter()
         check_same_topology(self.source_body, target_body, "source body", "target body")
