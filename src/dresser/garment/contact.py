@@ -11,14 +11,14 @@ target must keep:
   inside it); the first such face is the layer closest to the skin. On a target: <sum_j beta_j x_j - b^, n^_b> >= eps,
   n^_b the target body's normal at b: a linear inequality in the face's vertices.
 - **Layers** (garment vertex v, garment face f, beta, side s): the line through v along the garment's normal meets a
-  face f that is not within ``rings`` edge rings of v, within ``reach``. On a target: s <x_v - sum_j beta_j x_j, n_f>
-  >= min(source gap, eps), n_f the face's current normal. The side comes from the source; where the source already
-  passes through itself (v on the other side of f than most of its neighbours' pairs with the same part) the
-  neighbours' majority decides, which resolves the intersection where the layer order is clear.
+  face f that is not within ``rings`` edge rings of v, within ``reach``, and the segment between them does not pass
+  through the body. On a target: s <x_v - sum_j beta_j x_j, n_f> >= min(source gap, eps), n_f the face's current
+  normal. The side comes from the source; where the source already passes through itself (v on the other side of f
+  than most of its neighbours' pairs with the same part) the neighbours' majority decides, which resolves the
+  intersection where the layer order is clear.
 
-:class:`ContactProjector` enforces them inside the step-2 iterations (after every global step: Jacobi-averaged
-projections onto each violated half-space, a few sweeps), with the reference constraint of Brouet et al. and the
-real skin, so the shape step sees and smooths every correction; :mod:`.transfer` verifies the result exactly.
+:class:`Contacts` holds them, with one row per garment vertex for Brouet et al.'s constraint and the real skin, as
+the rows of the constrained step 2 (:class:`~dresser.garment.shape.ConstrainedSolve`).
 """
 
 from __future__ import annotations
@@ -125,29 +125,13 @@ def find_coverage(body_V, body_F, garment_V, garment_F, *, depth, reach, min_cos
 class Layers:
     """Garment vertices ``vertex (l,)`` over (``side`` +1) or under (-1) garment faces ``face (l,)`` of another
     part, at ``bary (l, 3)``; ``gap (l,)`` the distance to keep on a target: min(source gap, margin);
-    ``outer (l,)``: the vertex is the layer farther from the body; ``offset (l, 3)``: the source's vector from the face
-    point to the vertex in the face's frame (:func:`face_frames`)."""
+    """
 
     vertex: np.ndarray
     face: np.ndarray
     bary: np.ndarray
     side: np.ndarray
     gap: np.ndarray
-    outer: np.ndarray
-    offset: np.ndarray
-
-    def subset(self, keep):
-        return Layers(*(getattr(self, f)[keep] for f in ("vertex", "face", "bary", "side", "gap", "outer", "offset")))
-
-
-def face_frames(V, F):
-    """(m, 3, 3) orthonormal frames of triangles ``F``: rows first edge, in-plane perpendicular, normal."""
-    P = V[F]
-    e1 = P[:, 1] - P[:, 0]
-    e1 = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    return np.stack([e1, np.cross(n, e1), n], axis=1)
 
 
 def ring_neighbourhood(F, n, rings):
@@ -181,9 +165,8 @@ def _in_rows(R, rows, cols):
     return (lo < stop) & (keys[np.minimum(lo, keys.size - 1)] == cols)
 
 
-def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, body=None, exclude=None):
-    """Layer pairs of a garment (see the module docstring); ``body_distance (k,)`` the source distance of every
-    garment vertex to the body (which of two layers is the outer one). With ``body`` (a
+def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, exclude=None):
+    """Layer pairs of a garment (see the module docstring). With ``body`` (a
     :class:`~dresser.geometry.surface.Surface`), pairs whose connecting segment passes through the body are left
     out (a strap and the back panel seen through the shoulder are not layers). ``exclude (k,)`` bool: vertices that
     take part in no pair (nor their triangles)."""
@@ -223,10 +206,7 @@ def find_layers(garment_V, garment_F, body_distance, *, reach, margin, rings=2, 
     side = np.where(offset >= 0, 1, -1)
     side = _majority_side(v, tri, side, F, R)
     gap = np.minimum(np.abs(offset), margin)
-    db_face = np.einsum("qk,qk->q", bary, body_distance[F[tri]])
-    outer = body_distance[v] >= db_face
-    local = np.einsum("qcd,qd->qc", face_frames(V, F[tri]), V[v] - c)
-    return Layers(v.astype(np.int64), tri.astype(np.int64), bary, side.astype(np.int64), gap, outer, local)
+    return Layers(v.astype(np.int64), tri.astype(np.int64), bary, side.astype(np.int64), gap)
 
 
 def _majority_side(v, tri, side, F, R):
@@ -236,7 +216,6 @@ def _majority_side(v, tri, side, F, R):
         return side
     # pairs are "the same contact" when their vertices are ring neighbours and their faces share a ring
     # neighbourhood: compare through the faces' first vertices
-    q = v.size
     Rv = R[v][:, v]  # (q, q) vertex neighbourhood among the pairs' vertices
     fv = F[tri, 0]
     Rf = R[fv][:, fv]

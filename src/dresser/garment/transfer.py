@@ -35,7 +35,6 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
-from ..geometry.edges import unique_pairs
 from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
 from ..geometry.pushout import Spreader, push_out
@@ -65,14 +64,6 @@ def _checkpoints(iterations):
     """Steps of the main solve at which the active set is updated: early and often while step 1's violations
     settle, then rarely, so most steps run with one factorization and Anderson's history intact."""
     return {it for it in (2, 6, 14, 30, 50) if it < iterations - 2}
-
-
-def _bary_in(V, corners, Q):
-    """(q, 3) barycentric coordinates of points ``Q`` in triangles ``corners (q, 3)`` over ``V``, clipped inside."""
-    P = V[corners]
-    b = igl.barycentric_coordinates(np.ascontiguousarray(Q), *(np.ascontiguousarray(P[:, j]) for j in range(3)))
-    b = np.clip(np.nan_to_num(b, nan=1.0 / 3.0), 0.0, 1.0)
-    return b / np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
 
 
 def _inside_stretches(edges, t, k):
@@ -364,7 +355,6 @@ class GarmentBinding:
         Returns (V, counts)."""
         F = self.garment.F
         V0 = self.garment.V
-        src_keys = self.source_self[0]
         spread = Spreader(self.structure, V0, self.falloff_radius)
         found = pushed = r = 0
         db = self.body_distance
@@ -526,7 +516,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     coverage = find_coverage(source_body.V, source_body.F, garment.V, G_F, depth=1.5 * body_edge,
                              reach=6.0 * body_edge, faces=cover_faces)
     body_distance = scaling.body.distance(garment.V)
-    layers = find_layers(garment.V, G_F, body_distance, reach=4.0 * body_edge, margin=margin, body=scaling.body,
+    layers = find_layers(garment.V, G_F, reach=4.0 * body_edge, margin=margin, body=scaling.body,
                          exclude=parts.vertex_mask)
     timings["contacts"] = time.perf_counter() - t
     t = time.perf_counter()
