@@ -4,6 +4,7 @@ import igl
 import numpy as np
 import pytest
 
+from crossings import body_garment_crossings, self_crossings
 from dresser import io
 from dresser.garment import bind_garment_scaling, reference_bones
 from dresser.geometry.surface import Surface
@@ -102,15 +103,32 @@ def test_transfer_onto_the_heavy_body_has_no_penetration_and_keeps_the_design(da
 
 
 def test_identity_body_gives_the_garment_back_within_the_margin_fix(bodies, suit_binding):
+    """On its own body the garment comes back with only the source's own faults fixed: MakeHuman lets the skin through
+    this suit in 81 edge-triangle pairs and leaves vertices nearer than the margin; the transfer lifts the cloth
+    there (the shape term spreads a lift over the panel, as a stiff panel would), so it moves by at most the depth of
+    those faults plus the margin, and keeps its shape."""
     src, skel, _, _ = bodies
     garment, binding = suit_binding
     res = binding.apply(src, skel)
-    move = np.linalg.norm(res.garment.V - garment.V, axis=1)
-    clearance = igl.signed_distance(np.ascontiguousarray(garment.V), src.V, src.F)[0]
+    V = res.garment.V
+    move = np.linalg.norm(V - garment.V, axis=1)
     m = binding.margin
     assert res.report["penetrating_vertices"]["final"] == 0
-    assert move.max() <= 2.0 * m  # vertices closer than the margin (or inside) are pushed out, neighbours follow
-    assert move[clearance >= 4 * m].max() < 0.15 * m and np.median(move) < 0.01 * m
+    assert sum(body_garment_crossings(src.V, src.F, V, garment.F)) == 0
+    assert self_crossings(V, garment.F) <= self_crossings(garment.V, garment.F)
+    assert move.max() <= 3.0 * m and np.median(move) <= 0.5 * m
+    dev = _deviation(garment, V)
+    assert np.median(dev) < 1.0 and np.percentile(dev, 95) < 3.0
+    print(f"\nidentity body: move max {move.max() / m:.2f} / median {np.median(move) / m:.2f} margins; normal "
+          f"deviation median {np.median(dev):.2f} / p95 {np.percentile(dev, 95):.2f} deg")
+
+
+def _deviation(garment, V):
+    """(m,) degrees between every triangle's normal on ``V`` and on the source garment."""
+    def normals(P):
+        return igl.per_face_normals(np.ascontiguousarray(P), garment.F, np.zeros(0))
+
+    return np.degrees(np.arccos(np.clip((normals(V) * normals(garment.V)).sum(axis=1), -1.0, 1.0)))
 
 
 def test_cli_garment_two_bodies_and_a_tight_file(data, tmp_path, capsys):
@@ -155,23 +173,53 @@ def all_bindings(data, bodies):
     return {g: bind_garment(src, skel, io.read(data / f"garments/neutral_default/{g}.obj")) for g in GARMENTS}
 
 
+@pytest.fixture(scope="module")
+def source_counts(data, bodies):
+    """The source fits' own crossings, counted by the test's own exact test (tests/crossings.py)."""
+    src = bodies[0]
+    out = {}
+    for g in GARMENTS:
+        G = io.read(data / f"garments/neutral_default/{g}.obj")
+        out[g] = (sum(body_garment_crossings(src.V, src.F, G.V, G.F)), self_crossings(G.V, G.F))
+    return out
+
+
 @pytest.mark.parametrize("body", BODIES)
 @pytest.mark.parametrize("garment", GARMENTS)
-def test_every_garment_onto_every_body(data, all_bindings, garment, body):
+def test_every_garment_onto_every_body_is_clean_as_a_surface(data, all_bindings, source_counts, garment, body):
+    """Issue 13's acceptance, measured by this test's own exact edge-triangle count, not the pipeline's report:
+    no body edge through a garment triangle and no garment edge through a body triangle; no more self-intersection
+    pairs than the source has; no vertex inside the skin (winding number of the closed body); faces and order
+    unchanged; normal deviation median and p95 no worse than MakeHuman's own fit on that body and than step 1."""
     tgt = io.read(data / f"bodies/{body}/body_skin.obj")
-    res = all_bindings[garment].apply(tgt, io.read(data / f"bodies/{body}/skeleton_default.json"))
-    rep = res.report
-    w = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(res.garment.V))
+    binding = all_bindings[garment]
+    G = binding.garment
+    res = binding.apply(tgt, io.read(data / f"bodies/{body}/skeleton_default.json"))
+    V = res.garment.V
     peer = io.read(data / f"garments/{body}/{garment}.obj")
-    w_peer = igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(peer.V))
-    print(f"\n{garment} -> {body}: inside the skin dresser {int((w > 0.5).sum())} (step 1 "
-          f"{rep['penetrating_vertices']['step1']}) vs MakeHuman's fit {int((w_peer > 0.5).sum())}; normal deviation "
-          f"median {rep['normal_deviation_deg']['median']:.2f} / p95 {rep['normal_deviation_deg']['p95']:.1f} deg "
-          f"(step 1 {rep['normal_deviation_deg_step1']['median']:.2f} / {rep['normal_deviation_deg_step1']['p95']:.1f})")
-    assert int((w > 0.5).sum()) == 0 and rep["crossing_edges"]["final"] == 0
-    assert rep["normal_deviation_deg"]["median"] < rep["normal_deviation_deg_step1"]["median"]
-    assert rep["normal_deviation_deg"]["p95"] < rep["normal_deviation_deg_step1"]["p95"]
-    assert np.array_equal(res.garment.face_vertices, all_bindings[garment].garment.face_vertices)
+    body_edges, garment_edges = body_garment_crossings(tgt.V, tgt.F, V, G.F)
+    self_x = self_crossings(V, G.F)
+    inside = int((igl.winding_number(tgt.V, tgt.F, np.ascontiguousarray(V)) > 0.5).sum())
+    dev, dev1, dev_mh = (_deviation(G, P) for P in (V, res.step1, peer.V))
+    stats = {k: (float(np.median(d)), float(np.percentile(d, 95))) for k, d in
+             (("dresser", dev), ("step1", dev1), ("makehuman", dev_mh))}
+    src_body, src_self = source_counts[garment]
+    mh_body = sum(body_garment_crossings(tgt.V, tgt.F, peer.V, G.F))
+    print(f"\n{garment} -> {body}: body/garment crossings {body_edges} + {garment_edges} (source {src_body}, "
+          f"MakeHuman's fit {mh_body}), self-intersections {self_x} (source {src_self}), inside {inside}; normal "
+          f"deviation median / p95 dresser {stats['dresser'][0]:.2f} / {stats['dresser'][1]:.1f}, step 1 "
+          f"{stats['step1'][0]:.2f} / {stats['step1'][1]:.1f}, MakeHuman {stats['makehuman'][0]:.2f} / "
+          f"{stats['makehuman'][1]:.1f} deg")
+    assert body_edges == 0 and garment_edges == 0
+    assert self_x <= src_self
+    assert inside == 0
+    assert np.array_equal(res.garment.face_vertices, G.face_vertices)
+    assert np.array_equal(res.garment.face_sizes, G.face_sizes)
+    for q in (0, 1):
+        assert stats["dresser"][q] <= stats["step1"][q] and stats["dresser"][q] <= stats["makehuman"][q]
+    rep = res.report  # the report says the same as the test's own count
+    assert rep["body_garment_crossings"]["final"] == 0 and rep["penetrating_vertices"]["final"] == 0
+    assert rep["self_intersections"]["final"] <= rep["self_intersections"]["source"]
 
 
 def test_step2_lagged_global_step_converges_to_the_exact_anisotropic_solve(data):
