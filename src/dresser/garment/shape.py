@@ -217,8 +217,9 @@ class _State:
 
     def _unflip(self, D, T, f):
         """The triangles ``f`` are mirrored within their plane: the in-plane part A = B^T D B of their gradient (B
-        the source plane's basis) has det A < 0. Their target's in-plane part becomes U S diag(1, -1) V^T
-        (A = U S V^T): the same stretches, orientation kept. Brouet et al.'s target keeps any in-plane transform, a
+        the source plane's basis) has det A < 0. Their target's in-plane part becomes m U diag(1, -1) V^T
+        (A = U S V^T, m the mean of S): the nearest rotation with the flip undone, at the triangle's mean stretch
+        (keeping S itself would only pull a fold flat, toward zero area, and stop there). Brouet et al.'s target keeps any in-plane transform, a
         mirror included, because the free fourth vertex carries the normal: nothing would stop a contact from
         folding a triangle over its neighbours, nor unfold one that step 1 folded. Returns the energy added."""
         t1, t2 = self.s.plane_basis[0][f], self.s.plane_basis[1][f]
@@ -228,8 +229,8 @@ class _State:
         A = np.stack([np.stack([np.einsum("ti,ti->t", t1, Dt1), np.einsum("ti,ti->t", t1, Dt2)], axis=1),
                       np.stack([np.einsum("ti,ti->t", t2, Dt1), np.einsum("ti,ti->t", t2, Dt2)], axis=1)], axis=1)
         U, S, Vt = np.linalg.svd(A)
-        U[:, :, 1] *= -1.0  # U S diag(1, -1) V^T = (U diag(1, -1)) S V^T
-        dA = np.einsum("tab,tb,tbc->tac", U, S, Vt) - A
+        U[:, :, 1] *= -1.0
+        dA = S.mean(axis=1)[:, None, None] * np.einsum("tab,tbc->tac", U, Vt) - A
         B = np.stack([t1, t2], axis=1)  # (f, 2, 3): rows t1, t2
         dM = np.einsum("tai,tab,tbj->tij", B, dA, B)  # B^T dA B as a 3x3 acting on the plane
         before = sum(np.einsum("ti,ti->t", Df[j] - T[j][f], Df[j] - T[j][f]) for j in range(3))
