@@ -284,16 +284,39 @@ def _cmd_garment(args):
         reports[str(path)] = rep
         if not args.quiet:
             _print_lost(out, lost)
-            pen = rep["penetrating_vertices"]
+            pen, bg, sx = rep["penetrating_vertices"], rep["body_garment_crossings"], rep["self_intersections"]
             dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
             print(f"{out}: {rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
-                  f"{pen['source']}); edges crossing {rep['crossing_edges']['final']}; normal deviation median "
-                  f"{dev['median']:.1f} deg (step 1: {dev1['median']:.1f}); min clearance {rep['min_clearance']:.3g}")
+                  f"{pen['source']}); body/garment crossings {bg['final']} (source: {bg['source']}); "
+                  f"self-intersections {sx['final']} (source: {sx['source']}); normal deviation median / p95 "
+                  f"{dev['median']:.1f} / {dev['p95']:.1f} deg (step 1: {dev1['median']:.1f} / {dev1['p95']:.1f}); "
+                  f"min clearance {rep['min_clearance']:.3g}")
     from .report import garment_page
 
     _finish(args, reports, args.target_body, bodies, results, inputs, t0,
             lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: garment transfer"))
-    return 0
+    return _garment_qa_status(reports)
+
+
+def _garment_qa_status(reports):
+    """Exit status of a garment run: 1, with one line per broken guarantee on stderr, where the run's own QA found
+    cloth inside the skin, skin through cloth or cloth through cloth beyond the source's (the outputs are written
+    so the spots can be looked at), else 0."""
+    broken = []
+    for target, rep in reports.items():
+        what = []
+        if rep["penetrating_vertices"]["final"]:
+            what.append(f"{rep['penetrating_vertices']['final']} vertices inside the skin")
+        if rep["body_garment_crossings"]["final"]:
+            what.append(f"{rep['body_garment_crossings']['final']} body/garment edge-triangle crossings")
+        sx = rep["self_intersections"]
+        if sx["final"] > sx["source"]:
+            what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
+        if what:
+            broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
+    for line in broken:
+        print(line, file=sys.stderr)
+    return 1 if broken else 0
 
 
 def _write_reports(pattern, reports, targets, inputs):
@@ -465,7 +488,7 @@ def build_parser():
     gar.add_argument("--tight-group", metavar="NAME", help="OBJ group of the garment that is tight")
     gar.add_argument("--margin", type=float, help="minimum distance from the skin, body units "
                                                   "(default 0.3 x the body's mean edge length)")
-    gar.add_argument("--iterations", type=int, default=10, help="local-global iterations of step 2")
+    gar.add_argument("--iterations", type=int, default=25, help="local-global iterations of step 2")
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")

@@ -129,7 +129,7 @@ def _save_garment(out, source, target, garment, res, filename):
     rep = res.report
     qa = {"points": rep["vertices"], "new_penetrations": rep["penetrating_vertices"]["final"],
           "inside_on_purpose": rep["penetrating_vertices"]["source"],
-          "crossing_segments": rep["crossing_edges"]["final"], "roots_on_scalp": "-", "root_offset_max_rel": "-",
+          "crossing_segments": rep["body_garment_crossings"]["final"], "roots_on_scalp": "-", "root_offset_max_rel": "-",
           "length_ratio_over_scale": rep["edge_length_ratio"]["median"], "inverted_tets": "-",
           "hair_points_in_inverted_tets": "-"}
     return _record(out, filename, res.garment, rep, "casual suit (garment)",

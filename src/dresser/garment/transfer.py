@@ -78,12 +78,20 @@ def _inside_stretches(edges, t, k):
     return edges[first], 0.5 * (t[first] + t_out)
 
 
-def _crossing_points(VA, VB, edges_of, t, same_mesh=True):
-    """Points where the edges ``edges_of (q, 2)`` (vertices of ``VA``) cross, at parameters ``t``."""
-    if edges_of.shape[0] == 0:
+def _crossing_points(V, edges, t):
+    """(q, 3) points where the edges ``edges (q, 2)`` (vertices of ``V``) cross, at parameters ``t``."""
+    if edges.shape[0] == 0:
         return np.zeros((0, 3))
-    a, b = VA[edges_of[:, 0]], VA[edges_of[:, 1]]
+    a, b = V[edges[:, 0]], V[edges[:, 1]]
     return a + t[:, None] * (b - a)
+
+
+def _spots(body_V, V, body_cr, self_cr):
+    """QA spots: where skin and cloth cross (both ways) and where the cloth crosses itself, (q, 3) each."""
+    e_self, _ = self_cr.pairs()
+    return {"body_crossings": np.concatenate([_crossing_points(body_V, body_cr.a_edges, body_cr.a_t),
+                                              _crossing_points(V, body_cr.b_edges, body_cr.b_t)]),
+            "self_intersections": _crossing_points(V, e_self, np.concatenate([self_cr.a_t, self_cr.b_t]))}
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,7 +112,12 @@ class GarmentBinding:
     body_distance: np.ndarray  # (k,) source distance of every garment vertex to the body
     source_self: tuple  # (crossing keys (q,) int64 of the source's own self-intersections, count)
     source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
+    source_points: dict  # the source's QA spots (see source_spots)
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
+
+    def source_spots(self):
+        """Where the source fit itself lets skin through cloth and cloth through cloth: {name: (q, 3) points}."""
+        return self.source_points
 
     @property
     def falloff_radius(self):
@@ -432,12 +445,7 @@ class GarmentBinding:
         keys = self._crossing_keys(cr_self)
         new_self = int((~np.isin(keys, self.source_self[0])).sum())
         violations = contacts.count_violations(V, tol=1e-6 * self.margin)
-        e_self, _ = cr_self.pairs()
-        t_self = np.concatenate([cr_self.a_t, cr_self.b_t])
-        spots = {"body_crossings": np.concatenate([
-                     _crossing_points(body.V, None, cr_body.a_edges, cr_body.a_t),
-                     _crossing_points(V, None, cr_body.b_edges, cr_body.b_t)]),
-                 "self_intersections": _crossing_points(V, None, e_self, t_self)}
+        spots = _spots(body.V, V, cr_body, cr_self)
         before = fixes["before"]
         left = fixes["left"]
         report = {
@@ -521,12 +529,13 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     timings["contacts"] = time.perf_counter() - t
     t = time.perf_counter()
     src_self = mesh_crossings(garment.V, G_F)
-    src_body = mesh_crossings(source_body.V, source_body.F, garment.V, G_F).count
+    src_body_cr = mesh_crossings(source_body.V, source_body.F, garment.V, G_F)
+    src_body = src_body_cr.count
     timings["source_checks"] = time.perf_counter() - t
     t = time.perf_counter()
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
-                             src_body)
+                             src_body, _spots(source_body.V, garment.V, src_body_cr, src_self))
     e_src, tri_src = src_self.pairs()
     # the source's own tangles, rigid parts aside (a buckle sunk into its strap moves with the strap)
     free = ~parts.vertex_mask[e_src].any(axis=1) & ~parts.vertex_mask[G_F[tri_src]].any(axis=1)

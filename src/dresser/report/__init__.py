@@ -19,6 +19,7 @@ __all__ = ["hair_page", "garment_page", "files_page", "write_page", "Page"]
 
 HEAD, HAIR, BODY, GARMENT, STEP1 = "#dcc3ad", "#5b3a24", "#d9c1ad", "#3f6e9e", "#9a7fb8"
 INSIDE, TUCKED = "#e0102f", "#f39c12"
+SKIN_THROUGH, CLOTH_THROUGH = "#ff00c8", "#00c8ff"  # QA spots of a garment: body/garment and cloth/cloth crossings
 
 
 def write_page(path, page, inputs=()):
@@ -164,10 +165,17 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
     body = binding.source_body
     page = Page(title, "Source body and garment on the left, each target body with the transferred garment on the "
                        "right (step 1, proportional scaling, is a hidden layer). Red points are garment vertices "
-                       "inside the target skin.")
+                       "inside the target skin, magenta points where skin and cloth cross as surfaces (an edge of one "
+                       "through a triangle of the other), cyan points where the garment crosses itself; on the "
+                       "source they show what the source fit itself does.")
     page.source_label = "source body"
     page.source.append(Layer("src-body", "source body", "mesh", body.V, body.F, BODY, skin=True))
     page.source.append(Layer("src-garment", "source garment", "mesh", G.V, G.F, GARMENT))
+    src_spots = binding.source_spots()
+    page.source.append(Layer("src-body-x", f"skin through cloth ({len(src_spots['body_crossings'])})", "points",
+                             src_spots["body_crossings"], color=SKIN_THROUGH, size=6))
+    page.source.append(Layer("src-self-x", f"cloth through cloth ({len(src_spots['self_intersections'])})", "points",
+                             src_spots["self_intersections"], color=CLOTH_THROUGH, size=6))
     page.colorings = {"clearance": clearance_coloring(3 * binding.margin, " (red: inside)"),
                       "deviation": degrees_coloring("normal deviation from the source (deg)"),
                       "length": ratio_coloring("edge length ratio")}
@@ -186,8 +194,15 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
         garment = Layer("res-garment", "transferred garment", "mesh", V, G.F, GARMENT)
         garment.values = {"clearance": clearance, "deviation": _per_vertex(V.shape[0], G.F, dev),
                           "length": _per_vertex(V.shape[0], E, ratio)}
+        spots = res.spots
+        body_x = spots.get("body_crossings", np.zeros((0, 3)))
+        self_x = spots.get("self_intersections", np.zeros((0, 3)))
         layers = [Layer("tgt-body", "target body", "mesh", target.V, target.F, BODY, skin=True), garment,
-                  Layer("res-inside", f"inside the skin ({inside.size})", "points", V[inside], color=INSIDE, size=7)]
+                  Layer("res-inside", f"inside the skin ({inside.size})", "points", V[inside], color=INSIDE, size=7),
+                  Layer("res-body-x", f"skin through cloth ({len(body_x)})", "points", body_x, color=SKIN_THROUGH,
+                        size=7),
+                  Layer("res-self-x", f"cloth through cloth ({len(self_x)})", "points", self_x, color=CLOTH_THROUGH,
+                        size=7)]
         hists = [("normal deviation from the source (final)", "degrees", dev, None)]
         if res.step1 is not None:
             step1 = np.asarray(res.step1, np.float64)
@@ -198,9 +213,15 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
         hists += [("edge length ratio (final / source)", "ratio", ratio[l0 > 0], 1.0),
                   ("clearance to the target skin (negative = inside)", "body units", clearance, binding.margin)]
         pen, dev_r, dev1 = rep["penetrating_vertices"], rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
+        bg, sx = rep["body_garment_crossings"], rep["self_intersections"]
         headline = [
             ("vertices", rep["vertices"]), ("inside the skin: final", pen["final"]), ("inside: step 1", pen["step1"]),
-            ("inside: source", pen["source"]), ("edges crossing the skin", rep["crossing_edges"]["final"]),
+            ("inside: source", pen["source"]),
+            ("skin/cloth crossings: final / before repair / source",
+             f"{bg['final']} / {bg['before_repair']} / {bg['source']}"),
+            ("self-intersections: final / source (new before repair)",
+             f"{sx['final']} / {sx['source']} ({sx['new_before_repair']})"),
+            ("layer pairs violated / kept", f"{rep['layer_pairs']['violated']} / {rep['layer_pairs']['pairs']}"),
             ("min clearance", rep["min_clearance"]), ("margin", rep["margin"]),
             ("normal deviation median / p95 (deg)", f"{dev_r['median']:.3g} / {dev_r['p95']:.3g}"),
             ("step 1 normal deviation median / p95", f"{dev1['median']:.3g} / {dev1['p95']:.3g}"),
