@@ -85,7 +85,9 @@ def run_demo(out_dir, progress=print):
     records.append(_save_garment(out, body_path, heavy_path, suit_path, gres, "male_casualsuit02_on_male_heavy.obj"))
     records[-1]["page"] = _page_file(out, "casualsuit.html", garment_page(
         garment_binding, [("body_male_heavy", heavy, gres)], title="MakeHuman casual suit onto the heavy male body"))
-    progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}")
+    progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}, "
+             f"skin/cloth crossings {gres.report['body_garment_crossings']['final']}, "
+             f"self-intersections {gres.report['self_intersections']['final']}")
     summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
     write_json(out / "summary.json", summary)
     write_text(out / "index.html", _page(records, summary["seconds"]))
