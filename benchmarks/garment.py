@@ -66,9 +66,14 @@ def run(label, garment, src, src_skel, targets, target=None):
     print(f"{label}: {garment.n_vertices} vertices; median of {REPEATS}: bind {med[0]:.2f} s, first apply "
           f"{med[1]:.2f} s (bind + first {med[0] + med[1]:.2f} s), next body {med[2]:.2f} s; steps of the last "
           f"target {steps}")
-    print(f"  final: inside {rep['penetrating_vertices']['final']}, crossing edges {rep['crossing_edges']['final']}, "
-          f"normal deviation median {rep['normal_deviation_deg']['median']:.2f} deg "
-          f"(step 1 {rep['normal_deviation_deg_step1']['median']:.2f})")
+    dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
+    print(f"  final: inside {rep['penetrating_vertices']['final']}, skin/cloth crossings "
+          f"{rep['body_garment_crossings']['final']} (source {rep['body_garment_crossings']['source']}), "
+          f"self-intersections {rep['self_intersections']['final']} (source {rep['self_intersections']['source']}), "
+          f"normal deviation median / p95 {dev['median']:.2f} / {dev['p95']:.1f} deg "
+          f"(step 1 {dev1['median']:.2f} / {dev1['p95']:.1f}); solve {rep['solve']}")
+    bind_steps = {k[5:]: round(v, 2) for k, v in rep["timings_s"].items() if k.startswith("bind_")}
+    print(f"  bind steps of the last run {bind_steps}")
     b1, a1 = float(np.median(b1s)), float(np.median(a1s))
     print(f"  step-1-only baseline: bind {b1:.2f} s, apply {a1:.3f} s; full transfer / step 1 only: "
           f"bind {med[0] / b1:.1f}x, apply {med[2] / a1:.0f}x")
