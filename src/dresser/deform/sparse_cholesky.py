@@ -43,3 +43,63 @@ class Cholesky:
         else:
             X = self._lu.solve(B2)
         return X.reshape(-1) if vec else X
+
+
+class PatternedLDL:
+    """Factorizations of symmetric positive definite matrices that share one sparsity pattern ``pattern (n, n)``:
+    the symbolic analysis is done once, each :meth:`factor` redoes only the numbers.
+
+    The garment's constrained step 2 refactors its matrix whenever contact rows join or leave the active set; every
+    row it can ever activate is known at bind time, so the union of their patterns is fixed. qdldl (OSQP's LDL^T,
+    wheels for every platform) refactors that way: on the 33k-vertex benchmark garment 0.025 s per update and 0.046 s
+    for the first factorization, where cholespy takes 0.19 s for each (it analyses every time); a 3-RHS solve costs
+    4.4 ms against cholespy's 2.1 ms (measured here). Without qdldl, every factorization is a fresh
+    :class:`Cholesky`.
+    """
+
+    def __init__(self, pattern):
+        P = sp.csc_matrix(pattern)
+        P.sum_duplicates()
+        P.sort_indices()
+        self.n = P.shape[0]
+        self.indptr, self.indices = P.indptr.copy(), P.indices.copy()
+        cols = np.repeat(np.arange(self.n), np.diff(self.indptr))
+        self._keys = cols.astype(np.int64) * self.n + self.indices  # column-major order: sorted
+        self._solver = None
+        try:
+            import qdldl  # noqa: F401 (only whether it is there)
+        except ImportError:
+            self.backend = "cholespy"
+        else:
+            self.backend = "qdldl"
+
+    def positions(self, rows, cols):
+        """Indices into the pattern's data of entries (rows, cols); -1 where an entry is not in the pattern."""
+        key = np.asarray(cols, np.int64) * self.n + np.asarray(rows, np.int64)
+        pos = np.minimum(np.searchsorted(self._keys, key), self._keys.size - 1)
+        return np.where(self._keys[pos] == key, pos, -1)
+
+    def matrix(self, data):
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def factor(self, data):
+        """Factor the matrix with these values (in the pattern's order); returns self."""
+        A = self.matrix(np.asarray(data, np.float64))
+        if self.backend == "qdldl":
+            import qdldl
+
+            if self._solver is None:
+                self._solver = qdldl.Solver(A)
+            else:
+                self._solver.update(A)
+        else:
+            self._solver = Cholesky(A)
+        return self
+
+    def solve(self, B):
+        B = np.asarray(B, dtype=np.float64)
+        if self.backend != "qdldl":
+            return self._solver.solve(B)
+        if B.ndim == 1:
+            return self._solver.solve(B)
+        return np.stack([self._solver.solve(np.ascontiguousarray(B[:, j])) for j in range(B.shape[1])], axis=1)

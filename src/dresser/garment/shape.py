@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..deform.sparse_cholesky import Cholesky
+from ..deform.sparse_cholesky import Cholesky, PatternedLDL
 
 
 def _frames(V, F, n):
@@ -40,14 +40,21 @@ def _frames(V, F, n):
     return M, area2
 
 
-def _row_penalties(slots, coef, w, k):
-    """(k, k) sum of w_r a_r a_r^T over rows with up to four entries each (``slots``, ``coef`` (r, 4))."""
+def _row_entries(slots, coef, w):
+    """Entries (rows, cols, values) of the sum of w_r a_r a_r^T over rows with up to four entries each
+    (``slots``, ``coef`` (r, 4)); zero entries left out."""
     C = coef * np.sqrt(w)[:, None]
     I = np.repeat(slots, slots.shape[1], axis=1).ravel()
     J = np.tile(slots, (1, slots.shape[1])).ravel()
     vals = (C[:, :, None] * C[:, None, :]).ravel()
     keep = vals != 0
-    return sp.csr_matrix((vals[keep], (I[keep], J[keep])), shape=(k, k))
+    return I[keep], J[keep], vals[keep]
+
+
+def _row_penalties(slots, coef, w, k):
+    """(k, k) sum of w_r a_r a_r^T over rows with up to four entries each (``slots``, ``coef`` (r, 4))."""
+    I, J, vals = _row_entries(slots, coef, w)
+    return sp.csr_matrix((vals, (I, J)), shape=(k, k))
 
 
 def _unit(v):
@@ -59,7 +66,7 @@ class ShapeSystem:
     """The target-independent part of step 2 for one garment: frames, the eliminated shape stiffness and its
     factorization (built once per binding and per weights; :meth:`solve` per target)."""
 
-    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0):
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=()):
         k = src_V.shape[0]
         m = F.shape[0]
         self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
@@ -93,6 +100,22 @@ class ShapeSystem:
         self.L = L
         self.base = (L + sp.diags(self.b + self.reg)).tocsr()
         self.chol = Cholesky(self.base)
+        # the union of the base pattern and every contact row's (``rows``: (r, s) vertex slots of the rows that
+        # can be activated, fixed at bind time): each target refactors numerically only (PatternedLDL)
+        B = self.base.tocoo()
+        I, J = [B.row], [B.col]
+        for slots in rows:
+            slots = np.asarray(slots, np.int64)
+            if slots.size:
+                I.append(np.repeat(slots, slots.shape[1], axis=1).ravel())
+                J.append(np.tile(slots, (1, slots.shape[1])).ravel())
+        I, J = np.concatenate(I), np.concatenate(J)
+        self.pattern = sp.csc_matrix((np.ones(I.size), (I, J)), shape=(k, k))
+        self.pattern.sum_duplicates()
+        self.pattern.sort_indices()
+        ldl = PatternedLDL(self.pattern)
+        self.base_data = np.zeros(self.pattern.nnz)
+        self.base_data[ldl.positions(B.row, B.col)] += B.data
         # the shape term's right-hand side per global step is G_t T_t^T (three vertices, fourth eliminated) and the
         # fourth vertex is recovered from a_t T_t g_4
         ratio = self.k34 / self.k44[:, None]
@@ -276,6 +299,7 @@ class ConstrainedSolve:
         self.u = np.zeros((0, 3))
         self.chol = system.chol
         self.refactors = 0
+        self.ldl = PatternedLDL(system.pattern)
 
     @property
     def X(self):
@@ -301,8 +325,13 @@ class ConstrainedSolve:
         self.z = np.concatenate([self.z[keep], self.c.project(self.X, rows, q)])
         self.u = np.concatenate([self.u[keep], np.zeros_like(q)])
         if self.active.size:
-            self.chol = Cholesky(self.s.base + _row_penalties(self.c.slots[self.active], self.c.coef[self.active],
-                                                              self.w, self.s.k))
+            I, J, vals = _row_entries(self.c.slots[self.active], self.c.coef[self.active], self.w)
+            pos = self.ldl.positions(I, J)
+            if (pos >= 0).all():  # the usual case: the rows the binding knew
+                data = self.s.base_data + np.bincount(pos, weights=vals, minlength=self.s.base_data.size)
+                self.chol = self.ldl.factor(data)
+            else:
+                self.chol = Cholesky(self.s.base + sp.csr_matrix((vals, (I, J)), shape=(self.s.k, self.s.k)))
         else:
             self.chol = self.s.chol
         self.refactors += 1

@@ -131,7 +131,9 @@ class GarmentBinding:
         """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
         key = (float(w_rl), float(w_fit))
         if key not in self.systems:
-            self.systems[key] = ShapeSystem(self.garment.V, self.garment.F, tight=self.tight, w_rl=w_rl, w_fit=w_fit)
+            F = self.garment.F
+            rows = (F[self.coverage.face], np.concatenate([self.layers.vertex[:, None], F[self.layers.face]], axis=1))
+            self.systems[key] = ShapeSystem(self.garment.V, F, tight=self.tight, w_rl=w_rl, w_fit=w_fit, rows=rows)
         return self.systems[key]
 
     def apply(self, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
