@@ -46,6 +46,57 @@ class RigidParts:
         return out
 
 
+def crossings_per_part(parts, V, F):
+    """(parts,) edge-triangle crossings of each part with the rest of the garment at ``V``."""
+    from ..geometry.intersections import mesh_crossings
+
+    out = np.zeros(parts.count, np.int64)
+    for i, (verts, _, _) in enumerate(parts.pieces):
+        mine = np.zeros(V.shape[0], bool)
+        mine[verts] = True
+        tri = np.flatnonzero(mine[F].any(axis=1))
+        out[i] = mesh_crossings(V, F, subset=tri).count
+    return out
+
+
+def seat(parts, V_source, V, F, source_counts, step, max_lift):
+    """Lift every part that crosses its host more than in the source off the host, along the host's mean normal on
+    the part's side, by ``step`` at a time up to ``max_lift`` (a buckle on a strap that bent under it): the first
+    lift that brings its crossings back to the source's count, else the one with the fewest. Returns V (copied)
+    and the lifts (parts,)."""
+    V = np.array(V, np.float64, copy=True)
+    now = crossings_per_part(parts, V, F)
+    lifts = np.zeros(parts.count)
+    for i, (verts, tri, bary) in enumerate(parts.pieces):
+        if now[i] <= source_counts[i]:
+            continue
+        n0 = _normals(V_source, F[tri]).mean(axis=0)
+        host0 = np.einsum("vk,vkd->vd", bary, V_source[F[tri]])
+        side = np.sign(np.dot(V_source[verts].mean(axis=0) - host0.mean(axis=0), n0)) or 1.0
+        n = _normals(V, F[tri]).mean(axis=0)
+        n = side * n / (np.linalg.norm(n) or 1.0)
+        base = V[verts].copy()
+        best, best_count = 0.0, now[i]
+        for lift in np.arange(step, max_lift + 0.5 * step, step):
+            V[verts] = base + lift * n
+            c = crossings_per_part(_Single(verts), V, F)[0]
+            if c < best_count:
+                best, best_count = lift, c
+            if c <= source_counts[i]:
+                break
+        V[verts] = base + best * n
+        lifts[i] = best
+    return V, lifts
+
+
+class _Single:
+    """One part as a RigidParts-like list (for :func:`crossings_per_part`)."""
+
+    def __init__(self, verts):
+        self.pieces = ((verts, None, None),)
+        self.count = 1
+
+
 def _normals(V, F):
     P = V[F]
     n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])

@@ -43,7 +43,7 @@ from ..geometry.tracking import InsideTracker
 from ..model import Mesh
 from .contact import (Contacts, _in_rows, face_normals, find_coverage, find_layers, ring_neighbourhood,
                       vertex_normals)
-from .parts import find_rigid_parts
+from .parts import crossings_per_part, find_rigid_parts, seat
 from .scaling import bind_garment_scaling
 from .shape import ConstrainedSolve, ShapeSystem
 
@@ -113,6 +113,7 @@ class GarmentBinding:
     source_self: tuple  # (crossing keys (q,) int64 of the source's own self-intersections, count)
     source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
     source_points: dict  # the source's QA spots (see source_spots)
+    part_crossings: np.ndarray  # (parts,) crossings of every rigid part with the rest in the source
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
 
     def source_spots(self):
@@ -161,11 +162,14 @@ class GarmentBinding:
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
         V = solver.X.copy()
+        lifts = np.zeros(0)
         if self.parts.count:
             V = self.parts.place(self.garment.V, V, self.garment.F)
+            V, lifts = seat(self.parts, self.garment.V, V, self.garment.F, self.part_crossings, 0.25 * self.margin,
+                            2.0 * self.margin)
         # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
-        layer_fixes = {"passes": 0}
+        layer_fixes = {"passes": 0, "part_lifts": lifts.tolist()}
         fixes = None
         selfx = CrossingTracker(self.garment.F, V)  # one full check each; the repairs re-test what they move
         bodyx = CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F))
@@ -467,7 +471,8 @@ class GarmentBinding:
                                    "new_before_repair": layer_fixes["new_before_repair"]},
             "layer_pairs": {"pairs": int(self.layers.face.size), "violated": violations["layers"]},
             "covered_body_vertices": {"pairs": int(self.coverage.face.size), "violated": violations["coverage"]},
-            "rigid_parts": int(self.parts.count),
+            "rigid_parts": {"count": int(self.parts.count),
+                            "lifted": int(np.count_nonzero(layer_fixes.get("part_lifts", [])))},
             "inside_tests": {"vertex_tests": checks["inside_tests"], "vertices": int(V.shape[0])},
             "min_clearance": float(sd.min()),
             "margin": self.margin,
@@ -537,7 +542,8 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     t = time.perf_counter()
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
-                             src_body, _spots(source_body.V, garment.V, src_body_cr, src_self))
+                             src_body, _spots(source_body.V, garment.V, src_body_cr, src_self),
+                             crossings_per_part(parts, garment.V, G_F))
     e_src, tri_src = src_self.pairs()
     # the source's own tangles, rigid parts aside (a buckle sunk into its strap moves with the strap)
     free = ~parts.vertex_mask[e_src].any(axis=1) & ~parts.vertex_mask[G_F[tri_src]].any(axis=1)
