@@ -227,6 +227,13 @@ def _majority_side(v, tri, side, F, R):
 VERTEX, PLANE, LAYER = 0, 1, 2  # kinds of contact rows
 
 
+def _onto_halfspace(z, i, point, normal, offset):
+    """Project rows ``i`` of ``z`` (in place) onto <z - point, normal> >= offset (unit normals)."""
+    gap = np.einsum("qd,qd->q", z[i] - point, normal) - offset
+    low = gap < 0
+    z[i[low]] -= gap[low, None] * normal[low]
+
+
 class Contacts:
     """The contact rows of a garment on one target, for the constrained step 2 (:class:`~.shape.ConstrainedSolve`).
 
@@ -348,29 +355,19 @@ class Contacts:
         if i.size:
             v = rows[i]
             for _ in range(2):  # two half-spaces (reference surface, real skin): alternate projections
-                gap = np.einsum("qd,qd->q", z[i] - self.p_m[v], self.d_q[v]) - self.margin
-                low = gap < 0
-                z[i[low]] -= gap[low, None] * self.d_q[v[low]]
+                _onto_halfspace(z, i, self.p_m[v], self.d_q[v], self.margin)
                 s = self.near_skin[v]
                 if not s.any():
                     break
-                j, w = i[s], v[s]
-                gap = np.einsum("qd,qd->q", z[j] - self.skin_point[w], self.skin_normal[w]) - self.margin
-                low = gap < 0
-                z[j[low]] -= gap[low, None] * self.skin_normal[w[low]]
+                _onto_halfspace(z, i[s], self.skin_point[v[s]], self.skin_normal[v[s]], self.margin)
         i = np.flatnonzero(kind == PLANE)
         if i.size:
-            r = rows[i]
-            gap = np.einsum("qd,qd->q", z[i] - self.point[r], self.normal[r]) - self.margin
-            low = gap < 0
-            z[i[low]] -= gap[low, None] * self.normal[r[low]]
+            _onto_halfspace(z, i, self.point[rows[i]], self.normal[rows[i]], self.margin)
         i = np.flatnonzero(kind == LAYER)
         if i.size:
             r = rows[i]
             fn = face_normals(x, self.F[self.face[r]]) * self.side[r, None]
-            gap = np.einsum("qd,qd->q", z[i], fn) - self.gap[r]
-            low = gap < 0
-            z[i[low]] -= gap[low, None] * fn[low]
+            _onto_halfspace(z, i, 0.0, fn, self.gap[r])
         return z
 
     def violated(self, x, tol, rows=None):
