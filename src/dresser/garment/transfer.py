@@ -161,23 +161,22 @@ class GarmentBinding:
         solver.run(iterations, checkpoints=_checkpoints(iterations))
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
-        V = solver.X.copy()
-        lifts = np.zeros(0)
-        if self.parts.count:
-            V = self.parts.place(self.garment.V, V, self.garment.F)
-            V, lifts = seat(self.parts, self.garment.V, V, self.garment.F, self.part_crossings, 0.25 * self.margin,
-                            2.0 * self.margin)
+        V = self._place_parts(solver.X)
+        lifts = np.zeros(self.parts.count)
         # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
-        layer_fixes = {"passes": 0, "part_lifts": lifts.tolist()}
+        layer_fixes = {"passes": 0}
         fixes = None
         selfx = CrossingTracker(self.garment.F, V)  # one full check each; the repairs re-test what they move
         bodyx = CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F))
         for p in range(3):
             V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
             V, untangled = self._untangle(V, selfx, d_q)
+            if self.parts.count:  # the repairs moved the hosts: the parts sit on them again
+                V, lifts = self._place_parts(V, seated=True)
             V, verified, cr_body = self._verify(V, bodyx, target_body, skin, body_N, tracker)
             layer_fixes["passes"] = p + 1
+            layer_fixes["part_lifts"] = np.asarray(lifts).tolist()
             if p == 0:
                 layer_fixes.update(untangled)
                 layer_fixes["folds"] = fold_fixes
@@ -202,6 +201,19 @@ class GarmentBinding:
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
+
+    def _place_parts(self, V, seated=False):
+        """``V`` with every rigid part placed on its host; with ``seated``, parts that cross more than in the source
+        lifted off (:func:`~.parts.seat`), and the lifts returned too."""
+        V = np.array(V, np.float64, copy=True)
+        if self.parts.count:
+            V = self.parts.place(self.garment.V, V, self.garment.F)
+        if not seated:
+            return V
+        if not self.parts.count:
+            return V, np.zeros(0)
+        return seat(self.parts, self.garment.V, V, self.garment.F, self.part_crossings, 0.25 * self.margin,
+                    4.0 * self.margin)
 
     def _verify(self, V, crossings, body, skin, body_N, tracker, rounds=12):
         """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
@@ -313,18 +325,20 @@ class GarmentBinding:
         """Unfold where the garment folds over itself locally: around every new crossing whose edge and triangle
         are within a few edge rings of each other (a fold, not a layer), the displacement from the source is
         smoothed (Jacobi averaging over neighbours, the rest of the garment held) until no such crossing is left.
-        Smoothing the displacement and not the positions keeps the source's own shape there; smoothed vertices that
+        Smoothing the displacement and not the positions keeps the source's own shape there; the region grows by a
+        ring every third round for a fold that stays; smoothed vertices that
         come inside the skin or nearer than the margin (``skin``, ``tracker`` given) go to the margin outside it.
 
         Returns (V, counts)."""
         F = self.garment.F
         V0 = self.garment.V
         k = V0.shape[0]
-        R = self.rings(rings)
         A = self.rings(1)
         deg = np.asarray(A.sum(axis=1)).ravel() - 1.0
         found = found_all = smoothed = r = 0
         for r in range(rounds):
+            # a fold the first rounds could not take out gets a wider region
+            R = self.rings(rings + r // 3)
             e, tri, _ = self._new_self_crossings(V, crossings)
             near = _in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2])
             if r == 0:
