@@ -295,31 +295,16 @@ class GarmentBinding:
         k = self.garment.n_vertices
         return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
 
-    def _new_self_crossings(self, V, crossings, clear_order=False):
-        """The garment's edge-triangle crossings at ``V`` that the source does not have, leaving out rigid parts:
-        (edges (q, 2), triangles (q,), parameters (q,)). With ``clear_order``, also those near an intersection of
-        the source (within three edge rings): there the source has no layer order to restore, and an intersection
-        that moved by a triangle is not a new one."""
+    def _new_self_crossings(self, V, crossings):
+        """The garment's edge-triangle crossings at ``V`` (``crossings`` keeps them current) that the source does not
+        have, leaving out rigid parts: (edges (q, 2), triangles (q,), parameters (q,))."""
         F = self.garment.F
         sc = crossings.update(V)
         e, tri = sc.pairs()
         t = np.concatenate([sc.a_t, sc.b_t])
         skip = self.parts.vertex_mask
-        if clear_order:
-            skip = skip | self.source_tangled
         new = ~np.isin(self._crossing_keys(sc), self.source_self[0]) & ~skip[e].any(axis=1) & ~skip[F[tri]].any(axis=1)
         return e[new], tri[new], t[new]
-
-    @property
-    def source_tangled(self):
-        """(k,) bool: vertices within three edge rings of an intersection of the source garment with itself."""
-        cache = self.systems.setdefault("_tangled", {})
-        if "mask" not in cache:
-            k = self.garment.n_vertices
-            seeds = np.zeros(k, bool)
-            seeds[self.source_self[2].ravel()] = True
-            cache["mask"] = np.asarray(self.rings(3) @ seeds.astype(np.float64) > 0).ravel()
-        return cache["mask"]
 
     def _smooth_folds(self, V, crossings, skin=None, tracker=None, rounds=8, rings=2, sweeps=10):
         """Unfold where the garment folds over itself locally: around every new crossing whose edge and triangle
@@ -382,8 +367,9 @@ class GarmentBinding:
         crossing on the target and not in the source, the outer of the two (farther from the body in the source)
         moves outward (``outward (k, 3)``: away from the body at every vertex) until the edge is back on the side of
         the triangle it had in the source, plus half the margin; the falloff spreads the move over its piece. Pairs
-        whose source side and layer order disagree (no clear order) are left alone. Moving only outward never pushes
-        cloth into the body.
+        whose source side and layer order disagree (no clear order) are left alone, and a round that leaves as many
+        new crossings as it found is not taken (near the source's own intersections, where a crossing only moves, a
+        push often does not pay). Moving only outward never pushes cloth into the body.
 
         Returns (V, counts)."""
         F = self.garment.F
@@ -392,7 +378,7 @@ class GarmentBinding:
         found = pushed = r = 0
         db = self.body_distance
         R = self.rings(2)
-        e, tri, t = self._new_self_crossings(V, crossings, clear_order=True)
+        e, tri, t = self._new_self_crossings(V, crossings)
         for r in range(rounds):
             # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
             far = ~(_in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2]))
@@ -431,7 +417,7 @@ class GarmentBinding:
             if not idx:
                 break
             V_try = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
-            e_try, tri_try, t_try = self._new_self_crossings(V_try, crossings, clear_order=True)
+            e_try, tri_try, t_try = self._new_self_crossings(V_try, crossings)
             if e_try.shape[0] >= count:  # a push that tangles more than it frees is not taken
                 crossings.update(V)
                 break
@@ -558,12 +544,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
                              src_body, _spots(source_body.V, garment.V, src_body_cr, src_self),
                              crossings_per_part(parts, garment.V, G_F))
-    e_src, tri_src = src_self.pairs()
-    # the source's own tangles, rigid parts aside (a buckle sunk into its strap moves with the strap)
-    free = ~parts.vertex_mask[e_src].any(axis=1) & ~parts.vertex_mask[G_F[tri_src]].any(axis=1)
-    e_src, tri_src = e_src[free], tri_src[free]
-    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count,
-                                                np.concatenate([e_src.ravel(), G_F[tri_src].ravel()])))
+    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count))
     binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
     timings["step2_system"] = time.perf_counter() - t
     return binding
