@@ -115,6 +115,7 @@ class GarmentBinding:
     source_points: dict  # the source's QA spots (see source_spots)
     part_crossings: np.ndarray  # (parts,) crossings of every rigid part with the rest in the source
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
+    cache: dict = field(default_factory=dict, repr=False)  # topology facts built on first use (edge rings)
 
     def source_spots(self):
         """Where the source fit itself lets skin through cloth and cloth through cloth: {name: (q, 3) points}."""
@@ -357,10 +358,10 @@ class GarmentBinding:
 
     def rings(self, n):
         """(k, k) bool CSR: garment vertices within ``n`` edge rings (cached)."""
-        cache = self.systems.setdefault("_rings", {})
-        if n not in cache:
-            cache[n] = ring_neighbourhood(self.garment.F, self.garment.n_vertices, n)
-        return cache[n]
+        key = ("rings", n)
+        if key not in self.cache:
+            self.cache[key] = ring_neighbourhood(self.garment.F, self.garment.n_vertices, n)
+        return self.cache[key]
 
     def _untangle(self, V, crossings, outward, rounds=6):
         """Push apart the layers that cross each other where the source does not. For every edge-triangle pair
