@@ -60,6 +60,18 @@ class GarmentResult:
     spots: dict = field(default_factory=dict, repr=False)  # QA spots: name -> (q, 3) points (crossings left)
 
 
+def _side_by_side(*jobs):
+    """The results of the calls ``jobs``, run on the shared pool beside each other (in order when there is none)."""
+    from ..parallel import pool
+
+    p = pool()
+    if p is None:
+        return [job() for job in jobs]
+    futures = [p.submit(job) for job in jobs[1:]]
+    first = jobs[0]()
+    return [first] + [f.result() for f in futures]
+
+
 def _checkpoints(iterations):
     """Steps of the main solve at which the active set is updated: early and often while step 1's violations
     settle, then rarely, so most steps run with one factorization and Anderson's history intact."""
@@ -168,8 +180,10 @@ class GarmentBinding:
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
         layer_fixes = {"passes": 0}
         fixes = None
-        selfx = CrossingTracker(self.garment.F, V)  # one full check each; the repairs re-test what they move
-        bodyx = CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F))
+        # one full check each, side by side (the k-d trees and numpy's passes release the interpreter lock); the
+        # repairs re-test only what they move
+        selfx, bodyx = _side_by_side(lambda: CrossingTracker(self.garment.F, V),
+                                     lambda: CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F)))
         for p in range(3):
             V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
             V, untangled = self._untangle(V, selfx, d_q)
@@ -525,8 +539,13 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin)
     timings = {"references": time.perf_counter() - t0}
     t = time.perf_counter()
-    structure = PieceStructure.of(garment)
     G_F = garment.F
+    from ..parallel import pool
+
+    p = pool()
+    # the source's own crossings (the longest bind step) beside the contacts
+    source_job = p.submit(_source_checks, source_body, garment.V, G_F) if p is not None else None
+    structure = PieceStructure.of(garment)
     parts = find_rigid_parts(garment.V, G_F, structure.piece, reach=3.0 * body_edge)
     cover_faces = np.flatnonzero(~parts.vertex_mask[G_F].any(axis=1))
     coverage = find_coverage(source_body.V, source_body.F, garment.V, G_F, depth=1.5 * body_edge,
@@ -536,10 +555,9 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
                          exclude=parts.vertex_mask)
     timings["contacts"] = time.perf_counter() - t
     t = time.perf_counter()
-    src_self = mesh_crossings(garment.V, G_F)
-    src_body_cr = mesh_crossings(source_body.V, source_body.F, garment.V, G_F)
+    src_self, src_body_cr = source_job.result() if source_job is not None else _source_checks(source_body, garment.V, G_F)
     src_body = src_body_cr.count
-    timings["source_checks"] = time.perf_counter() - t
+    timings["source_checks"] = time.perf_counter() - t  # what was left of them after the contacts
     t = time.perf_counter()
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
@@ -549,6 +567,11 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
     timings["step2_system"] = time.perf_counter() - t
     return binding
+
+
+def _source_checks(body, V, F):
+    """The source fit's own self-intersections and body/garment crossings."""
+    return mesh_crossings(V, F), mesh_crossings(body.V, body.F, V, F)
 
 
 def read_tight(path):
