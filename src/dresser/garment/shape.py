@@ -272,6 +272,49 @@ def _cross(u, v):
     return out
 
 
+class _Anderson:
+    """Anderson acceleration of a fixed-point map s -> g(s), depth m, in the difference form (Walker & Ni 2011):
+    with the residual f = g - s and the last m differences of residuals (dF) and of iterates (dG), the next iterate
+    is g - dG gamma, gamma the least-squares fit of f by dF (through the m x m normal equations, kept up to date one
+    column at a time: a step costs a few passes over the state instead of rebuilding the history)."""
+
+    def __init__(self, depth):
+        self.depth = depth
+        self.reset()
+
+    def reset(self):
+        self.prev_f = self.prev_g = None
+        self.dF, self.dG = [], []
+        self.M = np.zeros((0, 0))
+
+    def step(self, f, g):
+        if self.prev_f is not None and self.depth:
+            df, dg = f - self.prev_f, g - self.prev_g
+            if len(self.dF) == self.depth:
+                self.dF.pop(0)
+                self.dG.pop(0)
+                self.M = self.M[1:, 1:]
+            dots = np.array([c @ df for c in self.dF])
+            n = len(self.dF)
+            M = np.empty((n + 1, n + 1))
+            M[:n, :n] = self.M
+            M[:n, n] = M[n, :n] = dots
+            M[n, n] = df @ df
+            self.M = M
+            self.dF.append(df)
+            self.dG.append(dg)
+        self.prev_f, self.prev_g = f, g
+        if not self.dF:
+            return g
+        M = self.M.copy()
+        M[np.diag_indices_from(M)] += 1e-12 * np.trace(M) + 1e-300
+        gamma = np.linalg.solve(M, np.array([c @ f for c in self.dF]))
+        out = g.copy()
+        for gi, c in zip(gamma, self.dG):
+            out -= gi * c
+        return out
+
+
 def _row_rhs(slots, coef, w, z, k):
     """(k, 3) sum over rows of w_r a_r z_r^T (rows of up to four entries)."""
     W = (w[:, None] * z)[:, None, :] * coef[:, :, None]
@@ -363,7 +406,7 @@ class ConstrainedSolve:
         restarts whenever the map changes (a checkpoint changed the set) and whenever a residual grows by more than
         half (then the plain step is taken)."""
         c = self.c
-        F_hist, G_hist = [], []
+        accel = _Anderson(anderson)
         last_res = np.inf
         for it in range(iterations):
             s_k = self._pack()
@@ -381,30 +424,17 @@ class ConstrainedSolve:
                 c.check_skin(self.X)
                 changed = self.update_active() > 0
             if changed:
-                F_hist, G_hist = [], []
+                accel.reset()
                 last_res = np.inf
                 continue
             if not anderson:
                 continue
             g_k = self._pack()
             f_k = g_k - s_k
-            res = float(np.linalg.norm(f_k))
+            res = float(np.sqrt(f_k @ f_k))
             if res > 1.5 * last_res:  # the extrapolation overshot: plain step, fresh history
-                F_hist, G_hist = [], []
-            else:
-                if F_hist:
-                    dF = np.stack([f_k - f for f in F_hist], axis=1)
-                    dG = np.stack([g_k - g for g in G_hist], axis=1)
-                    # least squares through the small normal equations (a few columns of 10^5 rows), regularized
-                    M = dF.T @ dF
-                    M[np.diag_indices_from(M)] += 1e-12 * np.trace(M) + 1e-300
-                    gamma = np.linalg.solve(M, dF.T @ f_k)
-                    self._unpack(g_k - dG @ gamma)
-                F_hist.append(f_k)
-                G_hist.append(g_k)
-                if len(F_hist) > anderson:
-                    F_hist.pop(0)
-                    G_hist.pop(0)
+                accel.reset()
+            self._unpack(accel.step(f_k, g_k))
             last_res = res
         return self
 
