@@ -165,11 +165,12 @@ def _in_rows(R, rows, cols):
     return (lo < stop) & (keys[np.minimum(lo, keys.size - 1)] == cols)
 
 
-def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, exclude=None):
+def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, exclude=None, neighbourhood=None):
     """Layer pairs of a garment (see the module docstring). With ``body`` (a
     :class:`~dresser.geometry.surface.Surface`), pairs whose connecting segment passes through the body are left
     out (a strap and the back panel seen through the shoulder are not layers). ``exclude (k,)`` bool: vertices that
-    take part in no pair (nor their triangles)."""
+    take part in no pair (nor their triangles). ``neighbourhood``: :func:`ring_neighbourhood` with ``rings``, if it
+    is at hand."""
     V = np.ascontiguousarray(garment_V, np.float64)
     F = np.asarray(garment_F, np.int64)
     k = V.shape[0]
@@ -182,7 +183,7 @@ def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, excl
     if exclude is not None:
         keep = ~exclude[v] & ~exclude[F[tri]].any(axis=1)
         v, tri, t = v[keep], tri[keep], t[keep]
-    R = ring_neighbourhood(F, k, rings)
+    R = ring_neighbourhood(F, k, rings) if neighbourhood is None else neighbourhood
     near = _in_rows(R, v, F[tri, 0]) | _in_rows(R, v, F[tri, 1]) | _in_rows(R, v, F[tri, 2])
     v, tri, t = v[~near], tri[~near], t[~near]
     s = (2.0 * t - 1.0) * reach  # signed distance along the vertex normal

@@ -551,21 +551,25 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     coverage = find_coverage(source_body.V, source_body.F, garment.V, G_F, depth=1.5 * body_edge,
                              reach=6.0 * body_edge, faces=cover_faces)
     body_distance = scaling.body.distance(garment.V)
+    rings2 = ring_neighbourhood(G_F, garment.n_vertices, 2)
     layers = find_layers(garment.V, G_F, reach=4.0 * body_edge, margin=margin, body=scaling.body,
-                         exclude=parts.vertex_mask)
+                         exclude=parts.vertex_mask, neighbourhood=rings2)
     timings["contacts"] = time.perf_counter() - t
+    t = time.perf_counter()
+    # the default weights' system and factorization, once per garment (still beside the source checks)
+    rows = (G_F[coverage.face], np.concatenate([layers.vertex[:, None], G_F[layers.face]], axis=1))
+    system = ShapeSystem(garment.V, G_F, tight=idx, w_rl=W_RL, w_fit=W_FIT, rows=rows)
+    timings["step2_system"] = time.perf_counter() - t
     t = time.perf_counter()
     src_self, src_body_cr = source_job.result() if source_job is not None else _source_checks(source_body, garment.V, G_F)
     src_body = src_body_cr.count
-    timings["source_checks"] = time.perf_counter() - t  # what was left of them after the contacts
-    t = time.perf_counter()
+    timings["source_checks"] = time.perf_counter() - t  # what was left of them after the contacts and the system
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
                              src_body, _spots(source_body.V, garment.V, src_body_cr, src_self),
-                             crossings_per_part(parts, garment.V, G_F))
+                             crossings_per_part(parts, garment.V, G_F),
+                             systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
     object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count))
-    binding.system(W_RL, W_FIT)  # the default weights' factorization, once per garment
-    timings["step2_system"] = time.perf_counter() - t
     return binding
 
 
