@@ -29,6 +29,8 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from ..geometry.pushout import way_out
+
 
 
 def vertex_normals(V, F):
@@ -165,6 +167,12 @@ def _in_rows(R, rows, cols):
     return (lo < stop) & (keys[np.minimum(lo, keys.size - 1)] == cols)
 
 
+def near_triangle(R, v, corners):
+    """(q,) bool: is vertex ``v[i]`` within the ring neighbourhood ``R`` (:func:`ring_neighbourhood`) of a corner
+    of triangle ``corners[i]`` (q, 3)."""
+    return _in_rows(R, v, corners[:, 0]) | _in_rows(R, v, corners[:, 1]) | _in_rows(R, v, corners[:, 2])
+
+
 def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, exclude=None, neighbourhood=None):
     """Layer pairs of a garment (see the module docstring). With ``body`` (a
     :class:`~dresser.geometry.surface.Surface`), pairs whose connecting segment passes through the body are left
@@ -184,7 +192,7 @@ def find_layers(garment_V, garment_F, *, reach, margin, rings=2, body=None, excl
         keep = ~exclude[v] & ~exclude[F[tri]].any(axis=1)
         v, tri, t = v[keep], tri[keep], t[keep]
     R = ring_neighbourhood(F, k, rings) if neighbourhood is None else neighbourhood
-    near = _in_rows(R, v, F[tri, 0]) | _in_rows(R, v, F[tri, 1]) | _in_rows(R, v, F[tri, 2])
+    near = near_triangle(R, v, F[tri])
     v, tri, t = v[~near], tri[~near], t[~near]
     s = (2.0 * t - 1.0) * reach  # signed distance along the vertex normal
     # the nearest face on each side of the vertex
@@ -247,8 +255,8 @@ class Contacts:
       garment face, or a point of a garment edge that was found inside the body;
     - LAYER: side_r <c_r(x), n_f(x)> >= gap_r, c_r = vertex minus face point and n_f the face's current normal.
 
-    Rows can be appended (:meth:`add_plane_rows`, :meth:`add_layer_rows`) while solving: indices of existing rows
-    never change. :meth:`project` gives the closest feasible value of each asked row.
+    The binding's coverage and layer pairs become the PLANE and LAYER rows (:meth:`add_plane_rows`,
+    :meth:`add_layer_rows`). :meth:`project` gives the closest feasible value of each asked row.
     """
 
     def __init__(self, coverage, layers, F, body_V, body_N, reference, margin, tracker=None):
@@ -333,14 +341,8 @@ class Contacts:
         self.near_skin[:] = False
         if cand.size == 0:
             return 0
-        skin = tr.surface
-        Q = np.ascontiguousarray(x[cand])
-        C, N = skin.closest_filled(Q)
-        out = Q - C
-        d = np.linalg.norm(out, axis=1, keepdims=True)
-        u = np.where(d > 1e-12, out / np.maximum(d, 1e-300), N)
-        u[ins[cand]] *= -1.0
-        close = ins[cand] | (d[:, 0] < 2.0 * self.margin)
+        C, d, u = way_out(tr.surface, x[cand], ins[cand])
+        close = ins[cand] | (d < 2.0 * self.margin)
         v = cand[close]
         self.near_skin[v] = True
         self.skin_point[v] = C[close]
@@ -378,13 +380,10 @@ class Contacts:
         return np.linalg.norm(self.project(x, rows, q) - q, axis=1) > tol
 
     def count_violations(self, x, tol=1e-9):
-        """Violated rows at ``x`` by what they keep: 'vertex', 'coverage', 'layers', 'added' (rows added while
-        solving)."""
+        """Violated rows at ``x`` by what they keep: 'vertex', 'coverage', 'layers'."""
         bad = self.violated(x, tol)
-        out = {"vertex": int(bad[:self.k].sum()), "coverage": int(bad[self.cov_rows].sum()),
-               "layers": int(bad[self.layer_rows].sum())}
-        out["added"] = int(bad.sum()) - sum(out.values())
-        return out
+        return {"vertex": int(bad[:self.k].sum()), "coverage": int(bad[self.cov_rows].sum()),
+                "layers": int(bad[self.layer_rows].sum())}
 
     def weights(self, stiffness, rows):
         """(q,) penalty weight of ``rows``: ``stiffness (k,)`` per vertex, averaged over the row's vertices."""

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 
+from .contact import face_normals
+
 
 @dataclass(frozen=True, eq=False)
 class RigidParts:
@@ -39,24 +41,25 @@ class RigidParts:
             size = float(np.linalg.norm(np.ptp(V_source[verts], axis=0))) or 1.0
             a = np.einsum("vk,vkd->vd", bary, V_source[F[tri]])
             b = np.einsum("vk,vkd->vd", bary, V_target[F[tri]])
-            a = np.vstack([a, a + size * _normals(V_source, F[tri])])
-            b = np.vstack([b, b + size * _normals(V_target, F[tri])])
+            a = np.vstack([a, a + size * face_normals(V_source, F[tri])])
+            b = np.vstack([b, b + size * face_normals(V_target, F[tri])])
             R, t = _kabsch(a, b)
             out[verts] = V_source[verts] @ R.T + t
         return out
 
 
-def crossings_per_part(parts, V, F):
-    """(parts,) edge-triangle crossings of each part with the rest of the garment at ``V``."""
+def _crossings_of(verts, V, F):
+    """Edge-triangle crossings of the part with vertices ``verts`` with the rest of the garment at ``V``."""
     from ..geometry.intersections import mesh_crossings
 
-    out = np.zeros(parts.count, np.int64)
-    for i, (verts, _, _) in enumerate(parts.pieces):
-        mine = np.zeros(V.shape[0], bool)
-        mine[verts] = True
-        tri = np.flatnonzero(mine[F].any(axis=1))
-        out[i] = mesh_crossings(V, F, subset=tri).count
-    return out
+    mine = np.zeros(V.shape[0], bool)
+    mine[verts] = True
+    return mesh_crossings(V, F, subset=np.flatnonzero(mine[F].any(axis=1))).count
+
+
+def crossings_per_part(parts, V, F):
+    """(parts,) edge-triangle crossings of each part with the rest of the garment at ``V``."""
+    return np.array([_crossings_of(verts, V, F) for verts, _, _ in parts.pieces], np.int64)
 
 
 def seat(parts, V_source, V, F, source_counts, step, max_lift):
@@ -70,16 +73,16 @@ def seat(parts, V_source, V, F, source_counts, step, max_lift):
     for i, (verts, tri, bary) in enumerate(parts.pieces):
         if now[i] <= source_counts[i]:
             continue
-        n0 = _normals(V_source, F[tri]).mean(axis=0)
+        n0 = face_normals(V_source, F[tri]).mean(axis=0)
         host0 = np.einsum("vk,vkd->vd", bary, V_source[F[tri]])
         side = np.sign(np.dot(V_source[verts].mean(axis=0) - host0.mean(axis=0), n0)) or 1.0
-        n = _normals(V, F[tri]).mean(axis=0)
+        n = face_normals(V, F[tri]).mean(axis=0)
         n = side * n / (np.linalg.norm(n) or 1.0)
         base = V[verts].copy()
         best, best_count = 0.0, now[i]
         for lift in np.arange(step, max_lift + 0.5 * step, step):
             V[verts] = base + lift * n
-            c = crossings_per_part(_Single(verts), V, F)[0]
+            c = _crossings_of(verts, V, F)
             if c < best_count:
                 best, best_count = lift, c
             if c <= source_counts[i]:
@@ -87,20 +90,6 @@ def seat(parts, V_source, V, F, source_counts, step, max_lift):
         V[verts] = base + best * n
         lifts[i] = best
     return V, lifts
-
-
-class _Single:
-    """One part as a RigidParts-like list (for :func:`crossings_per_part`)."""
-
-    def __init__(self, verts):
-        self.pieces = ((verts, None, None),)
-        self.count = 1
-
-
-def _normals(V, F):
-    P = V[F]
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
 def _kabsch(A, B):

@@ -151,25 +151,6 @@ class ShapeSystem:
             B[t] += self.w_fit * self.vert_area[t, None, None] * np.einsum("ki,kj->kij", d_q[t], d_q[t])
         return B
 
-    def solve(self, step1, p_m, d_b, d_q, *, margin=0.0, iterations=10, tol=1e-5, inside=None, push=None):
-        """Minimize E_shape + E_rl + E_fit from the step-1 result ``step1 (k, 3)`` with Brouet et al.'s
-        <x - p_m, d_q> >= eps projected after each global step, and ``inside(x) -> (k,) bool`` / ``push(x, idx)``
-        keeping vertices out of the real skin half-way and at the end (the method of the paper; the transfer uses
-        :class:`ConstrainedSolve`). Returns (V (k, 3), energies per iteration)."""
-        state = _State(self, step1, d_b, d_q)
-        for it in range(iterations):
-            if not state.step(tol):
-                break
-            x = state.X
-            gap = np.einsum("ki,ki->k", x - p_m, d_q) - margin
-            low = gap < 0
-            x[low] -= gap[low, None] * d_q[low]
-            if inside is not None and it in (iterations // 2, iterations - 1):
-                ins = np.flatnonzero(inside(x))
-                if ins.size:
-                    x[ins] += push(x, ins)
-        return state.X.copy(), state.energies
-
 
 class _State:
     """One target's local-global iteration: positions with the fourth vertices, energies, the fixed right-hand

@@ -37,11 +37,11 @@ from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
-from ..geometry.pushout import Spreader, push_out
+from ..geometry.pushout import Spreader, push_out, way_out
 from ..geometry.surface import Surface
 from ..geometry.tracking import InsideTracker
 from ..model import Mesh
-from .contact import (Contacts, _in_rows, face_normals, find_coverage, find_layers, ring_neighbourhood,
+from .contact import (Contacts, face_normals, find_coverage, find_layers, near_triangle, ring_neighbourhood,
                       vertex_normals)
 from .parts import crossings_per_part, find_rigid_parts, seat
 from .scaling import bind_garment_scaling
@@ -90,6 +90,12 @@ def _inside_stretches(edges, t, k):
     return edges[first], 0.5 * (t[first] + t_out)
 
 
+def _crossing_keys(cr, k, m):
+    """One int64 key per self-crossing (edge, triangle) of a garment with ``k`` vertices and ``m`` triangles."""
+    e, tri = cr.pairs()
+    return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * m + tri
+
+
 def _crossing_points(V, edges, t):
     """(q, 3) points where the edges ``edges (q, 2)`` (vertices of ``V``) cross, at parameters ``t``."""
     if edges.shape[0] == 0:
@@ -124,22 +130,21 @@ class GarmentBinding:
     body_distance: np.ndarray  # (k,) source distance of every garment vertex to the body
     source_self: tuple  # (crossing keys (q,) int64 of the source's own self-intersections, count)
     source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
-    source_points: dict  # the source's QA spots (see source_spots)
+    source_points: dict  # where the source itself lets skin through cloth and cloth through cloth (QA spots)
     part_crossings: np.ndarray  # (parts,) crossings of every rigid part with the rest in the source
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
     cache: dict = field(default_factory=dict, repr=False)  # topology facts built on first use (edge rings)
 
-    def source_spots(self):
-        """Where the source fit itself lets skin through cloth and cloth through cloth: {name: (q, 3) points}."""
-        return self.source_points
-
-    @property
-    def falloff_radius(self):
-        """Reach of a repair push over its piece: three body edges, or one and a half garment edges on a garment
-        coarser than that (a push must carry the neighbours of the face it moves)."""
-        E = self.structure.segments
-        garment_edge = float(np.linalg.norm(self.garment.V[E[:, 1]] - self.garment.V[E[:, 0]], axis=1).mean())
-        return max(3.0 * self.body_edge, 1.5 * garment_edge)
+    def spreader(self):
+        """The repairs' :class:`Spreader` (built once): a push reaches three body edges over its piece, or one and a
+        half garment edges on a garment coarser than that (a push must carry the neighbours of the face it
+        moves)."""
+        if "spreader" not in self.cache:
+            E = self.structure.segments
+            garment_edge = float(np.linalg.norm(self.garment.V[E[:, 1]] - self.garment.V[E[:, 0]], axis=1).mean())
+            radius = max(3.0 * self.body_edge, 1.5 * garment_edge)
+            self.cache["spreader"] = Spreader(self.structure, self.garment.V, radius)
+        return self.cache["spreader"]
 
     def system(self, w_rl, w_fit):
         """The step-2 system for these weights (the binding's own for the defaults; built and kept otherwise)."""
@@ -174,7 +179,7 @@ class GarmentBinding:
         solver.run(iterations, checkpoints=_checkpoints(iterations))
         timings["step2"] = time.perf_counter() - t
         t = time.perf_counter()
-        V = self._place_parts(solver.X)
+        V = self.parts.place(self.garment.V, solver.X, self.garment.F)
         lifts = np.zeros(self.parts.count)
         # what the constrained solve left: folds smoothed, layers pushed apart, the body as the last word
         # (the body's pushes can fold or cross cloth again: a few passes, the body check always last)
@@ -188,7 +193,8 @@ class GarmentBinding:
             V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
             V, untangled = self._untangle(V, selfx, d_q)
             if self.parts.count:  # the repairs moved the hosts: the parts sit on them again
-                V, lifts = self._place_parts(V, seated=True)
+                V, lifts = seat(self.parts, self.garment.V, self.parts.place(self.garment.V, V, self.garment.F),
+                                self.garment.F, self.part_crossings, 0.25 * self.margin, 4.0 * self.margin)
             V, verified, cr_body = self._verify(V, bodyx, target_body, skin, body_N, tracker)
             layer_fixes["passes"] = p + 1
             layer_fixes["part_lifts"] = np.asarray(lifts).tolist()
@@ -217,19 +223,6 @@ class GarmentBinding:
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
 
-    def _place_parts(self, V, seated=False):
-        """``V`` with every rigid part placed on its host; with ``seated``, parts that cross more than in the source
-        lifted off (:func:`~.parts.seat`), and the lifts returned too."""
-        V = np.array(V, np.float64, copy=True)
-        if self.parts.count:
-            V = self.parts.place(self.garment.V, V, self.garment.F)
-        if not seated:
-            return V
-        if not self.parts.count:
-            return V, np.zeros(0)
-        return seat(self.parts, self.garment.V, V, self.garment.F, self.part_crossings, 0.25 * self.margin,
-                    4.0 * self.margin)
-
     def _verify(self, V, crossings, body, skin, body_N, tracker, rounds=12):
         """Make the garment clean against the body as surfaces, exactly: no garment vertex inside (winding number),
         no garment edge through a body triangle, no body edge through a garment triangle (both tested by
@@ -241,7 +234,7 @@ class GarmentBinding:
 
         Returns (V, counts): counts has the crossings found before the first push ('before'), what was pushed,
         the rounds, and the crossings left ('left': body edges, garment edges, inside vertices)."""
-        spread = Spreader(self.structure, self.garment.V, self.falloff_radius)
+        spread = self.spreader()
         F = self.garment.F
         m = self.margin
         pushed_v = pushed_ge = pushed_bf = 0
@@ -304,12 +297,6 @@ class GarmentBinding:
         return V, {"before": before, "vertices_pushed": int(pushed_v), "garment_edges_pushed": int(pushed_ge),
                    "garment_faces_pushed": int(pushed_bf), "rounds": r + 1, "left": left}, cr
 
-    def _crossing_keys(self, cr):
-        """One int64 key per self-crossing (edge, triangle) of the garment."""
-        e, tri = cr.pairs()
-        k = self.garment.n_vertices
-        return (np.minimum(e[:, 0], e[:, 1]) * k + np.maximum(e[:, 0], e[:, 1])) * self.garment.F.shape[0] + tri
-
     def _new_self_crossings(self, V, crossings):
         """The garment's edge-triangle crossings at ``V`` (``crossings`` keeps them current) that the source does not
         have, leaving out rigid parts: (edges (q, 2), triangles (q,), parameters (q,))."""
@@ -318,7 +305,7 @@ class GarmentBinding:
         e, tri = sc.pairs()
         t = np.concatenate([sc.a_t, sc.b_t])
         skip = self.parts.vertex_mask
-        new = ~np.isin(self._crossing_keys(sc), self.source_self[0]) & ~skip[e].any(axis=1) & ~skip[F[tri]].any(axis=1)
+        new = ~np.isin(_crossing_keys(sc, self.garment.n_vertices, self.garment.F.shape[0]), self.source_self[0]) & ~skip[e].any(axis=1) & ~skip[F[tri]].any(axis=1)
         return e[new], tri[new], t[new]
 
     def _smooth_folds(self, V, crossings, skin=None, tracker=None, rounds=8, rings=2, sweeps=10):
@@ -340,7 +327,7 @@ class GarmentBinding:
             # a fold the first rounds could not take out gets a wider region
             R = self.rings(rings + r // 3)
             e, tri, _ = self._new_self_crossings(V, crossings)
-            near = _in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2])
+            near = near_triangle(R, e[:, 0], F[tri])
             if r == 0:
                 found, found_all = int(near.sum()), int(e.shape[0])
             if not near.any():
@@ -357,16 +344,9 @@ class GarmentBinding:
             if skin is not None:
                 idx = np.flatnonzero(region)
                 ins = tracker(V)[idx]
-                d = skin.distance(V[idx], filled=True)
-                close = np.flatnonzero(ins | (d < self.margin))
-                if close.size:
-                    j = idx[close]
-                    C, N = skin.closest_filled(np.ascontiguousarray(V[j]))
-                    out = V[j] - C
-                    n = np.linalg.norm(out, axis=1, keepdims=True)
-                    w = np.where(n > 1e-12, out / np.maximum(n, 1e-300), N)
-                    w[ins[close]] *= -1.0
-                    V[j] = C + self.margin * w
+                C, d, u = way_out(skin, V[idx], ins)
+                close = ins | (d < self.margin)
+                V[idx[close]] = C[close] + self.margin * u[close]
             smoothed += int(region.sum())
         return V, {"new_found": found_all, "folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
 
@@ -389,14 +369,14 @@ class GarmentBinding:
         Returns (V, counts)."""
         F = self.garment.F
         V0 = self.garment.V
-        spread = Spreader(self.structure, V0, self.falloff_radius)
+        spread = self.spreader()
         found = pushed = r = 0
         db = self.body_distance
         R = self.rings(2)
         e, tri, t = self._new_self_crossings(V, crossings)
         for r in range(rounds):
             # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
-            far = ~(_in_rows(R, e[:, 0], F[tri, 0]) | _in_rows(R, e[:, 0], F[tri, 1]) | _in_rows(R, e[:, 0], F[tri, 2]))
+            far = ~(near_triangle(R, e[:, 0], F[tri]))
             count = int(e.shape[0])
             e, tri, t = e[far], tri[far], t[far]
             if r == 0:
@@ -463,7 +443,7 @@ class GarmentBinding:
         if self.tight.size:
             r = np.einsum("ki,ki->k", V[self.tight] - step1[self.tight], d_q[self.tight])
             tight_res = float(np.sqrt(np.mean(r * r)))
-        keys = self._crossing_keys(cr_self)
+        keys = _crossing_keys(cr_self, G.n_vertices, G.F.shape[0])
         new_self = int((~np.isin(keys, self.source_self[0])).sum())
         violations = contacts.count_violations(V, tol=1e-6 * self.margin)
         spots = _spots(body.V, V, cr_body, cr_self)
@@ -565,11 +545,11 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     src_body = src_body_cr.count
     timings["source_checks"] = time.perf_counter() - t  # what was left of them after the contacts and the system
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
-                             scaling.body, timings, coverage, layers, parts, body_distance, (None, src_self.count),
+                             scaling.body, timings, coverage, layers, parts, body_distance,
+                             (np.sort(_crossing_keys(src_self, garment.n_vertices, G_F.shape[0])), src_self.count),
                              src_body, _spots(source_body.V, garment.V, src_body_cr, src_self),
                              crossings_per_part(parts, garment.V, G_F),
                              systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
-    object.__setattr__(binding, "source_self", (np.sort(binding._crossing_keys(src_self)), src_self.count))
     return binding
 
 

@@ -119,6 +119,19 @@ def segment_samples(P, segments, spacing, max_samples=8):
     return a[seg] + t[:, None] * (b[seg] - a[seg]), seg, t
 
 
+def way_out(surface, Q, inside):
+    """Closest points ``C (q, 3)`` of points ``Q`` on the hole-filled surface, their distances ``(q,)`` and the unit
+    directions ``(q, 3)`` from C toward the outside (away from Q for the points ``inside (q,)`` bool, toward it for
+    the others; the triangle's normal for a point on the surface)."""
+    Q = np.ascontiguousarray(Q, np.float64)
+    C, N = surface.closest_filled(Q)
+    out = Q - C
+    d = np.linalg.norm(out, axis=1)
+    u = np.where(d[:, None] > 1e-12, out / np.maximum(d, 1e-300)[:, None], N)
+    u[inside] *= -1.0
+    return C, d, u
+
+
 def push_out(surface, Q, clearance, filled=False):
     """Displacements that move inside points ``Q`` to the surface plus ``clearance`` along the way out.
 

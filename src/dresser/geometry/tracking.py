@@ -169,28 +169,6 @@ class CellBalls:
         return out
 
 
-class EdgeChecker:
-    """:func:`crossing_edges` for one edge set over many rounds: an edge found clear keeps that answer while
-    neither of its ends moves (the push-outs of a verification round move only the vertices near offenders)."""
-
-    def __init__(self, tracker, E):
-        self.tracker, self.E = tracker, E
-        self.clear_at = None  # (e, 2, 3) end positions at which each edge was found clear (nan: not clear)
-
-    def __call__(self, V):
-        E = self.E
-        ends = np.stack([V[E[:, 0]], V[E[:, 1]]], axis=1)
-        todo = np.ones(E.shape[0], bool) if self.clear_at is None else ~np.all(ends == self.clear_at, axis=(1, 2))
-        crossing = np.zeros(E.shape[0], bool)
-        idx = np.flatnonzero(todo)
-        c, segs, Q = crossing_edges(self.tracker, V, E[idx])
-        crossing[idx] = c
-        if self.clear_at is None:
-            self.clear_at = np.full(ends.shape, np.nan)
-        self.clear_at[idx] = np.where(c[:, None, None], np.nan, ends[idx])
-        return crossing, idx[segs], Q
-
-
 def crossing_edges(tracker, V, E):
     """Edges of ``E (e, 2)`` over points ``V`` (the points an :class:`InsideTracker` follows) that pass through the
     body of its surface.

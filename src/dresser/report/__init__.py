@@ -171,7 +171,7 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
     page.source_label = "source body"
     page.source.append(Layer("src-body", "source body", "mesh", body.V, body.F, BODY, skin=True))
     page.source.append(Layer("src-garment", "source garment", "mesh", G.V, G.F, GARMENT))
-    src_spots = binding.source_spots()
+    src_spots = binding.source_points
     page.source.append(Layer("src-body-x", f"skin through cloth ({len(src_spots['body_crossings'])})", "points",
                              src_spots["body_crossings"], color=SKIN_THROUGH, size=6))
     page.source.append(Layer("src-self-x", f"cloth through cloth ({len(src_spots['self_intersections'])})", "points",
