@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 
 from . import __version__
 
@@ -427,15 +428,20 @@ def build_parser():
     p.add_argument("--version", action="version", version=f"dresser {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    # the same two switches after the command too (dresser info --debug x.obj); SUPPRESS keeps the global value
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks, warnings and the debug log instead of one-line errors")
+    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="print only errors")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    info = sub.add_parser("info", help="print what a file holds (counts, bounding box, holes, attributes)")
+    info = sub.add_parser("info", parents=[common], help="print what a file holds (counts, bounding box, holes, attributes)")
     info.add_argument("files", nargs="+", metavar="FILE")
     info.add_argument("--json", action="store_true", help="print JSON instead of text")
     info.add_argument("--kind", choices=("mesh", "curves", "skeleton"), help="what to read from a mixed file")
     info.set_defaults(func=_cmd_info)
 
-    conv = sub.add_parser("convert", help="convert a mesh or curves between formats (by extension)")
+    conv = sub.add_parser("convert", parents=[common], help="convert a mesh or curves between formats (by extension)")
     conv.add_argument("input", metavar="IN")
     conv.add_argument("output", metavar="OUT")
     conv.add_argument("--kind", choices=("mesh", "curves"), help="what to read from a mixed file")
@@ -446,7 +452,7 @@ def build_parser():
                       help="fail (and write nothing) if the output format cannot hold everything")
     conv.set_defaults(func=_cmd_convert)
 
-    hair = sub.add_parser("hair", help="retarget hair (strands or cards) from a source head onto target heads")
+    hair = sub.add_parser("hair", parents=[common], help="retarget hair (strands or cards) from a source head onto target heads")
     hair.add_argument("--source-head", required=True, metavar="S", help="head the hair was authored on")
     hair.add_argument("--target-head", required=True, nargs="+", metavar="T",
                       help="target heads: the same topology as the source, or another (registered first)")
@@ -475,7 +481,7 @@ def build_parser():
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
     hair.set_defaults(func=_cmd_hair)
 
-    gar = sub.add_parser("garment", help="transfer a garment between bodies of the same topology and pose")
+    gar = sub.add_parser("garment", parents=[common], help="transfer a garment between bodies of the same topology and pose")
     gar.add_argument("--source-body", required=True, metavar="SB")
     gar.add_argument("--target-body", required=True, action="append", metavar="TB",
                      help="target body; repeat with --target-skeleton for several")
@@ -494,7 +500,7 @@ def build_parser():
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
     gar.set_defaults(func=_cmd_garment)
 
-    reg = sub.add_parser("register", help="register a source head onto a target head of another topology "
+    reg = sub.add_parser("register", parents=[common], help="register a source head onto a target head of another topology "
                                           "(non-rigid ICP); writes the source head on the target")
     reg.add_argument("--source", required=True, metavar="S")
     reg.add_argument("--target", required=True, metavar="T")
@@ -508,7 +514,7 @@ def build_parser():
     reg.add_argument("--report", metavar="R.json", help="registration report (distances, flipped triangles, time)")
     reg.set_defaults(func=_cmd_register)
 
-    ren = sub.add_parser("render", help="a still picture (PNG) of a report page or of result files (headless Chromium)")
+    ren = sub.add_parser("render", parents=[common], help="a still picture (PNG) of a report page or of result files (headless Chromium)")
     ren.add_argument("inputs", nargs="+", metavar="RESULT",
                      help="a report page (.html) written by dresser, or mesh / hair files to show together")
     ren.add_argument("-o", "--output", required=True, metavar="OUT.png")
@@ -522,14 +528,21 @@ def build_parser():
     ren.add_argument("--size", default="1280x800", metavar="WxH", help="picture size in pixels (1280x800)")
     ren.set_defaults(func=_cmd_render)
 
-    demo = sub.add_parser("demo", help="retarget the bundled sample grooms; write results, QA reports, index.html")
+    demo = sub.add_parser("demo", parents=[common], help="retarget the bundled sample grooms; write results, QA reports, index.html")
     demo.add_argument("-o", "--output", default="dresser-demo", metavar="DIR", help="output folder (dresser-demo)")
     demo.set_defaults(func=_cmd_demo)
     return p
 
 
 def main(argv=None):
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    0 success; 1 the work ran but its own QA found a guarantee broken; 2 bad input (a ``DresserError`` or a file
+    that cannot be opened), one line on stderr; 3 an internal error (a bug: one line naming the exception, the
+    traceback with ``--debug``); 130 interrupted; 141 the reader of our output went away (``dresser info | head``),
+    quietly. Without ``--debug`` no Python warning reaches the terminal (numpy's and scipy's included); with it,
+    tracebacks, warnings and the debug log (USD's own diagnostics) are shown.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -537,22 +550,72 @@ def main(argv=None):
         return EXIT_USAGE
     from .errors import DresserError
 
+    debug = bool(getattr(args, "debug", False))
+    if debug:
+        import logging
+
+        logging.basicConfig(level=logging.WARNING, format="dresser: %(name)s: %(message)s")
+        logging.getLogger("dresser").setLevel(logging.DEBUG)
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.simplefilter("ignore")
+        try:
+            return args.func(args)
+        except BrokenPipeError:
+            return _pipe_closed()
+        except DresserError as e:
+            if debug:
+                raise
+            _say(f"dresser: error: {_one_line(str(e))}")
+            return EXIT_USAGE
+        except OSError as e:
+            if debug:
+                raise
+            where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+            _say(f"dresser: error: {where}{_one_line(str(e.strerror or e))}")
+            return EXIT_USAGE
+        except KeyboardInterrupt:
+            _say("dresser: interrupted")
+            return 130
+        except Exception as e:  # noqa: BLE001 - the last word: a bug becomes one line, never a traceback
+            if debug:
+                raise
+            text = _one_line(_message(e))
+            _say(f"dresser: internal error: {type(e).__name__}: {text[:300]} (run with --debug for the details)")
+            return EXIT_INTERNAL
+
+
+EXIT_INTERNAL = 3
+EXIT_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a program that died writing to a closed pipe
+
+
+def _pipe_closed():
+    """The process reading our output went away: stop quietly. stdout is pointed at /dev/null so that the
+    interpreter's final flush does not complain about the closed pipe."""
+    import os
+
     try:
-        return args.func(args)
-    except DresserError as e:
-        if args.debug:
-            raise
-        print(f"dresser: error: {_one_line(str(e))}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as e:
-        if args.debug:
-            raise
-        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        print(f"dresser: error: {where}{e.strerror or e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("dresser: interrupted", file=sys.stderr)
-        return 130
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return EXIT_PIPE
+
+
+def _say(line):
+    """One line on stderr; a closed stderr is not worth a traceback either."""
+    try:
+        print(line, file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+
+
+def _message(exc):
+    try:
+        return str(exc)
+    except Exception:  # noqa: BLE001 - a message that cannot be made is still an answer
+        return ""
 
 
 def _one_line(text):

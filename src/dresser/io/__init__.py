@@ -91,7 +91,10 @@ def read(path, kind=None):
     if kind is not None and kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
     try:
-        obj = fmt.reader(path, kind=kind)
+        # readers check every value they keep; numpy's warnings on the way (a NaN cast, an overflow in a sum of
+        # corrupt counts) would only reach the user's terminal
+        with np.errstate(all="ignore"):
+            obj = fmt.reader(path, kind=kind)
     except FormatError:
         raise
     except ValidationError as e:
@@ -150,7 +153,12 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
     if kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
     with atomic_path(path, inputs) as tmp:
-        lost = list(fmt.writer(tmp, obj, **options) or [])
+        try:
+            lost = list(fmt.writer(tmp, obj, **options) or [])
+        except (UnsupportedError, ValidationError) as e:  # writers name the file they write: the temporary one
+            if str(tmp) not in str(e):
+                raise
+            raise type(e)(str(e).replace(str(tmp), str(path))) from None
         if lost and on_loss == "raise":
             raise UnsupportedError(f"{path}: {fmt.name} cannot hold {'; '.join(lost)}")
     return lost

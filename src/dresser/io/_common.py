@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -61,6 +63,43 @@ def check_count(path, name, count, item_bytes, available, offset):
             f"{name} = {count} needs {need} bytes but only {available} remain: file truncated or count wrong",
             offset=offset,
         )
+
+
+#: A number token as the text formats write them: decimal, optional exponent, nan / inf (no Python-only spellings
+#: such as ``1_0`` or hexadecimal)
+_NUMBER_TOKEN = re.compile(r"[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)", re.I)
+_INT_TOKEN = re.compile(r"[+-]?\d+")
+
+
+def parse_numbers(text, dtype=np.float64):
+    """(q,) every whitespace-separated number of ``text`` at C speed, or None when numpy cannot read all of it (a
+    token that is not a number, an integer beyond int64): the caller then finds the culprit and names its line.
+
+    numpy's parser stops, warns or raises at the first bad token depending on its version; all of that is None."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            flat = np.fromstring(text, dtype=dtype, sep=" ")
+        except (ValueError, OverflowError):
+            return None
+    expected = len(text.split())
+    return flat if flat.size == expected else None
+
+
+def parse_tokens(tokens, dtype=np.float64):
+    """(q,) the numbers ``tokens`` (strings) hold, one at a time; the index of the first token that is not a
+    number (of ``dtype``: integers must be integers within int64) as ``(None, i)``. The careful path of
+    :func:`parse_numbers`: what numpy refused, or a spelling it reads differently."""
+    pattern = _INT_TOKEN if np.issubdtype(dtype, np.integer) else _NUMBER_TOKEN
+    out = np.empty(len(tokens), dtype)
+    for i, t in enumerate(tokens):
+        if not pattern.fullmatch(t):
+            return None, i
+        v = int(t) if pattern is _INT_TOKEN else float(t)
+        if pattern is _INT_TOKEN and not -2**63 <= v < 2**63:
+            return None, i
+        out[i] = v
+    return out, None
 
 
 def number_text(x):

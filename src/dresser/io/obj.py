@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves, FaceSet, Mesh
-from ._common import decode_text, floats_text, read_bytes
+from ._common import decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
 
 _CSTYPES = {"bspline": "bspline", "bezier": "bezier", "cardinal": "catmull_rom"}
 _CSTYPE_OF_KIND = {"bspline": "bspline", "nurbs": "bspline", "bezier": "bezier", "catmull_rom": "cardinal"}
@@ -158,8 +158,8 @@ class _Parser:
 
 def _parse_floats(rests, width):
     """(r, width) floats of text lines that each hold ``width`` numbers (C-speed parsing)."""
-    flat = np.fromstring(" ".join(rests), dtype=np.float64, sep=" ")
-    if flat.size != width * len(rests):  # fromstring stops at the first bad token: find it the slow way
+    flat = parse_numbers(" ".join(rests))
+    if flat is None or flat.size != width * len(rests):  # a bad token: find it the careful way
         raise ValueError("not a number")
     return flat.reshape(-1, width)
 
@@ -185,13 +185,13 @@ def _floats(parser, lines, rests, what, min_width, max_width):
             for i, r in enumerate(rests):
                 vals = r.split()
                 arr[i, : len(vals)] = np.array(vals, dtype=np.float64)
-    except ValueError:
-        for ln, r in zip(lines, rests):
-            try:
-                [float(t) for t in r.split()]
-            except ValueError:
-                parser.fail(ln, f"{what} holds a value that is not a number: {r.strip()!r}")
-        raise
+    except ValueError:  # line by line: name the first bad one, or read what numpy's parser would not
+        arr = np.full((len(rests), width), np.nan)
+        for i, (ln, r) in enumerate(zip(lines, rests)):
+            vals, bad = parse_tokens(r.split())
+            if vals is None:
+                parser.fail(ln, f"{what} holds a value that is not a number: {r.strip()[:80]!r}")
+            arr[i, :vals.size] = vals
     ok = np.isfinite(arr[:, :min_width]).all(axis=1) & ~np.isinf(arr).any(axis=1)
     if not ok.all():
         i = int(np.flatnonzero(~ok)[0])
@@ -269,9 +269,8 @@ def _elements_fast(rests, counts_before, min_corners):
     joined = " ".join(rests)
     if joined.count("/") != slashes * int(sizes.sum()) or (double and joined.count("//") != int(sizes.sum())):
         return None
-    flat = np.fromstring(joined.replace("/", " "), dtype=np.int64, sep=" ") if parts > 1 else \
-        np.fromstring(joined, dtype=np.int64, sep=" ")
-    if flat.size != parts * int(sizes.sum()):
+    flat = parse_numbers(joined.replace("/", " ") if parts > 1 else joined, np.int64)
+    if flat is None or flat.size != parts * int(sizes.sum()):
         return None
     flat = flat.reshape(-1, parts)
     cols = {"v": flat[:, 0], "vt": None, "vn": None}

@@ -81,6 +81,8 @@ def _parse_header(path, data):
         elif key == "property":
             if not elements:
                 raise FormatError(path, "property before any element", line=lineno)
+            if len(words) >= 3 and words[-1] in {p.name for p in elements[-1].props}:
+                raise FormatError(path, f"element {elements[-1].name} has property {words[-1]!r} twice", line=lineno)
             if len(words) == 5 and words[1] == "list":
                 if words[2] not in _TYPES or words[3] not in _TYPES:
                     raise FormatError(path, f"unknown PLY type in {line.strip()!r}", line=lineno)

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves
-from ._common import check_count, decode_text, floats_text, read_bytes
+from ._common import check_count, decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
 
 _HEADER = struct.Struct("<f7I32I")
 _ASCII_KEYS = ("version", "scale", "rotation", "translation", "bothEndsImmovable", "maxNumVerticesInStrand",
@@ -115,22 +115,19 @@ def _read_ascii(path, data):
         if lines[i].strip():
             raise FormatError(path, f"text after the last of {n_strands} strands: {lines[i].strip()[:40]!r}", line=i + 1)
         i += 1
-    flat = np.fromstring(" ".join(point_rows), dtype=np.float64, sep=" ")
-    if flat.size != 3 * len(point_rows) or any(len(r.split()) != 3 for r in point_rows):
+    flat = parse_numbers(" ".join(point_rows))
+    if flat is None or flat.size != 3 * len(point_rows) or any(len(r.split()) != 3 for r in point_rows):
         off = np.concatenate([[0], np.cumsum(counts)])
-        for k, row in enumerate(point_rows):
-            if len(row.split()) != 3:
+        rows = []
+        for k, row in enumerate(point_rows):  # the careful way: name the first bad line
+            vals, _ = parse_tokens(row.split())
+            if len(row.split()) != 3 or vals is None:
                 s = int(np.searchsorted(off, k, side="right") - 1)
-                raise FormatError(path, f"point line needs x y z, got {row.strip()[:60]!r}",
+                what = "needs x y z" if len(row.split()) != 3 else "holds a non-number"
+                raise FormatError(path, f"point line {what}, got {row.strip()[:60]!r}",
                                   line=point_line0[s] + k - int(off[s]))
-        for k, row in enumerate(point_rows):
-            try:
-                [float(t) for t in row.split()]
-            except ValueError:
-                s = int(np.searchsorted(off, k, side="right") - 1)
-                raise FormatError(path, f"point holds a non-number: {row.strip()[:60]!r}",
-                                  line=point_line0[s] + k - int(off[s])) from None
-        raise FormatError(path, "point coordinates could not be parsed")
+            rows.append(vals)
+        flat = np.concatenate(rows) if rows else np.zeros(0)
     P = flat.reshape(-1, 3)
     bad = ~np.isfinite(P).all(axis=1)
     if bad.any():
@@ -199,7 +196,8 @@ def _read_binary(path, data):
         if offset < _HEADER.size or offset > total:
             raise FormatError(path, f"{name} offset {offset} lies outside the file ({total} bytes)", offset=at)
         check_count(path, f"{name} ({count} x {width} floats)", count, 4 * width, total - offset, offset)
-        arr = np.frombuffer(data, "<f4", count * width, offset).reshape(count, width).astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN in the file: refused just below, not a warning
+            arr = np.frombuffer(data, "<f4", count * width, offset).reshape(count, width).astype(np.float64)
         bad = ~np.isfinite(arr).all(axis=1)
         if bad.any():
             raise FormatError(path, f"{name} entry {int(np.flatnonzero(bad)[0])} is not finite",

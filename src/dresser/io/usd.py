@@ -12,6 +12,13 @@ A file holds one geometry prim of the kind read; its world transform is applied 
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
+import os
+import sys
+import tempfile
+
 import numpy as np
 
 from ..errors import FormatError, MissingDependencyError, UnsupportedError
@@ -41,10 +48,22 @@ def _np(value, dtype=None):
 def read(path, kind=None):
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     read_bytes(path)  # missing, folder, empty: the same clear errors as every format
-    try:
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    except Exception as e:  # pxr raises Tf.ErrorException (a RuntimeError) with a multi-line text
-        raise _usd_error(path, e) from None
+    # USD reports a damaged file three ways: Tf.ErrorException (a RuntimeError with a multi-line text), a Python
+    # error while that text is decoded, and diagnostics printed straight onto the process's stderr. All three become
+    # one FormatError; what USD printed goes to the debug log, never onto the user's terminal.
+    with diagnostics_captured() as printed:
+        try:
+            return _read(path, kind)
+        except FormatError:
+            raise
+        except (RuntimeError, UnicodeError, ValueError, TypeError, IndexError, OverflowError) as e:
+            raise _usd_error(path, e, printed) from None
+
+
+def _read(path, kind):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     if stage is None:
         raise FormatError(path, "USD cannot open it")
     meshes, curves = [], []
@@ -69,6 +88,8 @@ def read(path, kind=None):
             "up_axis": str(UsdGeom.GetStageUpAxis(stage))}
     xf = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
     M = np.array(xf, dtype=np.float64).T  # Gf matrices are row-vector convention
+    if not np.isfinite(M).all():
+        raise FormatError(path, f"prim {prim.GetPath()}: its transform is not finite")
     transform = None if np.allclose(M, np.eye(4), atol=0, rtol=0) else M
     if transform is not None:
         meta["usd_applied_transform"] = transform.tolist()
@@ -77,21 +98,72 @@ def read(path, kind=None):
             return _read_mesh(path, prim, meta, transform)
         return _read_curves(path, prim, meta, transform)
     except (ValueError, TypeError, IndexError) as e:
-        raise FormatError(path, f"prim {prim.GetPath()}: {e}") from None
+        raise FormatError(path, f"prim {prim.GetPath()}: {_text(e)}") from None
 
 
-def _usd_error(path, exc):
+def _text(exc):
+    """The message of an exception from USD, whatever bytes it holds."""
+    try:
+        return str(exc)
+    except Exception:  # noqa: BLE001 - a message that cannot be decoded is still an answer
+        return type(exc).__name__
+
+
+@contextlib.contextmanager
+def diagnostics_captured():
+    """Collect what USD prints on the process's stderr (file descriptor 2) while the block runs: its warnings
+    (``Warning: in ...``, ``failed call to posix_madvise``) are written by C++ straight to the descriptor, past
+    Python. Yields a list that holds the captured lines once the block ends; they also go to the ``dresser.usd``
+    debug log. Nested use captures once."""
+    global _capturing
+    lines = []
+    if _capturing:
+        yield lines
+        return
+    _capturing = True
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable descriptor 2 (an embedding host): nothing to capture
+        _capturing = False
+        yield lines
+        return
+    try:
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            python_side = io.StringIO()  # errors the bindings print through sys.stderr (PyErr_Print)
+            try:
+                with contextlib.redirect_stderr(python_side):
+                    yield lines
+            finally:
+                os.dup2(saved, 2)
+                tmp.seek(0)
+                text = tmp.read().decode("utf-8", "replace") + python_side.getvalue()
+                lines.extend(line for line in text.splitlines() if line.strip())
+                for line in lines:
+                    _log.debug("USD: %s", line)
+    finally:
+        os.close(saved)
+        _capturing = False
+
+
+_capturing = False
+_log = logging.getLogger("dresser.usd")
+
+
+def _usd_error(path, exc, printed=()):
     """A one-line FormatError from USD's multi-line diagnostics, keeping the parser's line number."""
     import re
 
+    text = _text(exc)
     messages = re.findall(r"Error in '[^']*' at line \d+ in file [^:]+ : '(.*?)'\s*(?=\n\s*Error in|$)",
-                          str(exc), flags=re.S)
-    first = " ".join((messages[0] if messages else str(exc)).split())
+                          text, flags=re.S)
+    first = " ".join((messages[0] if messages else text).split())
     m = re.match(r".*?:(\d+):(\d+): (.*)", first)
     if m:
         return FormatError(path, f"not valid USD: {m.group(3)}", line=int(m.group(1)))
     first = re.sub(r"@[^@]*@", "", first).strip()
-    return FormatError(path, f"not valid USD ({first or type(exc).__name__})")
+    return FormatError(path, f"not valid USD ({first[:200] or type(exc).__name__})")
 
 
 def _points(path, prim, transform):
@@ -383,6 +455,11 @@ def write(path, obj, **options):
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     if options:
         raise UnsupportedError(f"USD writer takes no options, got {', '.join(options)}")
+    with diagnostics_captured():
+        return _write(path, obj)
+
+
+def _write(path, obj):
     stage = _stage(obj)
     lost = []
     # positions were read in world space (any prim transform applied): they are written under an identity

@@ -1,0 +1,517 @@
+"""Fuzzing dresser's readers: seeds, coverage-guided targets (atheris) and a campaign of damaged files.
+
+    python tools/fuzz.py seeds                      # (re)write the seed corpus tests/data/fuzz/ from tests/data
+    python tools/fuzz.py atheris FORMAT [-runs=N -max_total_time=S ...] [CORPUS_DIR ...]
+    python tools/fuzz.py campaign [--files 2000] [--seed 1] [--formats obj,ply] [--findings DIR]
+    python tools/fuzz.py check FILE ...             # what a user would see, one verdict per file
+
+A file passes when the command line answers it the way the README promises: ``dresser info FILE`` and
+``dresser convert FILE OUT`` either succeed (exit 0, nothing on stderr but ``dresser: note:`` lines) or refuse with
+exactly one line ``dresser: error: FILE...`` and exit status 2, leave no output behind, stay within a few times the
+file's size in memory and a few seconds per megabyte. Anything else (a traceback, an internal error, a warning on
+the terminal, a hang, a crash of the process, memory beyond the bound) is a finding.
+
+The campaign runs each damaged file in a worker process with an address-space limit and a deadline, so a hang or
+an out-of-memory condition is seen as such instead of stopping the campaign; a finding is copied to ``--findings``
+with what happened. The atheris targets run in process: a reader raising anything but a ``DresserError``, or
+letting a numpy warning out, is a crash, and libFuzzer keeps the input (``crash-*``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io as _io
+import json
+import os
+import re
+import select
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SEEDS = ROOT / "tests/data/fuzz"
+
+#: fuzz target -> (file extension, output extension for the convert check)
+TARGETS = {
+    "obj": (".obj", ".ply"),
+    "ply": (".ply", ".obj"),
+    "tfx": (".tfx", ".hair"),
+    "hair": (".hair", ".tfx"),
+    "usda": (".usda", ".obj"),
+    "usdc": (".usdc", ".obj"),
+    "json": (".json", ".json"),
+}
+
+#: memory a check may take: this many times the file's size, beyond a fixed floor (the interpreter's own churn)
+MEMORY_FACTOR = 16
+MEMORY_FLOOR = 48 * 2**20
+#: time a check may take: a floor plus this much per megabyte of file
+SECONDS_FLOOR = 10.0
+SECONDS_PER_MB = 3.0
+
+
+def target_of(path):
+    ext = Path(path).suffix.lower()
+    for name, (e, _) in TARGETS.items():
+        if e == ext:
+            return name
+    return None
+
+
+# -- seeds ---------------------------------------------------------------------------------------------------------
+
+def write_seeds(out=SEEDS):
+    """Small files of every format and variant, cut from the real data in tests/data (so a mutation meets real
+    structure), with UVs, normals, groups and curve attributes where the format holds them."""
+    import numpy as np
+
+    from dresser import Curves, Mesh, io
+    from dresser.model import FaceSet
+
+    out.mkdir(parents=True, exist_ok=True)
+    data = ROOT / "tests/data"
+    hat = io.read(data / "garments/neutral_default/fedora.obj")
+    off = hat.face_offsets
+    keep = 40
+    fv = hat.face_vertices[:off[keep]]
+    used, local = np.unique(fv, return_inverse=True)
+    V = hat.V[used]
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    uv = (V[:, [0, 2]] - lo[[0, 2]]) / (hi - lo)[[0, 2]]
+    normals = np.tile([0.0, 1.0, 0.0], (V.shape[0], 1))
+    groups = FaceSet(("crown", "brim"), (np.arange(keep) >= keep // 2).astype(np.int64))
+    mesh = Mesh(V, local, hat.face_sizes[:keep], uv=uv, face_uv=local, normals=normals, face_normals=local,
+                face_sets={"group": groups})
+    io.write(out / "mesh.obj", mesh)
+    io.write(out / "mesh_ascii.ply", Mesh(V, local, hat.face_sizes[:keep], uv=uv), ascii=True)
+    io.write(out / "mesh_binary.ply", Mesh(V, local, hat.face_sizes[:keep], uv=uv), ascii=False)
+    io.write(out / "mesh.usda", Mesh(V, local, hat.face_sizes[:keep], uv=uv, face_uv=local,
+                                     face_sets={"group": groups}))
+    io.write(out / "mesh.usdc", Mesh(V, local, hat.face_sizes[:keep], uv=uv, face_uv=local))
+    groom = io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx")
+    s = 4
+    k = int(groom.counts[:s].sum())
+    P = groom.P[:k]
+    counts = groom.counts[:s]
+    strands = Curves(P, counts, point_attributes={"width": np.linspace(0.01, 0.02, k)},
+                     curve_attributes={"root_uv": np.tile([0.25, 0.5], (s, 1))})
+    io.write(out / "groom.usda", strands)
+    io.write(out / "groom.usdc", strands)
+    io.write(out / "groom.hair", Curves(P, counts, point_attributes={"width": np.linspace(0.01, 0.02, k)}))
+    io.write(out / "groom_ascii.tfx", Curves(P, counts), ascii=True)
+    io.write(out / "groom_binary.tfx", Curves(P, counts), ascii=False)
+    io.write(out / "strands.obj", Curves(P, counts))
+    spline = Curves(P[:8], np.array([8]), kind="bspline", degrees=np.array([3]),
+                    knots=np.array([0, 0, 0, 0, 1, 2, 3, 4, 5, 5, 5, 5], float))
+    io.write(out / "bspline.obj", spline)
+    skel = json.loads((data / "bodies/neutral_default/skeleton_default.json").read_text())
+    names = skel["bones"]
+    first = [i for i, p in enumerate(skel["parents"]) if p < 6][:6]
+    small = {key: value for key, value in skel.items() if not isinstance(value, list)}
+    remap = {old: new for new, old in enumerate(first)}
+    small["bones"] = [names[i] for i in first]
+    small["parents"] = [remap.get(skel["parents"][i], -1) for i in first]
+    for key in ("heads", "tails"):
+        small[key] = [skel[key][i] for i in first]
+    (out / "skeleton.json").write_text(json.dumps(small, indent=1) + "\n")
+    return sorted(p.name for p in out.iterdir() if target_of(p))
+
+
+# -- one file as the command line sees it --------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Everything written to the process's stderr (Python and C++ alike: USD prints its diagnostics on fd 2)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        text = _io.StringIO()
+        try:
+            with contextlib.redirect_stderr(text):
+                yield text
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text.write(tmp.read().decode("utf-8", "replace"))
+
+
+def check_file(path, workdir):
+    """Run ``info`` and ``convert`` on ``path`` as a user would; returns a verdict dict (``ok`` bool, ``what``)."""
+    from dresser.cli import main
+
+    path = Path(path)
+    size = path.stat().st_size
+    verdict = {"file": str(path), "bytes": size, "ok": True, "what": "", "seconds": 0.0, "peak_mib": 0.0}
+    out_ext = _output_extension(path)
+    out_dir = Path(tempfile.mkdtemp(dir=workdir))
+    out = out_dir / f"converted{out_ext}"
+    before = path.read_bytes()
+    t = time.perf_counter()
+    tracemalloc.start()
+    try:
+        for argv in (["info", str(path)], ["convert", str(path), str(out)]):
+            with _captured_stderr() as err:
+                try:
+                    status = main(argv)
+                except SystemExit as e:  # argparse
+                    status = e.code
+                except BaseException as e:  # noqa: BLE001 - a leak is what this looks for
+                    status = f"raised {type(e).__name__}: {e}"
+            text = err.getvalue()
+            problem = judge(argv[0], status, text, path, out)
+            if problem:
+                verdict.update(ok=False, what=problem, status=str(status), stderr=text[-2000:])
+                break
+            if status != 0:
+                verdict["refused"] = True
+                if any(out_dir.iterdir()):
+                    verdict.update(ok=False, what=f"{argv[0]} failed but left {sorted(os.listdir(out_dir))}")
+                break
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+        shutil.rmtree(out_dir, ignore_errors=True)
+    verdict["seconds"] = time.perf_counter() - t
+    verdict["peak_mib"] = peak / 2**20
+    if verdict["ok"] and path.read_bytes() != before:
+        verdict.update(ok=False, what="the input file was modified")
+    if verdict["ok"] and peak > MEMORY_FLOOR + MEMORY_FACTOR * size:
+        verdict.update(ok=False, what=f"took {peak / 2**20:.0f} MiB for a {size}-byte file")
+    if verdict["ok"] and verdict["seconds"] > SECONDS_FLOOR + SECONDS_PER_MB * size / 1e6:
+        verdict.update(ok=False, what=f"took {verdict['seconds']:.1f} s for a {size}-byte file")
+    return verdict
+
+
+def _output_extension(path):
+    """Another format that holds what ``path`` holds (so convert is tried, not refused for the kind)."""
+    from dresser import io
+    from dresser.errors import DresserError
+
+    ext = path.suffix.lower()
+    try:
+        with _captured_stderr():
+            kind = io.kind_of(io.read(path))
+    except DresserError:
+        kind = None
+    if kind == "curves":
+        return ".tfx" if ext == ".hair" else ".hair"
+    if kind == "skeleton" or ext == ".json":
+        return ".json"
+    return ".ply" if ext == ".obj" else ".obj"
+
+
+def judge(command, status, stderr, path, out=None):
+    """What is wrong with one command's answer, or '' when it is what the README promises (a refusal names the
+    input, or for convert the output that cannot hold what the input holds)."""
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    if status == 0:
+        other = [line for line in lines if not line.startswith("dresser: note: ")]
+        return f"{command} succeeded but printed {other[0]!r}" if other else ""
+    if status != 2:
+        return f"{command} ended with status {status}: {lines[-1] if lines else ''}"
+    if len(lines) != 1:
+        return f"{command} printed {len(lines)} lines: {lines[-1] if lines else ''}"
+    line = lines[0]
+    if not line.startswith("dresser: error: "):
+        return f"{command} printed {line!r}"
+    if "MemoryError" in line:
+        return f"{command} ran out of memory: {line}"
+    if path.name not in line and not (out is not None and f"{out}:" in line):
+        return f"{command}'s error does not name the file: {line}"
+    return ""
+
+
+# -- damage --------------------------------------------------------------------------------------------------------
+
+_NUMBER = re.compile(rb"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)")
+_TOKENS = [b"nan", b"-nan", b"inf", b"1e309", b"-1", b"//", b"", b"0", b"1e-320", b"0x10", b"3.4e38", b"99999999999",
+           b"1/2/3", b"-0"]
+_HUGE = [b"2147483647", b"2147483648", b"4294967295", b"4294967296", b"9223372036854775807", b"1000000000000",
+         b"-2147483648"]
+_WORDS = [b"\xff\xff\xff\xff", b"\xff\xff\xff\x7f", b"\x00\x00\x00\x80", b"\x00\x00\xc0\x7f", b"\x00\x00\x80\x7f",
+          b"\x00\x00\x00\x00", b"\x01\x00\x00\x00"]
+
+
+def mutate(data, rng):
+    """One to three random damages of ``data`` (bytes): bit flips, truncation, random byte runs, duplicated or
+    deleted chunks, a number token replaced (nan, 1e309, -1, //, huge counts), a 4-byte word overwritten."""
+    data = bytearray(data)
+    for _ in range(int(rng.integers(1, 4))):
+        n = len(data)
+        if n == 0:
+            data += bytes(rng.integers(0, 256, 8, dtype="u1"))
+            continue
+        op = int(rng.integers(0, 9))
+        if op == 0:  # bit flips
+            for _ in range(int(rng.integers(1, 9))):
+                i = int(rng.integers(0, n))
+                data[i] ^= 1 << int(rng.integers(0, 8))
+        elif op == 1:  # truncation
+            del data[int(rng.integers(0, n)):]
+        elif op == 2:  # random bytes, overwritten or inserted
+            i, k = int(rng.integers(0, n)), int(rng.integers(1, 65))
+            run = bytes(rng.integers(0, 256, k, dtype="u1"))
+            data[i:i + (k if rng.random() < 0.5 else 0)] = run
+        elif op == 3:  # duplicated chunk
+            i = int(rng.integers(0, n))
+            k = int(rng.integers(1, max(2, min(4096, n - i) + 1)))
+            data[i:i] = data[i:i + k]
+        elif op == 4:  # deleted chunk
+            i = int(rng.integers(0, n))
+            del data[i:i + int(rng.integers(1, 257))]
+        elif op in (5, 6):  # a number token replaced
+            spans = [m.span() for m in _NUMBER.finditer(bytes(data[:200_000]))]
+            if not spans:
+                continue
+            a, b = spans[int(rng.integers(0, len(spans)))]
+            pool = _HUGE if op == 6 else _TOKENS
+            data[a:b] = pool[int(rng.integers(0, len(pool)))]
+        elif op == 7:  # a 4-byte word overwritten (counts, offsets, floats of binary formats)
+            i = int(rng.integers(0, max(1, n - 3)))
+            data[i:i + 4] = _WORDS[int(rng.integers(0, len(_WORDS)))]
+        else:  # a whole line duplicated many times or removed (counts stop matching)
+            lines = bytes(data).split(b"\n")
+            j = int(rng.integers(0, len(lines)))
+            if rng.random() < 0.5:
+                lines[j:j + 1] = [lines[j]] * int(rng.integers(2, 200))
+            else:
+                del lines[j]
+            data = bytearray(b"\n".join(lines))
+    return bytes(data)
+
+
+# -- campaign ------------------------------------------------------------------------------------------------------
+
+def _worker():
+    """Read file paths on stdin, answer one JSON verdict per line on stdout (the campaign's child process)."""
+    import resource
+    import warnings
+
+    limit = int(os.environ.get("DRESSER_FUZZ_AS_BYTES", 6 * 2**30))
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    warnings.simplefilter("default")
+    import dresser.cli  # noqa: F401 - loaded once, not per file
+    with contextlib.suppress(ImportError):
+        import pxr.Usd  # noqa: F401
+    workdir = tempfile.mkdtemp(prefix="dresser-fuzz-")
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)  # what the commands print to stdout is not the answer channel
+    for line in sys.stdin:
+        path = line.strip()
+        try:
+            verdict = check_file(path, workdir)
+        except BaseException as e:  # noqa: BLE001
+            verdict = {"file": path, "ok": False, "what": f"harness: {type(e).__name__}: {e}"}
+        out.write(json.dumps(verdict) + "\n")
+        out.flush()
+
+
+class _Worker:
+    def __init__(self):
+        self.proc = subprocess.Popen([sys.executable, __file__, "worker"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        self.job = None
+        self.started = 0.0
+
+    def give(self, path, size):
+        self.job = (path, size)
+        self.started = time.monotonic()
+        self.proc.stdin.write(str(path) + "\n")
+        self.proc.stdin.flush()
+
+    def deadline(self):
+        # the first job also pays for importing dresser and USD
+        return self.started + 30.0 + SECONDS_FLOOR + SECONDS_PER_MB * self.job[1] / 1e6
+
+    def kill(self):
+        with contextlib.suppress(OSError):
+            self.proc.kill()
+        self.proc.wait()
+
+
+def campaign(files, seed, formats, findings, workers=2, corpus=None, quiet=False):
+    """Damage seeds ``files`` times (deterministic for a seed) and check each damaged file; returns the summary."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    corpus = Path(corpus) if corpus else SEEDS
+    seeds = sorted(p for p in corpus.rglob("*") if p.is_file() and target_of(p) in formats)
+    if not seeds:
+        raise SystemExit(f"no seed files for {', '.join(formats)} under {corpus}")
+    scratch = Path(tempfile.mkdtemp(prefix="dresser-campaign-"))
+    jobs = []
+    for i in range(files):
+        src = seeds[int(rng.integers(0, len(seeds)))]
+        dst = scratch / f"{i:06d}_{src.stem}{src.suffix}"
+        dst.write_bytes(mutate(src.read_bytes(), rng))
+        jobs.append(dst)
+    summary = {"files": files, "seed": seed, "formats": {}, "findings": []}
+    pool = [_Worker() for _ in range(max(1, workers))]
+    todo = list(reversed(jobs))
+    busy = {}
+    done = 0
+    t0 = time.monotonic()
+    try:
+        while todo or busy:
+            for w in pool:
+                if w.job is None and todo:
+                    path = todo.pop()
+                    w.give(path, path.stat().st_size)
+                    busy[w.proc.stdout.fileno()] = w
+            ready, _, _ = select.select(list(busy), [], [], 1.0)
+            now = time.monotonic()
+            for fd in ready:
+                w = busy.pop(fd)
+                line = w.proc.stdout.readline()
+                if line:
+                    verdict = json.loads(line)
+                else:  # the process died: a crash (signal) or the address-space limit hit outside Python
+                    code = w.proc.wait()
+                    verdict = {"file": str(w.job[0]), "ok": False, "what": f"process died (status {code})"}
+                    pool[pool.index(w)] = _Worker()
+                _record(summary, verdict, findings)
+                w.job = None
+                done += 1
+            for fd, w in list(busy.items()):
+                if now > w.deadline():
+                    busy.pop(fd)
+                    w.kill()
+                    _record(summary, {"file": str(w.job[0]), "ok": False,
+                                      "what": f"hang: no answer in {now - w.started:.0f} s"}, findings)
+                    pool[pool.index(w)] = _Worker()
+                    done += 1
+            if not quiet and sys.stderr.isatty():
+                print(f"\r{done}/{files} files, {len(summary['findings'])} findings", end="", file=sys.stderr)
+    finally:
+        for w in pool:
+            w.kill()
+        shutil.rmtree(scratch, ignore_errors=True)
+    summary["seconds"] = round(time.monotonic() - t0, 1)
+    if not quiet and sys.stderr.isatty():
+        print(file=sys.stderr)
+    return summary
+
+
+def _record(summary, verdict, findings):
+    fmt = target_of(verdict["file"]) or "?"
+    row = summary["formats"].setdefault(fmt, {"files": 0, "read": 0, "refused": 0, "findings": 0,
+                                              "max_peak_per_byte": 0.0, "max_seconds": 0.0})
+    row["files"] += 1
+    if not verdict["ok"]:
+        row["findings"] += 1
+        kept = None
+        if findings is not None and Path(verdict["file"]).exists():
+            findings.mkdir(parents=True, exist_ok=True)
+            kept = findings / Path(verdict["file"]).name
+            shutil.copyfile(verdict["file"], kept)
+        summary["findings"].append({**verdict, "kept": str(kept) if kept else None})
+        return
+    row["refused" if verdict.get("refused") else "read"] += 1
+    row["max_seconds"] = max(row["max_seconds"], round(verdict["seconds"], 3))
+    if verdict["bytes"]:
+        row["max_peak_per_byte"] = max(row["max_peak_per_byte"],
+                                       round(verdict["peak_mib"] * 2**20 / verdict["bytes"], 1))
+
+
+# -- atheris -------------------------------------------------------------------------------------------------------
+
+def run_atheris(target, argv):
+    """libFuzzer through atheris on one format's reader (and a write of what it read, to another format)."""
+    import warnings
+
+    import atheris
+
+    with atheris.instrument_imports(include=["dresser"]):
+        from dresser import io
+        from dresser.errors import DresserError
+        from dresser.info import describe
+    ext, out_ext = TARGETS[target]
+    workdir = Path(tempfile.mkdtemp(prefix=f"dresser-atheris-{target}-"))
+    counter = [0]
+
+    def one_input(data):
+        counter[0] += 1
+        # a new name every time: USD keeps layers by identifier
+        path = workdir / f"input{counter[0]}{ext}"
+        path.write_bytes(data)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # a numpy warning on the way is a leak to the terminal
+                try:
+                    obj = io.read(path)
+                    describe(obj)
+                    io.write(workdir / f"out{counter[0]}{out_ext}", obj)
+                except DresserError:
+                    pass
+        finally:
+            for p in workdir.iterdir():
+                p.unlink()
+
+    atheris.Setup([sys.argv[0], *argv], one_input)
+    atheris.Fuzz()
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("seeds", help="write the seed corpus tests/data/fuzz/")
+    a = sub.add_parser("atheris", help="coverage-guided fuzzing of one reader (libFuzzer options after FORMAT)")
+    a.add_argument("target", choices=sorted(TARGETS))
+    c = sub.add_parser("campaign", help="damaged copies of the seeds through the command line")
+    c.add_argument("--files", type=int, default=2000)
+    c.add_argument("--seed", type=int, default=1)
+    c.add_argument("--formats", default=",".join(TARGETS))
+    c.add_argument("--corpus", help="folder of files to damage (default tests/data/fuzz)")
+    c.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    c.add_argument("--findings", default="fuzz-findings", help="where offending files are copied")
+    c.add_argument("--json", help="write the summary here")
+    k = sub.add_parser("check", help="check files as the campaign does and print the verdicts")
+    k.add_argument("files", nargs="+")
+    sub.add_parser("worker")
+    args, rest = p.parse_known_args(argv)
+    if args.cmd == "seeds":
+        print("\n".join(write_seeds()))
+    elif args.cmd == "atheris":
+        run_atheris(args.target, rest)
+    elif args.cmd == "worker":
+        _worker()
+    elif args.cmd == "check":
+        workdir = tempfile.mkdtemp()
+        bad = 0
+        for f in args.files:
+            v = check_file(f, workdir)
+            bad += not v["ok"]
+            print(json.dumps(v))
+        return 1 if bad else 0
+    else:
+        formats = [f for f in args.formats.split(",") if f]
+        unknown = sorted(set(formats) - set(TARGETS))
+        if unknown:
+            p.error(f"unknown formats {unknown}; known: {', '.join(TARGETS)}")
+        s = campaign(args.files, args.seed, formats, Path(args.findings), args.workers, args.corpus)
+        if args.json:
+            Path(args.json).write_text(json.dumps(s, indent=1))
+        for fmt, row in sorted(s["formats"].items()):
+            print(f"{fmt:5s} {row['files']:6d} files, {row['findings']} findings, peak memory up to "
+                  f"{row['max_peak_per_byte']:.0f} x the file's size, slowest {row['max_seconds']:.2f} s")
+        kinds = {}
+        for f in s["findings"]:
+            kinds.setdefault(f["what"].split(":")[0], []).append(f)
+        for what, fs in sorted(kinds.items(), key=lambda kv: -len(kv[1])):
+            print(f"  {len(fs):4d} x {fs[0]['what'][:160]}  e.g. {fs[0].get('kept')}")
+        print(f"{s['files']} files in {s['seconds']} s: {len(s['findings'])} findings")
+        return 1 if s["findings"] else 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
