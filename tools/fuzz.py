@@ -196,11 +196,13 @@ def _output_extension(path):
     from dresser import io
     from dresser.errors import DresserError
 
-    ext = path.suffix.lower()
+    ext = Path(path).suffix.lower()
     try:
         with _captured_stderr():
             kind = io.kind_of(io.read(path))
     except DresserError:
+        kind = None
+    except Exception:  # noqa: BLE001 - a leak: the commands themselves will show it
         kind = None
     if kind == "curves":
         return ".tfx" if ext == ".hair" else ".hair"

@@ -47,17 +47,68 @@ def _np(value, dtype=None):
 
 def read(path, kind=None):
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
-    read_bytes(path)  # missing, folder, empty: the same clear errors as every format
     # USD reports a damaged file three ways: Tf.ErrorException (a RuntimeError with a multi-line text), a Python
     # error while that text is decoded, and diagnostics printed straight onto the process's stderr. All three become
     # one FormatError; what USD printed goes to the debug log, never onto the user's terminal.
-    with diagnostics_captured() as printed:
+    data = read_bytes(path)  # missing, folder, empty: the same clear errors as every format
+    if data.startswith(b"#usda"):  # text layers are UTF-8; USD's own message would quote the bad bytes undecodably
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as u:
+            raise FormatError(path, f"USD text holds byte 0x{data[u.start]:02x}, which is not UTF-8",
+                              line=data.count(b"\n", 0, u.start) + 1) from None
+    size = len(data)
+    with diagnostics_captured() as printed, _address_space_guard(size):
         try:
             return _read(path, kind)
         except FormatError:
             raise
+        except MemoryError:
+            raise _too_big(path, size) from None
         except (RuntimeError, UnicodeError, ValueError, TypeError, IndexError, OverflowError) as e:
+            if "bad_alloc" in _text(e):
+                raise _too_big(path, size) from None
             raise _usd_error(path, e, printed) from None
+
+
+def _too_big(path, size):
+    return FormatError(path, f"not valid USD: its counts ask for more memory than {size} bytes of USD can hold "
+                             "(corrupt data)")
+
+
+#: what a USD read may add to the process's address space: a fixed allowance (USD's own caches and threads: a stack
+#: and a malloc arena each), plus this many times the file's size (a crate file's arrays are compressed)
+USD_READ_ALLOWANCE = 2**30
+USD_READ_ALLOWANCE_PER_THREAD = 96 * 2**20
+USD_READ_FACTOR = 64
+
+
+@contextlib.contextmanager
+def _address_space_guard(nbytes):
+    """Cap the address space while USD reads a file of ``nbytes``: a corrupt crate file can make USD allocate what
+    its damaged counts say (4.8 GB for a 2.6 kB file, seen here: 12 s of page faults before USD finds the read out of
+    bounds). Under the cap the allocation fails at once and USD reports ``std::bad_alloc``. A lower limit already
+    set is kept; where the resource module or /proc is missing (not Linux) nothing is capped."""
+    try:
+        import resource
+
+        soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        with open("/proc/self/statm") as f:
+            used = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (ImportError, OSError, ValueError):
+        yield
+        return
+    cap = used + USD_READ_ALLOWANCE + USD_READ_ALLOWANCE_PER_THREAD * (os.cpu_count() or 1) + USD_READ_FACTOR * nbytes
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    if soft != resource.RLIM_INFINITY and soft <= cap:
+        yield
+        return
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
 def _read(path, kind):
@@ -102,11 +153,19 @@ def _read(path, kind):
 
 
 def _text(exc):
-    """The message of an exception from USD, whatever bytes it holds."""
+    """The message of an exception from USD, whatever bytes it holds: its text, or (when that cannot be decoded:
+    the parser quotes the damaged bytes) the errors of it that can."""
     try:
         return str(exc)
     except Exception:  # noqa: BLE001 - a message that cannot be decoded is still an answer
-        return type(exc).__name__
+        pass
+    parts = []
+    for err in getattr(exc, "args", ()):
+        try:
+            parts.append(str(err))
+        except Exception:  # noqa: BLE001
+            continue
+    return "\n".join(parts) or type(exc).__name__
 
 
 @contextlib.contextmanager

@@ -1,0 +1,129 @@
+"""The fuzzing tier: every input a fuzzer found is a regression file with the one line it must give, a bounded
+coverage-guided run per format (atheris) and a campaign of damaged files find nothing, and the harness itself tells
+a leak from a refusal (it is code too)."""
+
+import contextlib
+import io as _io
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dresser.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+BROKEN = ROOT / "tests/data/broken"
+MANIFEST = json.loads((BROKEN / "expected.json").read_text())
+sys.path.insert(0, str(ROOT / "tools"))
+import fuzz  # noqa: E402
+
+
+def _run(argv):
+    err = _io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(_io.StringIO()):
+        status = main(argv)
+    return status, [line for line in err.getvalue().splitlines() if line.strip()]
+
+
+def test_every_regression_file_has_its_expected_answer():
+    files = sorted(p.name for p in BROKEN.iterdir() if p.name != "expected.json")
+    assert files == sorted(MANIFEST), "a file in tests/data/broken without its entry in expected.json, or the reverse"
+    assert all(entry["was"] and entry["found_by"] for entry in MANIFEST.values())
+
+
+@pytest.mark.parametrize("name", sorted(MANIFEST))
+def test_regression_file_gives_its_one_line(tmp_path, name):
+    entry = MANIFEST[name]
+    src = tmp_path / name
+    shutil.copyfile(BROKEN / name, src)
+    before = src.read_bytes()
+    status, lines = _run(["info", str(src)])
+    if entry["info"] is None:
+        assert (status, lines) == (0, [])
+    else:
+        assert status == 2 and lines == [f"dresser: error: {src}{entry['info']}"]
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out = out_dir / f"converted{entry['convert_to']}"
+    status, lines = _run(["convert", str(src), str(out)])
+    if entry["convert"] is None:
+        assert status == 0 and all(line.startswith("dresser: note: ") for line in lines)
+    else:
+        assert status == 2
+        assert lines == [entry["convert"].replace("{input}", str(src)).replace("{output}", str(out))]
+        assert not list(out_dir.iterdir()), "a refused conversion leaves nothing behind"
+    assert src.read_bytes() == before
+
+
+@pytest.mark.parametrize("target", sorted(fuzz.TARGETS))
+def test_bounded_coverage_guided_run_finds_nothing(tmp_path, target):
+    """libFuzzer through atheris, a few seconds per format from the seed corpus (fixed seed); a crash fails with
+    the input kept under the test's folder and the reader's traceback in the message."""
+    pytest.importorskip("atheris", reason="atheris (the fuzz extra: pip install -e '.[fuzz]') is not installed")
+    if target in ("usda", "usdc"):
+        pytest.importorskip("pxr", reason="usd-core (the usd extra) is not installed")
+    ext = fuzz.TARGETS[target][0]
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    seeds = sorted(fuzz.SEEDS.glob(f"*{ext}")) + sorted(BROKEN.glob(f"*{ext}"))
+    for seed in seeds:
+        shutil.copyfile(seed, corpus / seed.name)
+    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    runs = 200_000  # the time limit ends it first: about 7 s per format, a minute in all
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "tools/fuzz.py"), "atheris", target, f"-runs={runs}", "-max_total_time=7",
+         "-seed=1", "-timeout=20", "-rss_limit_mb=3000", f"-artifact_prefix={tmp_path}/", "-print_final_stats=0",
+         str(corpus)], capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path)
+    found = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(("crash-", "oom-", "timeout-", "leak-")))
+    tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-25:])
+    assert proc.returncode == 0 and not found, f"{target}: {found}\n{tail}"
+
+
+def test_campaign_of_damaged_files_finds_nothing(tmp_path):
+    """A few hundred damaged copies of the seeds (every mutation kind, fixed seed) through the command line in
+    worker processes, as a user would meet them."""
+    summary = fuzz.campaign(240, seed=11, formats=list(fuzz.TARGETS), findings=tmp_path / "findings", workers=2,
+                            quiet=True)
+    assert summary["findings"] == [], summary["findings"][:3]
+    assert sum(row["files"] for row in summary["formats"].values()) == 240
+    assert sum(row["refused"] for row in summary["formats"].values()) > 100  # the damage is real
+
+
+def test_mutations_are_deterministic_and_damage():
+    import numpy as np
+
+    data = (fuzz.SEEDS / "mesh.obj").read_bytes()
+    a = [fuzz.mutate(data, np.random.default_rng(3)) for _ in range(1)]
+    b = [fuzz.mutate(data, np.random.default_rng(3)) for _ in range(1)]
+    assert a == b
+    rng = np.random.default_rng(4)
+    assert sum(fuzz.mutate(data, rng) != data for _ in range(50)) >= 45
+
+
+def test_harness_tells_a_leak_from_a_refusal(tmp_path, monkeypatch):
+    good = tmp_path / "good.obj"
+    shutil.copyfile(fuzz.SEEDS / "mesh.obj", good)
+    assert fuzz.check_file(good, tmp_path)["ok"]
+    bad = tmp_path / "bad.obj"
+    bad.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
+    v = fuzz.check_file(bad, tmp_path)
+    assert v["ok"] and v.get("refused")
+
+    from dresser.io import obj
+
+    def broken_reader(path, kind=None):
+        raise KeyError("a bug")
+
+    monkeypatch.setitem(__import__("dresser.io", fromlist=["_FORMATS"])._FORMATS, "obj",
+                        __import__("dresser.io", fromlist=["Format"]).Format("obj", (".obj",), ("mesh", "curves"),
+                                                                             broken_reader, obj.write))
+    v = fuzz.check_file(good, tmp_path)
+    assert not v["ok"] and "status 3" in v["what"], v
+    assert fuzz.judge("info", 2, "Traceback (most recent call last):\nKeyError\n", good)
+    assert fuzz.judge("info", 2, "dresser: error: other.obj: x\n", good)
+    assert fuzz.judge("info", 0, "RuntimeWarning: invalid value\n", good)
+    assert fuzz.judge("convert", 0, "dresser: note: x.usda cannot hold y: left out\n", good) == ""
