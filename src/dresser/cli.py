@@ -17,6 +17,41 @@ from . import __version__
 EXIT_USAGE = 2
 
 
+class _UsageError(Exception):
+    """A command line argparse refuses: one line, exit status 2 (argparse would print the usage, then exit)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise _UsageError(f"{message} (dresser {self.prog.split(' ', 1)[1] + ' ' if ' ' in self.prog else ''}--help "
+                          "for the options)")
+
+
+def _number(name, *, low=None, high=None, integer=False, strict=False):
+    """An argparse type: a finite number (an integer with ``integer``) not below ``low`` (above it with ``strict``)
+    and not above ``high``; the error names the option and says what it needs."""
+    def parse(text):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}") from None
+        import math
+
+        bad = not math.isfinite(value) or (low is not None and (value <= low if strict else value < low)) or (
+            high is not None and value > high)
+        if bad:
+            need = []
+            if low is not None:
+                need.append(f"{'>' if strict else '>='} {low}")
+            if high is not None:
+                need.append(f"<= {high}")
+            raise argparse.ArgumentTypeError(f"needs a finite number {' and '.join(need)}, got {text}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
 def _cmd_info(args):
     from . import io
     from .info import describe, format_text
@@ -38,6 +73,13 @@ def _cmd_info(args):
 def _cmd_convert(args):
     from . import io
 
+    if args.ascii or args.binary:
+        fmt = io.format_for(args.output)
+        if fmt.name not in ("ply", "tfx"):
+            from .errors import UnsupportedError
+
+            raise UnsupportedError(f"{'--ascii' if args.ascii else '--binary'}: {args.output} is {fmt.name.upper()}, "
+                                   "which has no ASCII and binary variants (PLY and TressFX have)")
     obj = io.read(args.input, kind=args.kind)
     options = {}
     if args.ascii:
@@ -130,6 +172,7 @@ def _cmd_hair(args):
 
     other = [same_topology(source, t) is not None for t in targets]
     stand_ins = _correspondences(args, source, targets, other)
+    _check_heads(args, source, hair, targets, other)
     inputs = [args.source_head, args.hair, *args.target_head, *(args.correspondence or [])]
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
@@ -182,6 +225,50 @@ def _cmd_hair(args):
             lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
                                     target_group=args.target_group))
     return 0
+
+
+def _check_solids(paths, meshes, targets=True):
+    """Heads and bodies must enclose a volume; targets must not be collapsed: errors name the file."""
+    from .geometry.validate import check_not_collapsed, check_solid
+
+    for path, mesh in zip(paths, meshes):
+        check_solid(mesh.V, str(path))
+        if targets:
+            check_not_collapsed(mesh, str(path))
+
+
+def _check_groups(paths, meshes, group):
+    """The skin groups named on the command line exist in each mesh: an error names the file."""
+    if not group:
+        return
+    from .errors import ValidationError
+    from .geometry.surface import skin_face_mask
+
+    for path, mesh in zip(paths, meshes):
+        try:
+            skin_face_mask(mesh, group)
+        except ValidationError as e:
+            raise ValidationError(f"{path}: {e}") from None
+
+
+def _check_heads(args, source, hair, targets, other):
+    """Before any work: the heads are solids, the hair sits on the source head, the cage spacing fits the head."""
+    import numpy as np
+
+    from .errors import ValidationError
+    from .geometry.validate import check_near
+    from .model import hair_points
+
+    _check_solids([args.source_head], [source], targets=False)
+    _check_solids(args.target_head, targets)
+    _check_groups([args.source_head], [source], args.head_group)
+    _check_groups([p for p, o in zip(args.target_head, other) if o], [t for t, o in zip(targets, other) if o],
+                  args.target_group)
+    check_near(hair_points(hair), source.V, str(args.hair), f"the source head {args.source_head}")
+    size = float(np.linalg.norm(np.ptp(source.V, axis=0)))
+    if args.edge_length is not None and args.edge_length > size / 4:
+        raise ValidationError(f"--edge-length {args.edge_length:g}: larger than a quarter of the source head "
+                              f"{args.source_head} ({size:.3g} across); the cage needs several cells across the head")
 
 
 def _correspondences(args, source, targets, other):
@@ -262,6 +349,7 @@ def _cmd_garment(args):
     bodies = [io.read(b, kind="mesh") for b in args.target_body]
     skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
     _check_targets(source, args.target_body, bodies, "body")
+    _check_bodies(args, source, source_skel, garment, bodies, skels)
     inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
     if args.tight:
         inputs.append(args.tight)
@@ -269,6 +357,12 @@ def _cmd_garment(args):
     _check_outputs(outputs, inputs, garment, args.garment)
     _check_reports((args.report, args.report_html), args.target_body, inputs)
     tight = read_tight(args.tight) if args.tight else None
+    if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
+        from .errors import FormatError
+
+        bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
+        raise FormatError(args.tight, f"tight vertex {bad} is not a vertex of the garment {args.garment} "
+                                      f"(0 to {garment.n_vertices - 1})")
     binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
     from .progress import bar, enabled
 
@@ -297,6 +391,34 @@ def _cmd_garment(args):
     _finish(args, reports, args.target_body, bodies, results, inputs, t0,
             lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: garment transfer"))
     return _garment_qa_status(reports)
+
+
+def _check_bodies(args, source, source_skel, garment, bodies, skels):
+    """Before any work: bodies are solids, every target skeleton has the source's bones, the garment is on the
+    source body, the margin fits the body."""
+    import numpy as np
+
+    from .errors import ValidationError
+    from .geometry.validate import check_near
+
+    _check_solids([args.source_body], [source], targets=False)
+    _check_solids(args.target_body, bodies)
+    names = tuple(source_skel.names)
+    for path, skel in zip(args.target_skeleton, skels):
+        if tuple(skel.names) != names:
+            if len(skel.names) != len(names):
+                what = f"{len(skel.names)} bones against the source's {len(names)}"
+            else:
+                i = next(i for i, (a, b) in enumerate(zip(skel.names, names)) if a != b)
+                what = f"bone {i} is {skel.names[i]!r} where the source has {names[i]!r}"
+            raise ValidationError(f"{path}: its bones differ from those of the source skeleton {args.source_skeleton}"
+                                  f" ({what}); the rigs must have the same bones in the same order")
+    check_near(garment.V, source.V, str(args.garment), f"the source body {args.source_body}")
+    _check_groups([args.garment], [garment], args.tight_group)
+    size = float(np.linalg.norm(np.ptp(source.V, axis=0)))
+    if args.margin is not None and args.margin > size / 10:
+        raise ValidationError(f"--margin {args.margin:g}: larger than a tenth of the source body {args.source_body} "
+                              f"({size:.3g} across); the margin is a small clearance in the body's units")
 
 
 def _garment_qa_status(reports):
@@ -342,6 +464,10 @@ def _cmd_register(args):
     t0 = time.perf_counter()
     source = io.read(args.source, kind="mesh")
     target = io.read(args.target, kind="mesh")
+    _check_solids([args.source], [source], targets=False)
+    _check_solids([args.target], [target])
+    _check_groups([args.source], [source], args.source_group)
+    _check_groups([args.target], [target], args.target_group)
     inputs = [args.source, args.target, args.landmarks]
     _check_outputs([args.output], inputs, source, args.source)
     if args.report:
@@ -351,11 +477,14 @@ def _cmd_register(args):
         from .register import read_landmarks
 
         landmarks = read_landmarks(args.landmarks)
-    from .register import register
+    from .register import LandmarkError, register
 
-    with bar(6, "registering", enabled(args.quiet)) as step:
-        reg = register(source, target, source_group=args.source_group, target_group=args.target_group,
-                       landmarks=landmarks, progress=step)
+    try:
+        with bar(6, "registering", enabled(args.quiet)) as step:
+            reg = register(source, target, source_group=args.source_group, target_group=args.target_group,
+                           landmarks=landmarks, progress=step)
+    except LandmarkError as e:
+        raise LandmarkError(f"{args.landmarks}: {e}") from None
     lost = io.write(args.output, reg.mesh, inputs=inputs)
     rep = dict(reg.report, source=str(args.source), target=str(args.target), output=str(args.output))
     if args.report:
@@ -410,7 +539,15 @@ def _cmd_render(args):
 def _cmd_demo(args):
     from .demo import run_demo
 
+    from .errors import OutputError
+    from .io._common import resolve
+
     out = args.output
+    where = resolve(out)
+    if where.exists() and not where.is_dir():
+        raise OutputError(f"-o {out}: is a file; the demo writes a folder")
+    if not where.parent.is_dir():
+        raise OutputError(f"-o {out}: its folder {where.parent} does not exist")
     progress = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     progress(f"dresser demo: retargeting the bundled sample hair into {out}/")
     run_demo(out, progress=progress)
@@ -421,7 +558,7 @@ def _cmd_demo(args):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="dresser",
         description="Move hair and garments authored on one character onto characters of other shapes.",
     )
@@ -429,7 +566,7 @@ def build_parser():
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     p.add_argument("-q", "--quiet", action="store_true", help="print only errors")
     # the same two switches after the command too (dresser info --debug x.obj); SUPPRESS keeps the global value
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show tracebacks, warnings and the debug log instead of one-line errors")
     common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help="print only errors")
@@ -470,14 +607,14 @@ def build_parser():
     hair.add_argument("--correspondence", nargs="+", metavar="S_ON_T",
                       help="for targets of another topology: the source head registered onto each (dresser register); "
                            "without it they are registered automatically")
-    hair.add_argument("--edge-length", type=float, help="cage edge length near the head (default: head's mean edge)")
-    hair.add_argument("--levels", type=int, default=5, help="cage grading: doublings of the spacing (0: uniform)")
+    hair.add_argument("--edge-length", type=_number("--edge-length", low=0, strict=True), help="cage edge length near the head (default: head's mean edge)")
+    hair.add_argument("--levels", type=_number("--levels", low=0, high=12, integer=True), default=5, help="cage grading: doublings of the spacing (0: uniform)")
     hair.add_argument("--energy", choices=("arap", "laplacian", "flipfree"), default="arap",
                       help="arap (default); laplacian: one linear solve, a fast preview; flipfree: arap, then "
                            "untangle every inverted tet (head constraints give way only where they force an "
                            "inversion: see constraint_residual)")
-    hair.add_argument("--iterations", type=int, default=20, help="maximum ARAP iterations")
-    hair.add_argument("--tol", type=float, default=1e-4, help="stop when the relative energy change is below this")
+    hair.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=20, help="maximum ARAP iterations")
+    hair.add_argument("--tol", type=_number("--tol", low=0), default=1e-4, help="stop when the relative energy change is below this")
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
     hair.set_defaults(func=_cmd_hair)
 
@@ -492,9 +629,9 @@ def build_parser():
                      help="output file; with several targets a folder or a pattern with {target}")
     gar.add_argument("--tight", metavar="FILE", help="tight vertices: indices one a line, or a JSON list")
     gar.add_argument("--tight-group", metavar="NAME", help="OBJ group of the garment that is tight")
-    gar.add_argument("--margin", type=float, help="minimum distance from the skin, body units "
+    gar.add_argument("--margin", type=_number("--margin", low=0), help="minimum distance from the skin, body units "
                                                   "(default 0.3 x the body's mean edge length)")
-    gar.add_argument("--iterations", type=int, default=25, help="local-global iterations of step 2")
+    gar.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=25, help="local-global iterations of step 2")
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -523,7 +660,7 @@ def build_parser():
     ren.add_argument("--color", metavar="NAME", help="colour by a QA measure of the page: clearance, length, deviation")
     ren.add_argument("--hide", action="append", default=[], metavar="LAYER", help="layer id to hide (repeat)")
     ren.add_argument("--show", action="append", default=[], metavar="LAYER", help="layer id to show (repeat)")
-    ren.add_argument("--result", type=int, metavar="N", help="which target of a page with several (0-based)")
+    ren.add_argument("--result", type=_number("--result", low=0, integer=True), metavar="N", help="which target of a page with several (0-based)")
     ren.add_argument("--xray", action="store_true", help="see-through skin")
     ren.add_argument("--size", default="1280x800", metavar="WxH", help="picture size in pixels (1280x800)")
     ren.set_defaults(func=_cmd_render)
@@ -544,7 +681,13 @@ def main(argv=None):
     tracebacks, warnings and the debug log (USD's own diagnostics) are shown.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as e:
+        _say(f"dresser: error: {_one_line(str(e))}")
+        return EXIT_USAGE
+    except SystemExit as e:  # --help, --version
+        return e.code if isinstance(e.code, int) else 0
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE

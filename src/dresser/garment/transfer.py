@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
+from ..geometry.validate import check_near, check_not_collapsed, check_solid
 from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
 from ..geometry.pushout import Spreader, push_out, way_out
@@ -159,6 +160,10 @@ class GarmentBinding:
         timings = {}
         t = time.perf_counter()
         check_same_topology(self.source_body, target_body, "source body", "target body")
+        check_solid(target_body.V, "target body")
+        check_not_collapsed(target_body, "target body")
+        if int(iterations) < 1:
+            raise ValidationError(f"step 2 needs at least one iteration, got {iterations}")
         if tuple(target_skeleton.names) != tuple(self.source_skeleton.names):
             raise ValidationError("target skeleton's bones differ from the source skeleton's (names or order)")
         system = self.system(w_rl, w_fit)
@@ -503,10 +508,12 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     t0 = time.perf_counter()
     if not isinstance(garment, Mesh):
         raise ValidationError("the garment must be a mesh")
+    check_solid(source_body.V, "source body")
+    check_near(garment.V, source_body.V, "the garment", "the source body")
     body_edge = mean_edge_length(source_body)
     margin = 0.3 * body_edge if margin is None else float(margin)
-    if not margin >= 0:
-        raise ValidationError(f"margin must be >= 0, got {margin}")
+    if not margin >= 0 or not np.isfinite(margin):
+        raise ValidationError(f"margin must be a finite number >= 0, got {margin}")
     idx = np.zeros(0, np.int64)
     if tight is not None:
         idx = np.unique(np.asarray(tight, np.int64))

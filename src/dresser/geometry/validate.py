@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import TopologyError
+from ..errors import TopologyError, ValidationError
 
 
 def same_topology(a, b):
@@ -35,3 +35,53 @@ def check_same_topology(a, b, name_a="source", name_b="target", hint=""):
     if diff is not None:
         msg = f"{name_b} and {name_a} differ in topology: {diff}"
         raise TopologyError(msg + (f"; {hint}" if hint else ""))
+
+
+def check_solid(V, what):
+    """ValidationError when the points ``V (n, 3)`` do not span a volume (all in one plane or on one line): a head
+    or body of no thickness has no inside, so nothing can be kept out of it.
+
+    >>> import numpy as np
+    >>> check_solid(np.eye(3).tolist() + [[0, 0, 0]], "head")
+    >>> check_solid([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], "head")
+    Traceback (most recent call last):
+    ...
+    dresser.errors.ValidationError: head: all 4 vertices lie in one plane (thickness 0 for a size of 1.41): a head or body needs a volume
+    """
+    V = np.asarray(V, np.float64)
+    if V.shape[0] < 4:
+        raise ValidationError(f"{what}: {V.shape[0]} vertices cannot enclose a volume")
+    s = np.linalg.svd(V - V.mean(axis=0), compute_uv=False)
+    size = float(np.linalg.norm(np.ptp(V, axis=0)))
+    if s[2] <= 1e-6 * s[0]:
+        thick = float(np.ptp((V - V.mean(axis=0)) @ np.linalg.svd(V - V.mean(axis=0))[2][2]))
+        where = "one plane" if s[1] > 1e-6 * s[0] else "one line"
+        raise ValidationError(f"{what}: all {V.shape[0]} vertices lie in {where} (thickness {thick:.3g} for a size "
+                              f"of {size:.3g}): a head or body needs a volume")
+
+
+def check_not_collapsed(mesh, what, limit=0.1):
+    """ValidationError when more than ``limit`` of the triangles of ``mesh`` have no area (vertices collapsed onto
+    each other: a corrupt or degenerate export); a few such triangles are harmless and pass."""
+    P = mesh.V[mesh.F]
+    area2 = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    size = float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
+    zero = area2 <= 1e-12 * size * size
+    if zero.mean() > limit:
+        raise ValidationError(f"{what}: {int(zero.sum())} of its {zero.size} triangles ({100 * zero.mean():.0f} %) "
+                              "have no area: collapsed vertices (a degenerate or corrupt mesh)")
+
+
+def check_near(P, V, what_p, what_v):
+    """ValidationError when the points ``P`` are not placed on the surface points ``V`` at all: their boxes lie
+    farther apart than ``V``'s own size, or their sizes differ by a factor no asset has (hair and head, a garment
+    and its body): a units mismatch (centimetres against metres) or a file from another scene."""
+    P, V = np.asarray(P, np.float64), np.asarray(V, np.float64)
+    lo_p, hi_p, lo_v, hi_v = P.min(axis=0), P.max(axis=0), V.min(axis=0), V.max(axis=0)
+    size_p, size_v = float(np.linalg.norm(hi_p - lo_p)), float(np.linalg.norm(hi_v - lo_v))
+    gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(lo_p - hi_v, lo_v - hi_p))))
+    ratio = size_p / max(size_v, 1e-300)
+    if gap > size_v or ratio > 20.0 or ratio < 0.01:
+        hint = f"; sizes differ {ratio:.3g}x: other units?" if ratio > 5.0 or ratio < 0.2 else ""
+        raise ValidationError(f"{what_p} ({size_p:.3g} across) is not placed on {what_v} ({size_v:.3g} across): "
+                              f"their bounding boxes are {gap:.3g} apart{hint}")

@@ -29,6 +29,7 @@ from ..deform import ArapSolver
 from ..deform.untangle import untangle_released
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
+from ..geometry.validate import check_near, check_not_collapsed, check_solid
 from ..geometry.surface import Surface, skin_face_mask
 from ..model import Mesh, hair_points
 from ..geometry.pushout import Spreader, push_out, segment_samples
@@ -85,6 +86,8 @@ class HairBinding:
         t0 = time.perf_counter()
         check_same_topology(self.source_head, target_head, "source head", "target head",
                             hint="heads of different topology need a correspondence first (dresser register)")
+        check_solid(target_head.V, "target head")
+        check_not_collapsed(target_head, "target head")
         Vt = np.asarray(target_head.V, np.float64)
         hv = self.cage.head_vertex
         n_head = self.cage.n_head
@@ -418,6 +421,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     P0 = hair_points(hair)
     if P0.shape[0] == 0:
         raise ValidationError("the groom has no points")
+    check_solid(source_head.V, "source head")
+    check_near(P0, source_head.V, "the hair", "the source head")
     t = time.perf_counter()
     h = float(edge_length) if edge_length is not None else mean_edge_length(source_head)
     mask = skin_face_mask(source_head, head_group)

@@ -87,6 +87,8 @@ def read(path, kind=None):
     FormatError
         The file is missing or malformed; the message names the file and line or byte offset.
     """
+    if Path(path).is_dir():
+        raise FormatError(path, "is a folder, not a file")
     fmt = format_for(path)
     if kind is not None and kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")

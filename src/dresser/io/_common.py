@@ -139,6 +139,8 @@ def check_output(path, inputs=()):
     """Before any work: ``path`` can be written (its folder exists) and is none of ``inputs``."""
     refuse_overwriting_inputs(path, inputs)
     parent = resolve(path).parent
+    if parent.exists() and not parent.is_dir():
+        raise OutputError(f"output folder {parent} is a file, not a folder (writing {path})")
     if not parent.is_dir():
         raise OutputError(f"output folder {parent} does not exist (writing {path})")
 

@@ -84,7 +84,7 @@ def read(path, kind=None):
 def write(path, curves, **options):
     """Write a .hair file. Returns what .hair cannot hold."""
     if options:
-        raise UnsupportedError(f".hair writer takes no options, got {', '.join(options)}")
+        raise UnsupportedError(f"{path}: .hair writer takes no options, got {', '.join(options)}")
     if curves.kind != "polyline":
         raise UnsupportedError(f"{path}: .hair holds polyline strands, not {curves.kind} curves")
     if curves.counts.max() > 65536:

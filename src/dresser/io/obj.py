@@ -504,7 +504,7 @@ def _header(obj, lines):
 def write(path, obj, **options):
     """Write a Mesh or Curves as OBJ. Returns what OBJ cannot hold."""
     if options:
-        raise UnsupportedError(f"OBJ writer takes no options, got {', '.join(options)}")
+        raise UnsupportedError(f"{path}: OBJ writer takes no options, got {', '.join(options)}")
     lines = []
     _header(obj, lines)
     if isinstance(obj, Mesh):

@@ -513,7 +513,7 @@ def _finish(stage, prim, path):
 def write(path, obj, **options):
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     if options:
-        raise UnsupportedError(f"USD writer takes no options, got {', '.join(options)}")
+        raise UnsupportedError(f"{path}: USD writer takes no options, got {', '.join(options)}")
     with diagnostics_captured():
         return _write(path, obj)
 

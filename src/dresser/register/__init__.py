@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ValidationError
 from ..geometry.surface import Surface, skin_face_mask
+from ..geometry.validate import check_solid
 from ..model import Mesh
 from .align import similarity_align
 from .nicp import vertex_normals, nicp
@@ -66,6 +67,8 @@ def register(source, target, *, source_group=None, target_group=None, landmarks=
     """
     t0 = time.perf_counter()
     timings = {}
+    check_solid(source.V, "source head")
+    check_solid(target.V, "target head")
     Fs = _skin(source, source_group, "source head")
     Ft = _skin(target, target_group, "target head")
     Vs = np.asarray(source.V, np.float64)
@@ -172,21 +175,25 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
     }
 
 
+class LandmarkError(ValidationError):
+    """A landmark does not name a point of its mesh (the command line names the landmark file)."""
+
+
 def _point(mesh, F, spec, what):
     """A landmark spec as a point: vertex index, {"triangle": t, "barycentric": [a, b, c]} or [x, y, z]."""
     V = np.asarray(mesh.V, np.float64)
     if isinstance(spec, (int, np.integer)):
         if not 0 <= spec < V.shape[0]:
-            raise ValidationError(f"{what} landmark vertex {spec} is not in [0, {V.shape[0] - 1}]")
+            raise LandmarkError(f"{what} landmark vertex {spec} is not in [0, {V.shape[0] - 1}]")
         return V[spec]
     if isinstance(spec, dict):
         tri, bary = spec.get("triangle"), spec.get("barycentric")
         if not isinstance(tri, int) or not 0 <= tri < mesh.F.shape[0] or bary is None or len(bary) != 3:
-            raise ValidationError(f"{what} landmark {spec}: expected a triangle index and 3 barycentric coordinates")
+            raise LandmarkError(f"{what} landmark {spec}: expected a triangle index and 3 barycentric coordinates")
         return np.asarray(bary, np.float64) @ V[mesh.F[tri]]
     p = np.asarray(spec, np.float64)
     if p.shape != (3,) or not np.isfinite(p).all():
-        raise ValidationError(f"{what} landmark {spec!r}: expected a vertex index, a triangle + barycentric, or x y z")
+        raise LandmarkError(f"{what} landmark {spec!r}: expected a vertex index, a triangle + barycentric, or x y z")
     return p
 
 
