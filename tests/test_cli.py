@@ -205,3 +205,64 @@ def test_progress_bars_only_on_a_terminal(data, tmp_path):
     p.wait()
     os.close(master)
     assert p.returncode == 0 and b"binding the hair" in b"".join(chunks)
+
+
+def _fake_reader(monkeypatch, reader):
+    """Replace the OBJ reader (the registry entry) for one test."""
+    from dresser import io as dio
+
+    fmt = dio.formats()["obj"]
+    monkeypatch.setitem(dio._FORMATS, "obj", dio.Format(fmt.name, fmt.extensions, fmt.kinds, reader, fmt.writer))
+
+
+def test_an_unexpected_exception_is_one_internal_error_line(data, capsys, monkeypatch):
+    def buggy(path, kind=None):
+        raise KeyError("corner 7")
+
+    _fake_reader(monkeypatch, buggy)
+    assert main(["info", str(data / "heads/mh_head_00_base.obj")]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["dresser: internal error: KeyError: 'corner 7' (run with --debug for the details)"]
+    with pytest.raises(KeyError):
+        main(["info", "--debug", str(data / "heads/mh_head_00_base.obj")])
+
+
+def test_warnings_reach_the_terminal_only_with_debug(data, capsys, monkeypatch):
+    import warnings
+
+    from dresser.io import obj
+
+    def noisy(path, kind=None):
+        warnings.warn("invalid value encountered in cast", RuntimeWarning)
+        return obj.read(path, kind=kind)
+
+    _fake_reader(monkeypatch, noisy)
+    head = str(data / "heads/mh_head_00_base.obj")
+    assert main(["info", head]) == 0
+    assert capsys.readouterr().err == ""
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        assert main(["--debug", "info", head]) == 0
+    assert any("invalid value" in str(w.message) for w in seen)
+
+
+def test_argument_errors_are_one_line(capsys):
+    assert main(["hair", "--source-head", "a.obj"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dresser: error: the following arguments are required: ")
+    assert "dresser hair --help" in err[0]
+    assert main(["frobnicate"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert main(["--help"]) == 0
+    assert main(["info", "--help"]) == 0
+
+
+def test_a_closed_pipe_ends_quietly(data):
+    """`dresser info FILE | head -1`: the reader goes away before dresser writes; no 'Broken pipe' error, no
+    traceback, status 141 (as a shell reports a program that died writing to a closed pipe)."""
+    proc = subprocess.Popen([sys.executable, "-m", "dresser", "info", str(data / "heads/mh_head_00_base.obj")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # nobody reads: the first write fails
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert err == ""

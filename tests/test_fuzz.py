@@ -127,3 +127,21 @@ def test_harness_tells_a_leak_from_a_refusal(tmp_path, monkeypatch):
     assert fuzz.judge("info", 2, "dresser: error: other.obj: x\n", good)
     assert fuzz.judge("info", 0, "RuntimeWarning: invalid value\n", good)
     assert fuzz.judge("convert", 0, "dresser: note: x.usda cannot hold y: left out\n", good) == ""
+
+
+def test_usd_reads_run_under_an_address_space_cap():
+    """The second line of defence behind the crate check: while USD reads, an allocation beyond the allowance
+    fails at once (MemoryError here, std::bad_alloc inside USD) and the limit is restored afterwards."""
+    pytest.importorskip("pxr", reason="usd-core (the usd extra) is not installed")
+    resource = pytest.importorskip("resource", reason="no address-space limits on this platform")
+    import numpy as np
+
+    from dresser.io import usd
+
+    before = resource.getrlimit(resource.RLIMIT_AS)
+    beyond = usd.USD_READ_ALLOWANCE + usd.USD_READ_ALLOWANCE_PER_THREAD * (os.cpu_count() or 1) + 2**30
+    with usd._address_space_guard(1000):
+        with pytest.raises(MemoryError):
+            np.empty(beyond, np.uint8)  # address space only: never touched, so harmless without the cap
+    assert resource.getrlimit(resource.RLIMIT_AS) == before
+    np.empty(beyond, np.uint8)  # and possible again after it

@@ -133,3 +133,25 @@ def test_random_skeletons_round_trip_exactly(tmp_path, skel):
     assert back.names == skel.names
     assert np.array_equal(back.parents, skel.parents)
     assert np.array_equal(back.heads, skel.heads) and np.array_equal(back.tails, skel.tails)
+
+
+labels = st.text(st.characters(blacklist_categories=("Cs",)), min_size=0, max_size=10)
+
+
+@pytest.mark.parametrize("ext, options", MESH_FORMATS, ids=lambda x: str(x))
+@SETTINGS
+@given(names=st.lists(labels | st.sampled_from(["", "#", "a\x00b", "g x", " x", "a\nv 1 2 3", "\u2028", "x\\"]), min_size=1,
+                      max_size=4, unique=True))
+def test_any_group_label_comes_back_or_is_reported(tmp_path, ext, options, names):
+    """Labels of any text (other scripts, line breaks, spaces, empty): kept exactly, or the loss is reported, and
+    never anything else read back (a line break in an OBJ label must not become a statement of its own)."""
+    m = len(names)
+    mesh = Mesh.from_triangles(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]), [[0, 1, 2], [0, 1, 3]] * m,
+                               face_sets={"group": FaceSet(tuple(names), np.repeat(np.arange(m), 2))})
+    path = tmp_path / f"labels{len(list(tmp_path.iterdir()))}{ext}"
+    lost = io.write(path, mesh, **options)
+    back = io.read(path)
+    assert back.n_vertices == 4 and back.n_faces == 2 * m
+    got = back.face_sets.get("group")
+    same = got is not None and mesh_differences(mesh, back) == []
+    assert same or any("label" in item for item in lost), (names, got, lost)

@@ -51,6 +51,8 @@ TARGETS = {
 #: memory a check may take: this many times the file's size, beyond a fixed floor (the interpreter's own churn)
 MEMORY_FACTOR = 16
 MEMORY_FLOOR = 48 * 2**20
+#: files at least this large show memory and time per size in the summary
+LARGE = 256 * 1024
 #: time a check may take: a floor plus this much per megabyte of file
 SECONDS_FLOOR = 10.0
 SECONDS_PER_MB = 3.0
@@ -406,7 +408,8 @@ def campaign(files, seed, formats, findings, workers=2, corpus=None, quiet=False
 def _record(summary, verdict, findings):
     fmt = target_of(verdict["file"]) or "?"
     row = summary["formats"].setdefault(fmt, {"files": 0, "read": 0, "refused": 0, "findings": 0,
-                                              "max_peak_per_byte": 0.0, "max_seconds": 0.0})
+                                              "max_peak_per_byte": 0.0, "max_peak_per_byte_large": None,
+                                              "max_seconds": 0.0, "max_seconds_per_mb_large": None})
     row["files"] += 1
     if not verdict["ok"]:
         row["findings"] += 1
@@ -420,8 +423,65 @@ def _record(summary, verdict, findings):
     row["refused" if verdict.get("refused") else "read"] += 1
     row["max_seconds"] = max(row["max_seconds"], round(verdict["seconds"], 3))
     if verdict["bytes"]:
-        row["max_peak_per_byte"] = max(row["max_peak_per_byte"],
-                                       round(verdict["peak_mib"] * 2**20 / verdict["bytes"], 1))
+        per_byte = round(verdict["peak_mib"] * 2**20 / verdict["bytes"], 1)
+        row["max_peak_per_byte"] = max(row["max_peak_per_byte"], per_byte)
+        if verdict["bytes"] >= LARGE:  # where the fixed floor no longer dominates: memory and time per size
+            row["max_peak_per_byte_large"] = max(row["max_peak_per_byte_large"] or 0.0, per_byte)
+            per_mb = round(verdict["seconds"] / (verdict["bytes"] / 1e6), 2)
+            row["max_seconds_per_mb_large"] = max(row["max_seconds_per_mb_large"] or 0.0, per_mb)
+
+
+# -- regression corpus ---------------------------------------------------------------------------------------------
+
+BROKEN = ROOT / "tests/data/broken"
+_CONVERT_TO = {".obj": ".hair", ".tfx": ".obj", ".hair": ".tfx", ".usda": ".obj", ".usdc": ".tfx", ".ply": ".obj",
+               ".json": ".json"}
+
+
+def answers(path, convert_to):
+    """What ``dresser info`` and ``dresser convert`` answer for ``path`` now, as the regression test checks it: the
+    text after ``dresser: error: PATH`` for info (None: read fine), the whole line for convert with ``{input}`` /
+    ``{output}`` in place of the paths (None: converted)."""
+    from dresser.cli import main
+
+    path = Path(path)
+    work = Path(tempfile.mkdtemp())
+    try:
+        err = _io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(_io.StringIO()):
+            status = main(["info", str(path)])
+        line = err.getvalue().strip()
+        info = None if status == 0 else line[len(f"dresser: error: {path}"):]
+        out = work / f"converted{convert_to}"
+        err = _io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(_io.StringIO()):
+            status = main(["convert", str(path), str(out)])
+        line = err.getvalue().strip()
+        convert = None if status == 0 else line.replace(str(out), "{output}").replace(str(path), "{input}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return info, convert
+
+
+def keep(file, name, was, found_by, convert_to=None, refresh=False):
+    """Copy a finding into tests/data/broken/ under ``name`` and record what dresser answers now (or, with
+    ``refresh``, recompute every entry after a deliberate change of wording, keeping 'was' and 'found_by')."""
+    manifest_path = BROKEN / "expected.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    if not refresh:
+        BROKEN.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(file, BROKEN / name)
+        manifest[name] = {"was": was, "found_by": found_by,
+                          "convert_to": convert_to or _CONVERT_TO.get(Path(name).suffix.lower(), ".obj")}
+    for key, entry in manifest.items():
+        if refresh or key == name:
+            work = Path(tempfile.mkdtemp())
+            copy = work / key  # answers name the file as the test will: by its own name in a fresh folder
+            shutil.copyfile(BROKEN / key, copy)
+            entry["info"], entry["convert"] = answers(copy, entry["convert_to"])
+            shutil.rmtree(work, ignore_errors=True)
+    manifest_path.write_text(json.dumps(dict(sorted(manifest.items())), indent=1) + "\n")
+    return manifest
 
 
 # -- atheris -------------------------------------------------------------------------------------------------------
@@ -478,12 +538,25 @@ def main(argv=None):
     c.add_argument("--json", help="write the summary here")
     k = sub.add_parser("check", help="check files as the campaign does and print the verdicts")
     k.add_argument("files", nargs="+")
+    r = sub.add_parser("keep", help="add a finding to the regression corpus tests/data/broken/ with its answer")
+    r.add_argument("file", nargs="?")
+    r.add_argument("--name", help="file name in tests/data/broken/ (format-what.ext)")
+    r.add_argument("--was", help="what went wrong before the fix")
+    r.add_argument("--found-by", default="tools/fuzz.py campaign")
+    r.add_argument("--convert-to", help="output extension of the convert check")
+    r.add_argument("--refresh", action="store_true", help="recompute every entry's answers (after a wording change)")
     sub.add_parser("worker")
     args, rest = p.parse_known_args(argv)
     if args.cmd == "seeds":
         print("\n".join(write_seeds()))
     elif args.cmd == "atheris":
         run_atheris(args.target, rest)
+    elif args.cmd == "keep":
+        if not args.refresh and not (args.file and args.name and args.was):
+            p.error("keep needs FILE, --name and --was (or --refresh)")
+        for key, entry in keep(args.file, args.name, args.was, args.found_by, args.convert_to,
+                               args.refresh).items():
+            print(f"{key}: info {entry['info']!r}; convert {entry['convert']!r}")
     elif args.cmd == "worker":
         _worker()
     elif args.cmd == "check":
@@ -503,8 +576,12 @@ def main(argv=None):
         if args.json:
             Path(args.json).write_text(json.dumps(s, indent=1))
         for fmt, row in sorted(s["formats"].items()):
-            print(f"{fmt:5s} {row['files']:6d} files, {row['findings']} findings, peak memory up to "
-                  f"{row['max_peak_per_byte']:.0f} x the file's size, slowest {row['max_seconds']:.2f} s")
+            large = ""
+            if row["max_peak_per_byte_large"] is not None:
+                large = (f"; files over {LARGE // 1024} kB: memory up to {row['max_peak_per_byte_large']:.1f} x "
+                         f"their size, up to {row['max_seconds_per_mb_large']:.2f} s per MB")
+            print(f"{fmt:5s} {row['files']:6d} files ({row['read']} read, {row['refused']} refused), "
+                  f"{row['findings']} findings, slowest {row['max_seconds']:.2f} s{large}")
         kinds = {}
         for f in s["findings"]:
             kinds.setdefault(f["what"].split(":")[0], []).append(f)

@@ -546,19 +546,36 @@ def _write_mesh(mesh, lines):
     keys = ("object", "group", "material", "smoothing")
     words = {"object": "o", "group": "g", "material": "usemtl", "smoothing": "s"}
     sets = [(k, mesh.face_sets[k]) for k in keys if k in mesh.face_sets]
+    # a label is the rest of one line, its words single-spaced: other labels are written that way and reported
+    # (a line break in a label would otherwise start a statement of its own)
+    labels = {}
+    for k, fset in sets:
+        labels[k] = [_one_line_label(name) for name in fset.names]
+        for name, text in zip(fset.names, labels[k]):
+            if not text:
+                lost.append(f"{k} label {name!r} (OBJ writes a bare '{words[k]}': faces without a label)")
+            elif text != name:
+                lost.append(f"{k} label {name!r} as {text!r} (an OBJ label is one line of single-spaced printable words, no '#')")
     cur = {k: -1 for k in keys}
     idx_lists = {k: s.index.tolist() for k, s in sets}
     for i in range(mesh.n_faces):
         for k, fset in sets:
             j = idx_lists[k][i]
             if j != cur[k]:
-                lines.append(f"{words[k]} {fset.names[j]}" if j >= 0 else words[k])
+                lines.append(f"{words[k]} {labels[k][j]}" if j >= 0 and labels[k][j] else words[k])
                 cur[k] = j
         lines.append("f " + " ".join(tok[off[i]:off[i + 1]]))
     for k in mesh.face_sets:
         if k not in keys:
             lost.append(f"face set {k!r}")
     return lost
+
+
+def _one_line_label(name):
+    """``name`` as an OBJ label can hold it: single-spaced words on one line, '#' (a comment) and unprintable
+    characters (a NUL makes the file binary) as '_', and a '\\' at the end (it continues the line) too."""
+    text = " ".join("".join(ch if ch.isprintable() or ch.isspace() else "_" for ch in name).replace("#", "_").split())
+    return text[:-1] + "_" if text.endswith("\\") else text
 
 
 def _natural_range(kind, parm, n, deg):

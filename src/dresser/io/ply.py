@@ -10,6 +10,7 @@ other tools read as an ordinary integer property.
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -27,6 +28,9 @@ _NAME_OF = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "ushort", "i4": "i
             "f4": "float", "f8": "double", "i8": "int", "u8": "uint"}
 _UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
 _SET_RE = re.compile(r"^dresser (group|object|material|smoothing) (\d+) (.*)$")
+# a label the header cannot hold as it is (not ASCII, or with a line break) is written as a JSON string
+_SET_JSON_RE = re.compile(r"^dresser-json (group|object|material|smoothing) (\d+) (\".*\")$")
+_PLY_WORD = re.compile(r"[!-~]+")
 _FACE_SETS = ("group", "object", "material", "smoothing")
 
 
@@ -313,8 +317,15 @@ def read(path, kind=None):
     kept_comments = []
     for key, text in comments:
         m = _SET_RE.match(text) if key == "comment" else None
+        mj = _SET_JSON_RE.match(text) if key == "comment" and m is None else None
         if m:
             set_names.setdefault(m.group(1), {})[int(m.group(2))] = m.group(3)
+        elif mj:
+            try:
+                label = json.loads(mj.group(3))
+            except ValueError:
+                raise FormatError(path, f"comment {text[:60]!r}: the label is not a JSON string") from None
+            set_names.setdefault(mj.group(1), {})[int(mj.group(2))] = str(label)
         elif key == "comment":
             kept_comments.append(text)
         else:
@@ -463,7 +474,10 @@ def write(path, mesh, *, ascii=None, big_endian=False):
         if fset is None:
             continue
         for i, name in enumerate(fset.names):
-            comments.append(f"dresser {kind_} {i} {name}")
+            if name.isascii() and name.isprintable():
+                comments.append(f"dresser {kind_} {i} {name}")
+            else:
+                comments.append(f"dresser-json {kind_} {i} {json.dumps(name)}")
         fprops.append((f"{kind_}_id", types.get(f"face.{kind_}_id", "i4"), fset.index))
     for name, arr in mesh.face_attributes.items():
         if arr.ndim == 1 and arr.dtype.kind in "iuf":
@@ -482,6 +496,15 @@ def write(path, mesh, *, ascii=None, big_endian=False):
     head = ["ply", f"format {fmt} 1.0"]
     head += [f"comment {c}" for c in comments]
     head += [f"obj_info {c}" for c in meta.get("ply_obj_info", ())]
+    for name in list(order):  # PLY names are ASCII words: what has another name cannot be written
+        count, props = elements[name]
+        if not _PLY_WORD.fullmatch(name):
+            lost.append(f"element {name!r} (PLY names are ASCII words)")
+            order.remove(name)
+            continue
+        keep = [p for p in props if _PLY_WORD.fullmatch(p[0])]
+        lost += [f"{name} property {p[0]!r} (PLY names are ASCII words)" for p in props if p not in keep]
+        elements[name] = (count, keep)
     for name in order:
         count, props = elements[name]
         if name == "face" and count == 0 and "face" not in meta.get("ply_order", ("face",)):

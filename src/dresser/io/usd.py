@@ -57,6 +57,8 @@ def read(path, kind=None):
         except UnicodeDecodeError as u:
             raise FormatError(path, f"USD text holds byte 0x{data[u.start]:02x}, which is not UTF-8",
                               line=data.count(b"\n", 0, u.start) + 1) from None
+    if data.startswith(b"PXR-USDC"):
+        _check_crate(path, data)
     size = len(data)
     with diagnostics_captured() as printed, _address_space_guard(size):
         try:
@@ -69,6 +71,47 @@ def read(path, kind=None):
             if "bad_alloc" in _text(e):
                 raise _too_big(path, size) from None
             raise _usd_error(path, e, printed) from None
+
+
+#: the crate file's structural sections: each starts with a count of its entries
+_CRATE_COUNTED = {b"TOKENS", b"STRINGS", b"FIELDS", b"FIELDSETS", b"PATHS", b"SPECS"}
+#: entries a byte of a section can hold at most: LZ4 compresses at most ~255:1 and USD's integer coding packs four
+#: small integers in a byte, so more than this many per byte is a damaged count
+_CRATE_ENTRIES_PER_BYTE = 1024
+
+
+def _check_crate(path, data):
+    """The table of contents of a binary USD (crate) file, checked before USD reads it: every section inside the
+    file and no section claiming more entries than its bytes can encode. USD trusts these numbers: a flipped bit in a
+    section size made it map 256 TB, one in a spec count made it spend 4 s and 270 MB building its error message.
+    Layout (USD's crateFile.cpp): magic, 8 version bytes, the table's offset; the table is a count and 32-byte
+    entries (name, start, size); a section of version 0.4 and later starts with its entry count."""
+    import struct
+
+    n = len(data)
+    if n < 24:
+        raise FormatError(path, "binary USD file shorter than its header", offset=n)
+    major, minor = data[8], data[9]
+    (toc,) = struct.unpack_from("<q", data, 16)
+    if not 24 <= toc <= n - 8:
+        raise FormatError(path, f"table of contents at {toc} lies outside the file ({n} bytes)", offset=16)
+    (count,) = struct.unpack_from("<Q", data, toc)
+    if count > (n - toc - 8) // 32:
+        raise FormatError(path, f"table of contents lists {count} sections; the file has room for "
+                                f"{(n - toc - 8) // 32}", offset=toc)
+    for i in range(count):
+        at = toc + 8 + 32 * i
+        name, start, size = struct.unpack_from("<16sqq", data, at)
+        name = name.split(b"\0", 1)[0]
+        label = name.decode("ascii", "replace")
+        if start < 0 or size < 0 or start + size > n:
+            raise FormatError(path, f"section {label!r} ({size} bytes at {start}) lies outside the file ({n} bytes)",
+                              offset=at + 16)
+        if name in _CRATE_COUNTED and (major, minor) >= (0, 4) and size >= 8:
+            (entries,) = struct.unpack_from("<Q", data, start)
+            if entries > _CRATE_ENTRIES_PER_BYTE * size:
+                raise FormatError(path, f"section {label!r} claims {entries} entries in {size} bytes "
+                                        "(a damaged count)", offset=start)
 
 
 def _too_big(path, size):
@@ -329,7 +372,9 @@ def _read_mesh(path, prim, meta, transform):
         key = _SET_OF_FAMILY.get(family)
         if key is None or str(subset.GetElementTypeAttr().Get()) != "face":
             continue
-        label = subset.GetPrim().GetCustomDataByKey("dresser:name") or subset.GetPrim().GetName()
+        label = subset.GetPrim().GetCustomDataByKey("dresser:name")
+        if label is None:  # a subset another tool wrote: its prim name is the label
+            label = subset.GetPrim().GetName()
         faces = _np(subset.GetIndicesAttr().Get(), np.int64)
         if faces.size and (faces.min() < 0 or faces.max() >= m):
             raise FormatError(path, f"subset {subset.GetPath()} refers past the {m} faces")
@@ -598,6 +643,9 @@ def _write_mesh(stage, mesh, lost):
             sub.CreateElementTypeAttr(UsdGeom.Tokens.face)
             sub.CreateFamilyNameAttr(family)
             sub.CreateIndicesAttr(Vt.IntArray.FromNumpy(faces))
+            if "\x00" in label:  # USD strings end at a NUL
+                lost.append(f"{key} label {label!r} as {label.replace(chr(0), '')!r} (USD strings hold no NUL)")
+                label = label.replace("\x00", "")
             sub.GetPrim().SetCustomDataByKey("dresser:name", label)
     return um
 
