@@ -145,3 +145,31 @@ def test_usd_reads_run_under_an_address_space_cap():
             np.empty(beyond, np.uint8)  # address space only: never touched, so harmless without the cap
     assert resource.getrlimit(resource.RLIMIT_AS) == before
     np.empty(beyond, np.uint8)  # and possible again after it
+
+
+def test_regression_files_through_the_real_command_line(tmp_path):
+    """The same answers from a separate process, where nothing captures warnings or diagnostics for us (pytest
+    records Python warnings itself, and USD prints on the process's stderr)."""
+    script = ("import sys, contextlib, io; from dresser.cli import main\n"
+              "for p in sys.argv[1:]:\n"
+              "    out = io.StringIO()\n"
+              "    with contextlib.redirect_stdout(out):\n"
+              "        s = main(['info', p])\n"
+              "    print('#status', s, file=sys.stderr, flush=True)\n")
+    names = sorted(MANIFEST)
+    paths = []
+    for name in names:
+        shutil.copyfile(BROKEN / name, tmp_path / name)
+        paths.append(str(tmp_path / name))
+    proc = subprocess.run([sys.executable, "-c", script, *paths], capture_output=True, text=True, timeout=300)
+    blocks, current = [], []
+    for line in proc.stderr.splitlines():
+        if line.startswith("#status "):
+            blocks.append((int(line.split()[1]), current))
+            current = []
+        else:
+            current.append(line)
+    assert len(blocks) == len(names), proc.stderr[-2000:]
+    for name, path, (status, lines) in zip(names, paths, blocks):
+        want = MANIFEST[name]["info"]
+        assert (status, lines) == ((0, []) if want is None else (2, [f"dresser: error: {path}{want}"])), name
