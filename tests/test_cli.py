@@ -266,3 +266,38 @@ def test_a_closed_pipe_ends_quietly(data):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141, err
     assert err == ""
+
+
+def test_hair_qa_failure_is_said_and_exits_1(data, tmp_path, capsys):
+    """Without the repair, the front groom onto the widened cranium leaves hair inside the skin: the run says so,
+    one line per target, and exits 1; the result is still written to be looked at."""
+    import numpy as np
+
+    head = io.read(data / "hair/tressfx_head_max4/head_max4.obj")
+    V = head.V.copy()
+    c = V.mean(axis=0)
+    V[:, 0] = c[0] + (V[:, 0] - c[0]) * 1.15  # a wider cranium: the hair must move out with it
+    io.write(tmp_path / "wide.obj", head.with_points(V))
+    out = tmp_path / "out.tfx"
+    status = main(["-q", "hair", "--source-head", str(data / "hair/tressfx_head_max4/head_max4.obj"),
+                   "--head-group", "Head_head", "--hair", str(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx"),
+                   "--target-head", str(tmp_path / "wide.obj"), "-o", str(out), "--no-repair",
+                   "--energy", "laplacian"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 1, err
+    assert len(err) == 1 and err[0].startswith(f"dresser: QA failed for {out}: ") and "inside the skin" in err[0]
+    assert out.exists()
+
+
+def test_hair_qa_status_lists_every_broken_guarantee(capsys):
+    from dresser.cli import _hair_qa_status
+
+    clean = {"output": "a.tfx", "penetrating_points": {"new": 0}, "crossing_segments": {"after_repair": 0},
+             "hair_points_in_inverted_tets": 0}
+    assert _hair_qa_status({"a": clean}) == 0 and capsys.readouterr().err == ""
+    bad = dict(clean, output="b.tfx", penetrating_points={"new": 3}, crossing_segments={"after_repair": 2},
+               hair_points_in_inverted_tets=1)
+    assert _hair_qa_status({"a": clean, "b": bad}) == 1
+    assert capsys.readouterr().err.splitlines() == [
+        "dresser: QA failed for b.tfx: 3 new hair points inside the skin, 2 hair segments through the skin, "
+        "1 hair points in inverted cage tets (mirrored)"]

@@ -224,7 +224,28 @@ def _cmd_hair(args):
     _finish(args, reports, args.target_head, targets, results, inputs, t0,
             lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
                                     target_group=args.target_group))
-    return 0
+    return _hair_qa_status(reports)
+
+
+def _hair_qa_status(reports):
+    """Exit status of a hair run: 1, with one line per broken guarantee on stderr, where the run's own QA found hair
+    inside the target's skin that was outside the source's, segments through the skin, or hair points in inverted
+    (mirrored) tets (the outputs are written so the spots can be looked at), else 0."""
+    broken = []
+    for rep in reports.values():
+        what = []
+        if rep["penetrating_points"]["new"]:
+            what.append(f"{rep['penetrating_points']['new']} new hair points inside the skin")
+        crossing = rep.get("crossing_segments") or {}
+        if crossing.get("after_repair"):
+            what.append(f"{crossing['after_repair']} hair segments through the skin")
+        if rep.get("hair_points_in_inverted_tets"):
+            what.append(f"{rep['hair_points_in_inverted_tets']} hair points in inverted cage tets (mirrored)")
+        if what:
+            broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
+    for line in broken:
+        _say(line)
+    return 1 if broken else 0
 
 
 def _check_solids(paths, meshes, targets=True):
