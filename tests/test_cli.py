@@ -287,6 +287,12 @@ def test_hair_qa_failure_is_said_and_exits_1(data, tmp_path, capsys):
     assert status == 1, err
     assert len(err) == 1 and err[0].startswith(f"dresser: QA failed for {out}: ") and "inside the skin" in err[0]
     assert out.exists()
+    status = main(["-q", "hair", "--source-head", str(data / "hair/tressfx_head_max4/head_max4.obj"),
+                   "--head-group", "Head_head", "--hair", str(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx"),
+                   "--target-head", str(tmp_path / "wide.obj"), "-o", str(out), "--no-repair",
+                   "--energy", "laplacian", "--allow-imperfect"])
+    assert status == 0
+    assert capsys.readouterr().err.strip().splitlines() == [err[0].replace("dresser: QA failed", "dresser: note: QA failed")]
 
 
 def test_hair_qa_status_lists_every_broken_guarantee(capsys):
@@ -296,8 +302,10 @@ def test_hair_qa_status_lists_every_broken_guarantee(capsys):
              "hair_points_in_inverted_tets": 0}
     assert _hair_qa_status({"a": clean}) == 0 and capsys.readouterr().err == ""
     bad = dict(clean, output="b.tfx", penetrating_points={"new": 3}, crossing_segments={"after_repair": 2},
-               hair_points_in_inverted_tets=1)
+               hair_points_in_inverted_tets=1, root_offset={"on_scalp": 10, "off_scalp": 2, "tolerance": 0.05})
     assert _hair_qa_status({"a": clean, "b": bad}) == 1
     assert capsys.readouterr().err.splitlines() == [
         "dresser: QA failed for b.tfx: 3 new hair points inside the skin, 2 hair segments through the skin, "
-        "1 hair points in inverted cage tets (mirrored)"]
+        "2 of 10 scalp roots off the target scalp (more than 0.05 away)"]
+    assert _hair_qa_status({"b": bad}, allow_imperfect=True) == 0
+    assert capsys.readouterr().err.startswith("dresser: note: QA failed for b.tfx: ")

@@ -224,13 +224,15 @@ def _cmd_hair(args):
     _finish(args, reports, args.target_head, targets, results, inputs, t0,
             lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
                                     target_group=args.target_group))
-    return _hair_qa_status(reports)
+    return _hair_qa_status(reports, args.allow_imperfect)
 
 
-def _hair_qa_status(reports):
+def _hair_qa_status(reports, allow_imperfect=False):
     """Exit status of a hair run: 1, with one line per broken guarantee on stderr, where the run's own QA found hair
-    inside the target's skin that was outside the source's, segments through the skin, or hair points in inverted
-    (mirrored) tets (the outputs are written so the spots can be looked at), else 0."""
+    inside the target's skin that was outside the source's, segments through the skin, or scalp roots off the target
+    scalp beyond the root tolerance (the outputs are written so the spots can be looked at), else 0. Hair points in
+    inverted cage tets are reported, not a failure: the default ARAP does not promise none (``--energy flipfree``
+    does, and its report says so)."""
     broken = []
     for rep in reports.values():
         what = []
@@ -239,13 +241,21 @@ def _hair_qa_status(reports):
         crossing = rep.get("crossing_segments") or {}
         if crossing.get("after_repair"):
             what.append(f"{crossing['after_repair']} hair segments through the skin")
-        if rep.get("hair_points_in_inverted_tets"):
-            what.append(f"{rep['hair_points_in_inverted_tets']} hair points in inverted cage tets (mirrored)")
+        roots = rep.get("root_offset") or {}
+        if roots.get("off_scalp"):
+            what.append(f"{roots['off_scalp']} of {roots['on_scalp']} scalp roots off the target scalp (more than "
+                        f"{roots['tolerance']:.3g} away)")
         if what:
             broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
+    return _qa_exit(broken, allow_imperfect)
+
+
+def _qa_exit(broken, allow_imperfect):
+    """The broken guarantees as the last lines on stderr; status 1, or 0 with ``--allow-imperfect`` (then they are
+    notes, still printed)."""
     for line in broken:
-        _say(line)
-    return 1 if broken else 0
+        _say(line.replace("dresser: QA failed", "dresser: note: QA failed") if allow_imperfect else line)
+    return 1 if broken and not allow_imperfect else 0
 
 
 def _check_solids(paths, meshes, targets=True):
@@ -411,7 +421,7 @@ def _cmd_garment(args):
 
     _finish(args, reports, args.target_body, bodies, results, inputs, t0,
             lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: garment transfer"))
-    return _garment_qa_status(reports)
+    return _garment_qa_status(reports, args.allow_imperfect)
 
 
 def _check_bodies(args, source, source_skel, garment, bodies, skels):
@@ -442,7 +452,7 @@ def _check_bodies(args, source, source_skel, garment, bodies, skels):
                               f"({size:.3g} across); the margin is a small clearance in the body's units")
 
 
-def _garment_qa_status(reports):
+def _garment_qa_status(reports, allow_imperfect=False):
     """Exit status of a garment run: 1, with one line per broken guarantee on stderr, where the run's own QA found
     cloth inside the skin, skin through cloth or cloth through cloth beyond the source's (the outputs are written
     so the spots can be looked at), else 0."""
@@ -458,9 +468,7 @@ def _garment_qa_status(reports):
             what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
         if what:
             broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
-    for line in broken:
-        print(line, file=sys.stderr)
-    return 1 if broken else 0
+    return _qa_exit(broken, allow_imperfect)
 
 
 def _write_reports(pattern, reports, targets, inputs):
@@ -637,6 +645,8 @@ def build_parser():
     hair.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=20, help="maximum ARAP iterations")
     hair.add_argument("--tol", type=_number("--tol", low=0), default=1e-4, help="stop when the relative energy change is below this")
     hair.add_argument("--no-repair", action="store_true", help="skip root, depth and penetration repair")
+    hair.add_argument("--allow-imperfect", action="store_true",
+                      help="exit 0 even when the QA finds a guarantee broken (it is still printed)")
     hair.set_defaults(func=_cmd_hair)
 
     gar = sub.add_parser("garment", parents=[common], help="transfer a garment between bodies of the same topology and pose")
@@ -656,6 +666,8 @@ def build_parser():
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
+    gar.add_argument("--allow-imperfect", action="store_true",
+                     help="exit 0 even when the QA finds a guarantee broken (it is still printed)")
     gar.set_defaults(func=_cmd_garment)
 
     reg = sub.add_parser("register", parents=[common], help="register a source head onto a target head of another topology "

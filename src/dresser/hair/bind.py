@@ -326,10 +326,13 @@ class HairBinding:
         diag = skin_t.diagonal
         if self.root_points.size:
             root_d = skin_t.closest(P[self.root_points])[0]
+            tol = self.params["root_tolerance"] * diag
             roots = {"on_scalp": int(self.root_points.size), "median": float(np.median(root_d)),
-                     "max": float(root_d.max()), "max_relative_to_diagonal": float(root_d.max() / diag)}
+                     "max": float(root_d.max()), "max_relative_to_diagonal": float(root_d.max() / diag),
+                     "tolerance": float(tol), "off_scalp": int((root_d > tol * (1 + 1e-6)).sum())}
         else:
-            roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0}
+            roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0,
+                     "tolerance": float(self.params["root_tolerance"] * diag), "off_scalp": 0}
         lengths = s.lengths(P)
         ok = self.source_lengths > 0
         ratio = lengths[ok] / self.source_lengths[ok]
