@@ -183,6 +183,9 @@ def _cmd_hair(args):
     with bar(5, "binding the hair", show) as step:
         binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
                             levels=args.levels, progress=step)
+    skin = binding.params["skin"]
+    if not args.quiet and skin.get("left_out"):  # a head in several pieces: say what was taken as its skin
+        print(f"{args.source_head}: {skin['summary']}")
     results, registrations = [], []
     for path, t, is_other, stand_in in zip(args.target_head, targets, other, stand_ins):
         reg_report = None
@@ -190,25 +193,36 @@ def _cmd_hair(args):
             from .register import register
 
             with bar(6, f"registering the source head onto {Path(path).name}", show) as step:
-                reg = register(source, t, source_group=args.head_group, target_group=args.target_group,
-                               progress=step)
+                # the source's skin as the binding chose it (its roots' piece), the target's by itself
+                reg = register(source, t, source_group=args.head_group or binding.skin_mask,
+                               target_group=args.target_group, progress=step)
             stand_in, reg_report = reg.mesh, reg.report
-        skin = None
+        skin = target_skin = None
         if is_other:
+            from .geometry.skin import find_skin
             from .geometry.surface import Surface
 
-            skin = Surface.from_mesh(t, group=args.target_group)
+            if args.target_group is None:
+                choice = find_skin(t)
+                skin = Surface.from_mesh(t, mask=choice.mask)
+                target_skin = {**choice.report(), "summary": choice.summary()}
+                if not args.quiet and target_skin["left_out"]:
+                    print(f"{path}: {target_skin['summary']}")
+            else:
+                skin = Surface.from_mesh(t, group=args.target_group)
         with bar(args.iterations, f"retargeting onto {Path(path).name}", show) as step:
             results.append(binding.apply(t if not is_other else stand_in, energy=args.energy,
                                          iterations=args.iterations, tol=args.tol, repair=not args.no_repair,
                                          progress=step, target_skin=skin))
-        registrations.append(reg_report)
+        registrations.append((reg_report, target_skin))
     reports = {}
-    for path, out, res, reg_report in zip(args.target_head, outputs, results, registrations):
+    for path, out, res, (reg_report, target_skin) in zip(args.target_head, outputs, results, registrations):
         lost = io.write(out, res.hair, inputs=inputs)
         rep = dict(res.report)
         if reg_report is not None:
             rep["registration"] = reg_report
+        if target_skin is not None:
+            rep["target_skin"] = target_skin
         rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
                                                                            str(args.hair), str(out))
         reports[str(path)] = rep

@@ -16,7 +16,6 @@ import numpy as np
 from ..errors import ValidationError
 from ..model import Mesh
 from .fill_holes import fill_with, hole_loops
-from .topology import connected_pieces
 
 
 def triangle_frames(V, F, tri, N):
@@ -33,8 +32,13 @@ def skin_face_mask(mesh, group=None):
     """(m,) bool mask of the polygons that make the skin of ``mesh``.
 
     ``group`` is one OBJ group name, several (a list, or names separated by commas: a skin split over groups),
-    or None for the largest connected piece.
+    or None for the skin found by itself (:func:`~dresser.geometry.skin.find_skin` without hair: the welded piece
+    with the most faces among those large enough to be skin).
     """
+    if isinstance(group, np.ndarray) and group.dtype == bool:  # a mask chosen already (the binding's skin)
+        if group.shape != (mesh.n_faces,):
+            raise ValidationError(f"skin mask has {group.size} entries, the mesh {mesh.n_faces} faces")
+        return group
     if group is not None:
         items = [group] if isinstance(group, str) else list(group)
         names = [g.strip() for item in items for g in item.split(",") if g.strip()]
@@ -45,10 +49,11 @@ def skin_face_mask(mesh, group=None):
                 raise ValidationError(f"group {name!r} has no faces")
             mask |= part
         return mask
-    n, labels = connected_pieces(mesh)
-    if n == 0:
+    if mesh.n_faces == 0:
         raise ValidationError("mesh has no faces")
-    return labels[mesh.face_vertices[mesh.face_offsets[:-1]]] == 0
+    from .skin import find_skin
+
+    return find_skin(mesh).mask
 
 
 def triangle_size_classes(P):

@@ -30,6 +30,7 @@ from ..deform.untangle import untangle_released
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.validate import check_near, check_not_collapsed, check_solid
+from ..geometry.skin import find_skin, hair_roots
 from ..geometry.surface import Surface, skin_face_mask
 from ..model import Mesh, hair_points
 from ..geometry.pushout import Spreader, push_out, segment_samples
@@ -253,6 +254,32 @@ class HairBinding:
                     counts["segments_pushed"] += int(uniq.size)
             if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
+        # what the rounds left (a segment's spread push of the last round can carry a point back in): each point
+        # and each crossing segment's ends out on their own, without spreading, until nothing is left
+        for _ in range(8):
+            bad = check[point_in[check]]
+            crossing = np.flatnonzero(seg_in)
+            if not bad.size and not crossing.size:
+                break
+            before = P.copy()
+            if bad.size:
+                P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+                counts["points_pushed"] += int(bad.size)
+            if crossing.size:
+                Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
+                ins = skin_t.inside(Q)
+                if ins.any():
+                    push = push_out(skin_t, Q[ins], 2.0 * clearance)
+                    segs = seg_check[crossing[which[ins]]]
+                    order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
+                    uniq, first = np.unique(segs[order], return_index=True)
+                    d = push[order][first]
+                    for end in (0, 1):
+                        free = ~pinned[seg[uniq, end]]
+                        P[seg[uniq[free], end]] += d[free]
+                    counts["segments_pushed"] += int(uniq.size)
+            if not self._retest(P, before, balls, h, check, point_in, seg_in):
+                break
         # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
         # end no segment that is checked, and outside points do not move here, so the states above stay exact)
         moved = tucked[_rows_differ(P[tucked], P_tucked)]
@@ -367,6 +394,7 @@ class HairBinding:
                              "median_over_head_scale": float(np.median(ratio) / scale)},
             "repair": counts,
             "head_bbox_diagonal": diag,
+            "source_skin": self.params.get("skin"),
         }
 
 
@@ -428,8 +456,19 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     check_near(P0, source_head.V, "the hair", "the source head")
     t = time.perf_counter()
     h = float(edge_length) if edge_length is not None else mean_edge_length(source_head)
-    mask = skin_face_mask(source_head, head_group)
-    skin = Surface.from_mesh(source_head, mask=mask)
+    if head_group is None:
+        # the skin found by itself: welded pieces (seam-split groups joined), the one the roots lie on
+        choice = find_skin(source_head, hair_roots(hair))
+        mask = choice.mask
+        # the same skin as naming its groups: a seam's two sides stay separate vertices, their hole fillings cancel
+        # in the winding numbers (opposite orientations over the same loop)
+        skin = Surface.from_mesh(source_head, mask=mask)
+        skin_info = {**choice.report(), "summary": choice.summary()}
+    else:
+        mask = skin_face_mask(source_head, head_group)
+        skin = Surface.from_mesh(source_head, mask=mask)
+        skin_info = {"by": "groups", "groups": [head_group] if isinstance(head_group, str) else list(head_group),
+                     "faces": int(mask.sum())}
     structure = PieceStructure.of(hair)
     timings["skin"] = time.perf_counter() - t
     if progress is not None:
@@ -466,7 +505,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         progress("source_queries")
     timings["total"] = time.perf_counter() - t_start  # the steps above overlap (factorize, source_queries)
     params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
-              "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned}
+              "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned, "skin": skin_info}
     return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, **source, params=params,
                        timings=timings)
 
