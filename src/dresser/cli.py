@@ -58,10 +58,16 @@ def _cmd_info(args):
 
     results = []
     for path in args.files:
-        obj = io.read(path, kind=args.kind)
-        d = describe(obj)
-        d["file"] = str(path)
-        results.append(d)
+        # a scene of several objects: each one, named FILE:PATH (what --hair scene.usd:/Root/Groom takes)
+        objects = io.objects(path) if ":/" not in str(path) else None
+        if objects is not None and args.kind is not None:
+            objects = [o for o in objects if o["kind"] == args.kind]
+        names = [f"{path}:{o['path']}" for o in objects] if objects is not None and len(objects) > 1 else [path]
+        for name in names:
+            obj = io.read(name, kind=args.kind)
+            d = describe(obj)
+            d["file"] = str(name)
+            results.append(d)
     if args.json:
         out = results[0] if len(results) == 1 else results
         print(json.dumps(out, indent=1, sort_keys=False))
@@ -104,7 +110,9 @@ def _output_paths(pattern, hair_path, targets):
 
     from .errors import OutputError
 
-    hair_path = Path(hair_path)
+    from .io._common import split_object
+
+    hair_path = Path(split_object(hair_path)[0])
     out = Path(pattern)
     names = _target_names(targets)
     if "{target}" in pattern:
@@ -166,7 +174,7 @@ def _cmd_hair(args):
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")
-    hair = io.read(args.hair)
+    hair = io.read(args.hair, prefer="curves")  # a scene with the head and the groom: the groom
     targets = [io.read(t, kind="mesh") for t in args.target_head]
     from .geometry import same_topology
 

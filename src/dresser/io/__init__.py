@@ -15,9 +15,9 @@ import numpy as np
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
 from ..geometry.bounds import box
-from ._common import atomic_path
+from ._common import atomic_path, split_object
 
-__all__ = ["read", "write", "register_format", "formats", "format_for", "kind_of"]
+__all__ = ["read", "write", "objects", "register_format", "formats", "format_for", "kind_of"]
 
 KINDS = {Mesh: "mesh", Curves: "curves", Skeleton: "skeleton"}
 
@@ -35,15 +35,17 @@ class Format:
     kinds: tuple
     reader: object
     writer: object
+    scene: bool = False  # files hold several objects: the reader takes ``object=`` and ``prefer=``
 
 
 _FORMATS: dict[str, Format] = {}
 _BY_EXTENSION: dict[str, str] = {}
 
 
-def register_format(name, extensions, kinds, reader, writer):
-    """Register a format for the given extensions (lower case, with the dot)."""
-    fmt = Format(name, tuple(extensions), tuple(kinds), reader, writer)
+def register_format(name, extensions, kinds, reader, writer, scene=False):
+    """Register a format for the given extensions (lower case, with the dot); ``scene``: its files hold several
+    objects (the reader then takes ``object=`` (a path inside the file) and ``prefer=`` (a kind))."""
+    fmt = Format(name, tuple(extensions), tuple(kinds), reader, writer, scene)
     _FORMATS[name] = fmt
     for ext in extensions:
         _BY_EXTENSION[ext] = name
@@ -73,30 +75,39 @@ def kind_of(obj):
     raise TypeError(f"not a dresser data object: {type(obj).__name__}")
 
 
-def read(path, kind=None):
+def read(path, kind=None, prefer=None):
     """Read a mesh, curves or skeleton from ``path``.
 
     Parameters
     ----------
     path : str or Path
+        A file, or ``FILE:PATH`` for one object of a scene file (``scene.usda:/Root/Groom``).
     kind : {'mesh', 'curves', 'skeleton'}, optional
         What to read when a file could hold several (an OBJ with faces and curves). Checked when given.
+    prefer : {'mesh', 'curves'}, optional
+        For a scene holding both kinds and no ``kind`` asked: take its one object of this kind (the hair of a scene
+        that also holds the head).
 
     Raises
     ------
     FormatError
         The file is missing or malformed; the message names the file and line or byte offset.
     """
+    path, obj_path = split_object(path)
     if Path(path).is_dir():
         raise FormatError(path, "is a folder, not a file")
     fmt = format_for(path)
     if kind is not None and kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
+    if obj_path is not None and not fmt.scene:
+        raise UnsupportedError(f"{path}:{obj_path}: {fmt.name} files hold one object; FILE:PATH names an object "
+                               "of a scene file (USD)")
+    extra = {"object": obj_path, "prefer": prefer} if fmt.scene else {}
     try:
         # readers check every value they keep; numpy's warnings on the way (a NaN cast, an overflow in a sum of
         # corrupt counts) would only reach the user's terminal
         with np.errstate(all="ignore"):
-            obj = fmt.reader(path, kind=kind)
+            obj = fmt.reader(path, kind=kind, **extra)
     except FormatError:
         raise
     except ValidationError as e:
@@ -107,6 +118,20 @@ def read(path, kind=None):
         raise FormatError(path, f"holds {kind_of(obj)}, expected {kind}")
     _check_plausible(path, obj)
     return obj
+
+
+def objects(path):
+    """The objects of a scene file (USD): one dict each (``path`` inside the file, ``kind``, ``points``, ``faces``
+    or ``curves``), in the file's order; None for formats that hold one object."""
+    path, _ = split_object(path)
+    if Path(path).is_dir():
+        raise FormatError(path, "is a folder, not a file")
+    fmt = format_for(path)
+    if not fmt.scene:
+        return None
+    from . import usd
+
+    return usd.list_objects(path)
 
 
 #: Coordinates beyond this magnitude are taken as corrupt data or nonsensical units (1e8 mm = 100 km).
@@ -173,7 +198,7 @@ def _register_builtin():
     register_format("ply", [".ply"], ("mesh",), ply.read, ply.write)
     register_format("tfx", [".tfx"], ("curves",), tfx.read, tfx.write)
     register_format("cyhair", [".hair"], ("curves",), cyhair.read, cyhair.write)
-    register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write)
+    register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write, scene=True)
     register_format("skeleton-json", [".json"], ("skeleton",), skeleton_json.read, skeleton_json.write)
 
 

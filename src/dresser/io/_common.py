@@ -18,6 +18,26 @@ from ..errors import FormatError, OutputError
 MAX_ELEMENTS = 2**31 - 1
 
 
+#: formats whose files are scenes of several objects, named ``FILE:PATH`` (``scene.usda:/Root/Groom``)
+SCENE_EXTENSIONS = (".usd", ".usda", ".usdc")
+_OBJECT_RE = re.compile(r"^(.*?\.(?:[A-Za-z0-9]+)):(/.*)$")
+
+
+def split_object(path):
+    """(file, object path or None) of ``FILE:PATH``; a plain path gives (path, None).
+
+    >>> split_object("scene.usda:/Root/Groom")
+    ('scene.usda', '/Root/Groom')
+    >>> split_object("head.obj")
+    ('head.obj', None)
+    """
+    text = os.fspath(path)
+    m = _OBJECT_RE.match(text)
+    if m is None or os.path.exists(text):  # a file whose name has ':/' in it is that file
+        return path, None
+    return m.group(1), m.group(2)
+
+
 def read_bytes(path):
     """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
     p = Path(path)
@@ -124,7 +144,7 @@ def refuse_overwriting_inputs(output, inputs):
     for inp in inputs:
         if inp is None:
             continue
-        src = resolve(inp)
+        src = resolve(split_object(inp)[0])
         same = out == src
         if not same and out.exists() and src.exists():
             try:

@@ -45,24 +45,16 @@ def _np(value, dtype=None):
     return arr.astype(dtype) if dtype is not None else arr
 
 
-def read(path, kind=None):
+def read(path, kind=None, object=None, prefer=None):
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     # USD reports a damaged file three ways: Tf.ErrorException (a RuntimeError with a multi-line text), a Python
     # error while that text is decoded, and diagnostics printed straight onto the process's stderr. All three become
     # one FormatError; what USD printed goes to the debug log, never onto the user's terminal.
-    data = read_bytes(path)  # missing, folder, empty: the same clear errors as every format
-    if data.startswith(b"#usda"):  # text layers are UTF-8; USD's own message would quote the bad bytes undecodably
-        try:
-            data.decode("utf-8")
-        except UnicodeDecodeError as u:
-            raise FormatError(path, f"USD text holds byte 0x{data[u.start]:02x}, which is not UTF-8",
-                              line=data.count(b"\n", 0, u.start) + 1) from None
-    if data.startswith(b"PXR-USDC"):
-        _check_crate(path, data)
+    data = _checked_bytes(path)
     size = len(data)
     with diagnostics_captured() as printed, _address_space_guard(size):
         try:
-            return _read(path, kind)
+            return _read(path, kind, object, prefer)
         except FormatError:
             raise
         except MemoryError:
@@ -114,6 +106,21 @@ def _check_crate(path, data):
                                         "(a damaged count)", offset=start)
 
 
+def _checked_bytes(path):
+    """The file's bytes, refused before USD sees them where USD would mishandle them: missing, a folder, empty (the
+    same errors as every format), text that is not UTF-8, a crate whose table of contents is damaged."""
+    data = read_bytes(path)
+    if data.startswith(b"#usda"):  # text layers are UTF-8; USD's own message would quote the bad bytes undecodably
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as u:
+            raise FormatError(path, f"USD text holds byte 0x{data[u.start]:02x}, which is not UTF-8",
+                              line=data.count(b"\n", 0, u.start) + 1) from None
+    if data.startswith(b"PXR-USDC"):
+        _check_crate(path, data)
+    return data
+
+
 def _too_big(path, size):
     return FormatError(path, f"not valid USD: its counts ask for more memory than {size} bytes of USD can hold "
                              "(corrupt data)")
@@ -154,30 +161,103 @@ def _address_space_guard(nbytes):
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
-def _read(path, kind):
-    from pxr import Usd, UsdGeom
+def _geometry(stage):
+    """(meshes, curves): the geometry prims of a stage, in traversal order."""
+    from pxr import UsdGeom
 
-    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    if stage is None:
-        raise FormatError(path, "USD cannot open it")
     meshes, curves = [], []
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.Mesh):
             meshes.append(prim)
         elif prim.IsA(UsdGeom.BasisCurves) or prim.IsA(UsdGeom.NurbsCurves):
             curves.append(prim)
+    return meshes, curves
+
+
+def _names(prims, limit=5):
+    names = ", ".join(str(p.GetPath()) for p in prims[:limit])
+    return names + (f" and {len(prims) - limit} more" if len(prims) > limit else "")
+
+
+def _pick(path, meshes, curves, kind, object, prefer):
+    """The prim to read and its kind: the one named ``object``, else the only one of the kind asked (or preferred)."""
+    from pxr import Sdf
+
+    if object is not None:
+        if not Sdf.Path.IsValidPathString(object):
+            raise FormatError(path, f"{object!r} is not a USD prim path (FILE:/Root/Name)")
+        for prims, k in ((meshes, "mesh"), (curves, "curves")):
+            for prim in prims:
+                if str(prim.GetPath()) == object:
+                    if kind is not None and kind != k:
+                        raise FormatError(path, f"{object} holds {k}, expected {kind}")
+                    return prim, k
+        held = ", ".join(f"{p.GetPath()} ({k})" for ps, k in ((meshes, "mesh"), (curves, "curves")) for p in ps[:5])
+        raise FormatError(path, f"holds no mesh or curves at {object}; it holds {held or 'no geometry'}")
     if kind is None:
         if meshes and curves:
-            raise FormatError(path, "holds meshes and curves: say which to read (kind='mesh' or 'curves')")
-        kind = "mesh" if meshes else ("curves" if curves else None)
+            if prefer == "curves" and len(curves) == 1:
+                kind = "curves"
+            elif prefer == "mesh" and len(meshes) == 1:
+                kind = "mesh"
+            else:
+                raise FormatError(path, f"holds meshes ({_names(meshes)}) and curves ({_names(curves)}): name "
+                                        f"one as {path}:{(curves if prefer == 'curves' else meshes)[0].GetPath()}")
+        else:
+            kind = "mesh" if meshes else ("curves" if curves else None)
     prims = meshes if kind == "mesh" else curves
     if not prims:
         what = {"mesh": "UsdGeomMesh", "curves": "BasisCurves or NurbsCurves"}.get(kind, "mesh or curves")
         raise FormatError(path, f"holds no {what} prim")
     if len(prims) > 1:
-        names = ", ".join(str(p.GetPath()) for p in prims[:5])
-        raise FormatError(path, f"holds {len(prims)} {kind} prims ({names}); dresser reads one per file")
-    prim = prims[0]
+        raise FormatError(path, f"holds {len(prims)} {kind} prims ({_names(prims)}): name one as "
+                                f"{path}:{prims[0].GetPath()}")
+    return prims[0], kind
+
+
+def list_objects(path):
+    """Every mesh and curves prim of a USD file: dicts of ``path``, ``kind``, ``points`` and ``faces`` / ``curves``,
+    meshes first, each in traversal order (errors as :func:`read`'s)."""
+    _pxr()
+    data = _checked_bytes(path)
+    with diagnostics_captured() as printed, _address_space_guard(len(data)):
+        try:
+            from pxr import Usd, UsdGeom
+
+            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+            if stage is None:
+                raise FormatError(path, "USD cannot open it")
+            meshes, curves = _geometry(stage)
+            out = []
+            for prim in meshes:
+                m = UsdGeom.Mesh(prim)
+                pts, counts = m.GetPointsAttr().Get(), m.GetFaceVertexCountsAttr().Get()
+                out.append({"path": str(prim.GetPath()), "kind": "mesh", "points": len(pts or ()),
+                            "faces": len(counts or ())})
+            for prim in curves:
+                c = UsdGeom.Curves(prim)
+                pts, counts = c.GetPointsAttr().Get(), c.GetCurveVertexCountsAttr().Get()
+                out.append({"path": str(prim.GetPath()), "kind": "curves", "points": len(pts or ()),
+                            "curves": len(counts or ())})
+            return out
+        except FormatError:
+            raise
+        except MemoryError:
+            raise _too_big(path, len(data)) from None
+        except (RuntimeError, UnicodeError, ValueError, TypeError, IndexError, OverflowError) as e:
+            if "bad_alloc" in _text(e):
+                raise _too_big(path, len(data)) from None
+            raise _usd_error(path, e, printed) from None
+
+
+def _read(path, kind, object=None, prefer=None):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    if stage is None:
+        raise FormatError(path, "USD cannot open it")
+    meshes, curves = _geometry(stage)
+    prim, kind = _pick(path, meshes, curves, kind, object, prefer)
     meta = {"usd_prim_path": str(prim.GetPath()), "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
             "up_axis": str(UsdGeom.GetStageUpAxis(stage))}
     xf = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
