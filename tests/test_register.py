@@ -130,6 +130,33 @@ def test_registered_surface_lies_on_the_target_without_flips(registrations, head
     assert reg.mesh.n_vertices == heads[pair[0]].n_vertices
     assert np.array_equal(reg.mesh.face_vertices, heads[pair[0]].face_vertices)  # the source's topology
     assert rep["overlap_faces"] > 0.5 * rep["skin_faces"]
+    assert rep["check"] == {"passed": True, "failed": [], "limits": rep["check"]["limits"]}
+
+
+def test_a_registration_that_fails_its_check_says_so_and_exits_1(data, tmp_path, capsys, monkeypatch):
+    """The command's last line names what failed and the status is 1 (0 with --allow-imperfect); the result is
+    written to be looked at."""
+    import dresser.register as reg_mod
+
+    real = reg_mod.register
+
+    def off_target(*args, **kwargs):
+        reg = real(*args, **kwargs)
+        rep = dict(reg.report)
+        rep["check"] = {"passed": False, "failed": ["the fit is 3 % of the target's diagonal off its surface at p95 "
+                                                    "(limit 1 %)"], "limits": rep["check"]["limits"]}
+        return reg_mod.Registration(reg.mesh, rep, reg.valid)
+
+    monkeypatch.setattr(reg_mod, "register", off_target)
+    out = tmp_path / "o.obj"
+    argv = ["-q", "register", "--source", str(data / "heads/mh_head_07_child.obj"), "--target",
+            str(data / "heads/mh_head_00_base.obj"), "-o", str(out)]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"dresser: QA failed for {out}: the fit is 3 % of the target's diagonal off its surface at p95 "
+                   "(limit 1 %)"]
+    assert out.exists()
+    assert main(argv + ["--allow-imperfect"]) == 0
 
 
 def test_units_are_detected(registrations):

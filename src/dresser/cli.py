@@ -263,6 +263,9 @@ def _hair_qa_status(reports, allow_imperfect=False):
         crossing = rep.get("crossing_segments") or {}
         if crossing.get("after_repair"):
             what.append(f"{crossing['after_repair']} hair segments through the skin")
+        check = (rep.get("registration") or {}).get("check")
+        if check is not None and not check["passed"]:
+            what.append("the registration onto the target failed its check: " + "; ".join(check["failed"]))
         roots = rep.get("root_offset") or {}
         if roots.get("off_scalp"):
             what.append(f"{roots['off_scalp']} of {roots['on_scalp']} scalp roots off the target scalp (more than "
@@ -547,7 +550,8 @@ def _cmd_register(args):
               f"{100 * d['median_relative']:.3f} % / p95 {100 * d['p95_relative']:.3f} % of its diagonal over "
               f"{rep['overlap_faces']} overlapping faces; flipped triangles {rep['flipped_triangles']}; "
               f"scale {rep['similarity']['scale']:.4g}; {time.perf_counter() - t0:.1f} s")
-    return 0
+    broken = [] if rep["check"]["passed"] else [f"dresser: QA failed for {args.output}: " + "; ".join(rep["check"]["failed"])]
+    return _qa_exit(broken, args.allow_imperfect)
 
 
 def _cmd_render(args):
@@ -704,6 +708,8 @@ def build_parser():
     reg.add_argument("--target-group", metavar="NAME", action="append",
                      help="skin group(s) of the target (default: its largest connected piece)")
     reg.add_argument("--report", metavar="R.json", help="registration report (distances, flipped triangles, time)")
+    reg.add_argument("--allow-imperfect", action="store_true",
+                     help="exit 0 even when the registration fails its own check (it is still printed)")
     reg.set_defaults(func=_cmd_register)
 
     ren = sub.add_parser("render", parents=[common], help="a still picture (PNG) of a report page or of result files (headless Chromium)")

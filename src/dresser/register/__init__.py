@@ -157,7 +157,21 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
                     (0.001, "0.001x")):
         if abs(np.log10(ratio / k)) < 0.35:
             units = name
+    p95 = float(np.percentile(d, 95) / diag) if d.size else np.inf
+    failed = []
+    if not p95 <= CHECK_P95:
+        failed.append(f"the fit is {100 * p95:.2g} % of the target's diagonal off its surface at p95 "
+                      f"(limit {100 * CHECK_P95:g} %)")
+    if flipped / max(Fs.shape[0], 1) > CHECK_FLIPPED:
+        failed.append(f"{flipped} triangles flipped ({100 * flipped / max(Fs.shape[0], 1):.2g} %, limit "
+                      f"{100 * CHECK_FLIPPED:g} %)")
+    if int(over.sum()) < CHECK_OVERLAP * Fs.shape[0]:
+        failed.append(f"only {int(over.sum())} of {Fs.shape[0]} faces overlap the target (limit "
+                      f"{100 * CHECK_OVERLAP:g} %)")
     return {
+        "check": {"passed": not failed, "failed": failed,
+                  "limits": {"p95_relative": CHECK_P95, "flipped_fraction": CHECK_FLIPPED,
+                             "overlap_fraction": CHECK_OVERLAP}},
         "source_vertices": int(source.n_vertices), "skin_vertices": int(used.size), "skin_faces": int(Fs.shape[0]),
         "overlap_vertices": int(valid.sum()), "overlap_faces": int(over.sum()),
         "distance": {"median": float(np.median(d)) if d.size else None, "p95": float(np.percentile(d, 95)) if d.size
@@ -173,6 +187,14 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
         "nicp": ninfo, "target_bbox_diagonal": diag,
         "timings_s": {**{k: round(v, 4) for k, v in timings.items()}, "total": round(total, 4)},
     }
+
+
+#: a registration checks itself: its overlapping part within this fraction of the target's diagonal at p95 (good fits
+#: here: 0.06-0.14 %), at most this fraction of triangles flipped (here: <= 0.04 %), at least this fraction of the
+#: source skin's faces over the target (here: 63-80 %)
+CHECK_P95 = 0.01
+CHECK_FLIPPED = 0.01
+CHECK_OVERLAP = 0.2
 
 
 class LandmarkError(ValidationError):
