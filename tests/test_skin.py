@@ -106,3 +106,54 @@ def test_cli_without_head_group_retargets_cleanly_and_reports_the_skin(data, tmp
     assert rep["penetrating_points"]["new"] == 0 and rep["crossing_segments"]["after_repair"] == 0
     assert rep["root_offset"]["off_scalp"] == 0 and rep["root_offset"]["on_scalp"] > 3000
     assert set(rep["source_skin"]["chosen"][0]["groups"]) == HEAD_GROUPS
+
+
+def _bust(data, body_name, head):
+    """A head-and-shoulders bust cut from a MakeHuman body: its quads above the head's chin minus 0.6 head heights."""
+    body = io.read(data / f"bodies/{body_name}/body_skin.obj")
+    ylo = head.V[:, 1].min() - 0.6 * np.ptp(head.V[:, 1])
+    keep = (body.V[body.face_vertices, 1] > ylo).reshape(-1, 4).all(axis=1)
+    used, local = np.unique(body.face_vertices.reshape(-1, 4)[keep], return_inverse=True)
+    return Mesh(body.V[used], local.ravel(), np.full(int(keep.sum()), 4))
+
+
+@pytest.mark.parametrize("direction", ["bust onto head", "head onto bust"])
+def test_busts_and_heads_mixed(data, tmp_path, capsys, direction):
+    """Hair cards authored on the base head: from a bust (of the neutral body) onto the wide head, and from the base
+    head onto a bust of the heavy male body; the registration takes the part they share, the QA holds."""
+    head = io.read(data / "heads/mh_head_00_base.obj")
+    bust = tmp_path / "bust.obj"
+    io.write(bust, _bust(data, "neutral_default" if direction == "bust onto head" else "male_heavy", head))
+    src, tgt = ((bust, data / "heads/mh_head_05_wide_fat.obj") if direction == "bust onto head"
+                else (data / "heads/mh_head_00_base.obj", bust))
+    rep_path = tmp_path / "r.json"
+    status = main(["-q", "hair", "--source-head", str(src), "--hair",
+                   str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"), "--target-head", str(tgt),
+                   "-o", str(tmp_path / "out.obj"), "--report", str(rep_path)])
+    assert status == 0, capsys.readouterr().err
+    rep = json.loads(rep_path.read_text())
+    rep = next(iter(rep.get("targets", {"one": rep}).values()))
+    assert rep["penetrating_points"]["new"] == 0 and rep["crossing_segments"]["after_repair"] == 0
+    assert rep["registration"]["check"]["passed"]
+
+
+def test_long_hair_onto_a_bust_stays_outside_its_shoulders(data, tmp_path, capsys):
+    """The full TressFX groom (tips on the neck) from its head onto a bust: nothing inside the bust, neck and
+    shoulders included."""
+    head = io.read(data / "heads/mh_head_00_base.obj")
+    bust = tmp_path / "bust.obj"
+    io.write(bust, _bust(data, "female_avg", head))
+    out, rep_path = tmp_path / "free.tfx", tmp_path / "r.json"
+    status = main(["-q", "hair", "--source-head", str(data / HEAD), "--hair",
+                   str(data / "hair/tressfx_head_max4/hair_free_16_guide.tfx"), "--target-head", str(bust),
+                   "-o", str(out), "--report", str(rep_path)])
+    assert status == 0, capsys.readouterr().err
+    rep = json.loads(rep_path.read_text())
+    rep = next(iter(rep.get("targets", {"one": rep}).values()))
+    assert rep["penetrating_points"]["new"] == 0 and rep["crossing_segments"]["after_repair"] == 0
+    from dresser.geometry.surface import Surface
+
+    skin = Surface.from_mesh(io.read(bust))
+    P = io.read(out).P
+    low = P[:, 1] < head.V[:, 1].min()  # below the chin: the neck and the shoulders the source head does not have
+    assert low.sum() > 100 and not skin.inside(P[low]).any()
