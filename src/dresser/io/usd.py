@@ -52,6 +52,8 @@ def read(path, kind=None, object=None, prefer=None):
     # one FormatError; what USD printed goes to the debug log, never onto the user's terminal.
     data = _checked_bytes(path)
     size = len(data)
+    if data.startswith(b"PXR-USDC"):
+        _probe(path, data)
     with diagnostics_captured() as printed, _address_space_guard(size):
         try:
             return _read(path, kind, object, prefer)
@@ -119,6 +121,74 @@ def _checked_bytes(path):
     if data.startswith(b"PXR-USDC"):
         _check_crate(path, data)
     return data
+
+
+#: what the probe process does: everything the reader will, and more (every attribute of every prim)
+_PROBE = """
+import sys
+try:
+    import resource
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    want = int(sys.argv[2])
+    if hard == resource.RLIM_INFINITY or want < hard:
+        resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+except (ImportError, ValueError, OSError):
+    pass
+from pxr import Usd, UsdGeom
+stage = Usd.Stage.Open(sys.argv[1], Usd.Stage.LoadAll)
+for prim in stage.Traverse():
+    for attr in prim.GetAttributes():
+        attr.Get()
+    prim.GetCustomData()
+    if prim.IsA(UsdGeom.Imageable):
+        for pv in UsdGeom.PrimvarsAPI(prim).GetPrimvars():
+            pv.ComputeFlattened()
+    if prim.IsA(UsdGeom.Xformable):
+        UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+"""
+
+
+_PROBED = {}  # sha256 of a file's bytes -> the probe's verdict (None: fine, else the FormatError's message)
+
+
+def _probe(path, data):
+    """Read a binary USD file once in a child process before this process reads it: a damaged crate file can make
+    USD itself crash (a segmentation fault in its composition, found by fuzzing), which no exception handler here
+    survives. A child that dies by a signal means the file is refused; any other ending (USD's own error, a missing
+    interpreter) lets the real read answer. Costs one interpreter start with USD (~0.4 s); ``DRESSER_USD_PROBE=0``
+    skips it for trusted files (the same bytes are probed once per process)."""
+    import hashlib
+
+    if os.environ.get("DRESSER_USD_PROBE", "1") == "0":
+        return
+    key = hashlib.sha256(data).hexdigest()  # the same bytes read again (info, then convert): probed once
+    if key not in _PROBED:
+        _PROBED[key] = _run_probe(path, len(data))
+    if _PROBED[key] is not None:
+        raise FormatError(path, _PROBED[key])
+
+
+def _run_probe(path, size):
+    import signal
+    import subprocess
+
+    limit = 10.0 + 3.0 * size / 1e6
+    # the child's address space is capped like this process's own read (the interpreter and USD's libraries first)
+    memory = 2 * USD_READ_ALLOWANCE + USD_READ_ALLOWANCE_PER_THREAD * (os.cpu_count() or 1) + USD_READ_FACTOR * size
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE, os.fspath(path), str(memory)], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=limit)
+    except subprocess.TimeoutExpired:
+        return f"USD did not finish reading it in {limit:.0f} s (corrupt data)"
+    except OSError:  # no interpreter to start: the read itself answers
+        return None
+    if proc.returncode < 0:
+        try:
+            name = signal.Signals(-proc.returncode).name
+        except ValueError:
+            name = f"signal {-proc.returncode}"
+        return f"not valid USD: USD crashed reading it ({name}; corrupt data)"
+    return None
 
 
 def _too_big(path, size):
@@ -220,6 +290,8 @@ def list_objects(path):
     meshes first, each in traversal order (errors as :func:`read`'s)."""
     _pxr()
     data = _checked_bytes(path)
+    if data.startswith(b"PXR-USDC"):
+        _probe(path, data)
     with diagnostics_captured() as printed, _address_space_guard(len(data)):
         try:
             from pxr import Usd, UsdGeom
