@@ -252,3 +252,36 @@ def test_tressfx_groom_onto_heads_of_other_topologies(data, tmp_path):
         # checked here from the files, against the real target skin: the roots sit on it
         roots = groom.P[groom.offsets[:-1]]
         assert np.median(skin.closest(roots)[0]) < 1e-3 * skin.diagonal
+
+
+def test_a_target_with_a_non_manifold_edge_registers_without_crashing():
+    """A decimated head (Voronoi dual of a vertex subset) has an edge shared by three triangles; libigl's upsample,
+    used before to densify coarse surfaces, corrupted memory on it and the process died later, at a garbage
+    collection. Run in a child process, so a crash fails this test instead of the whole run."""
+    import subprocess
+    import sys
+
+    code = """
+import gc
+import numpy as np
+from scipy.spatial import ConvexHull
+from dresser.model import Mesh
+from dresser.register import register
+i = np.arange(400) + 0.5
+phi, theta = np.arccos(1 - 2 * i / 400), np.pi * (1 + 5 ** 0.5) * i
+P = np.stack([np.cos(theta) * np.sin(phi), np.cos(phi), np.sin(theta) * np.sin(phi)], axis=1) * [1.0, 1.2, 0.9]
+F = ConvexHull(P).simplices
+c = P[F].mean(axis=1); n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+F[(n * c).sum(axis=1) < 0] = F[(n * c).sum(axis=1) < 0][:, ::-1]
+a, b = F[0, 0], F[0, 1]
+far = int(np.argmax(np.linalg.norm(P - P[a], axis=1)))
+F = np.vstack([F, [[a, b, far]]])  # a third triangle on edge (a, b): non-manifold
+target = Mesh.from_triangles(P, F)
+source = Mesh.from_triangles(P * 1.05, F[:-1])
+for _ in range(4):
+    register(source, target)
+    gc.collect()
+print("ok")
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), (proc.returncode, proc.stderr[-2000:])

@@ -249,9 +249,33 @@ def _dense(V, F, count=4000):
     """Vertices and vertex normals of ``(V, F)`` after midpoint subdivision (the same surface) to ``count`` points."""
     V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
     while np.unique(F).size < count:
-        V, F = igl.upsample(V, F)
+        V, F = _midpoint_subdivision(V, F)
     used = np.unique(F)
     return V[used], igl.per_vertex_normals(V, F)[used]
+
+
+def _midpoint_subdivision(V, F):
+    """Every triangle into four through its edge midpoints, in ``igl.upsample``'s order (new vertices by the edges'
+    first appearance, face by face; the children of a triangle together). Written here because ``igl.upsample``
+    corrupts memory on a mesh with a non-manifold edge (a segmentation fault later, at a garbage collection, seen on a
+    decimated head); this needs nothing but the edges.
+
+    >>> V, F = _midpoint_subdivision(np.eye(3), np.array([[0, 1, 2]]))
+    >>> V.shape, F.tolist()
+    ((6, 3), [[0, 3, 5], [1, 4, 3], [3, 4, 5], [4, 2, 5]])
+    """
+    E = np.sort(np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
+    edges, first, which = np.unique(E, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # edges by first appearance
+    rank = np.empty(order.size, np.int64)
+    rank[order] = np.arange(order.size)
+    mid = V.shape[0] + rank[which.reshape(-1)].reshape(-1, 3)  # midpoints of edges ab, bc, ca of every triangle
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    ab, bc, ca = mid[:, 0], mid[:, 1], mid[:, 2]
+    F2 = np.stack([np.stack([a, ab, ca], 1), np.stack([b, bc, ab], 1), np.stack([ab, bc, ca], 1),
+                   np.stack([bc, c, ca], 1)], axis=1).reshape(-1, 3)
+    new = edges[order]
+    return np.vstack([V, 0.5 * (V[new[:, 0]] + V[new[:, 1]])]), F2
 
 
 def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, samples=1500):
