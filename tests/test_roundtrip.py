@@ -287,3 +287,14 @@ def test_usd_face_sets_and_per_corner_uv(data, tmp_path):
     back = io.read(tmp_path / "h.usda")
     assert back.face_sets["group"].names == m.face_sets["group"].names
     assert back.face_uv is not None and np.array_equal(back.face_uv, m.face_uv)
+
+
+def test_obj_with_faces_and_curves_takes_the_kind_asked_or_preferred(tmp_path):
+    path = tmp_path / "both.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nl 1 4\n")
+    assert io.read(path, prefer="curves").n_curves == 1 and io.read(path, prefer="mesh").n_faces == 1
+    assert io.read(path, kind="mesh", prefer="curves").n_faces == 1  # kind wins
+    from dresser import FormatError
+
+    with pytest.raises(FormatError, match="say which with --kind mesh or --kind curves"):
+        io.read(path)

@@ -85,8 +85,8 @@ def read(path, kind=None, prefer=None):
     kind : {'mesh', 'curves', 'skeleton'}, optional
         What to read when a file could hold several (an OBJ with faces and curves). Checked when given.
     prefer : {'mesh', 'curves'}, optional
-        For a scene holding both kinds and no ``kind`` asked: take its one object of this kind (the hair of a scene
-        that also holds the head).
+        For a file holding both kinds and no ``kind`` asked: take its one object of this kind (the hair of a scene
+        that also holds the head; the strands of an OBJ that also has faces).
 
     Raises
     ------
@@ -102,7 +102,7 @@ def read(path, kind=None, prefer=None):
     if obj_path is not None and not fmt.scene:
         raise UnsupportedError(f"{path}:{obj_path}: {fmt.name} files hold one object; FILE:PATH names an object "
                                "of a scene file (USD)")
-    extra = {"object": obj_path, "prefer": prefer} if fmt.scene else {}
+    extra = {"object": obj_path, "prefer": prefer} if fmt.scene else ({"prefer": prefer} if fmt.name == "obj" else {})
     try:
         # readers check every value they keep; numpy's warnings on the way (a NaN cast, an overflow in a sum of
         # corrupt counts) would only reach the user's terminal

@@ -300,8 +300,9 @@ def _counts_before(parser, element_lines):
                  for ls in (parser.v_lines, parser.vt_lines, parser.vn_lines))
 
 
-def read(path, kind=None):
-    """Read an OBJ file as a :class:`Mesh` (faces) or :class:`Curves` (``l`` or ``curv`` elements)."""
+def read(path, kind=None, prefer=None):
+    """Read an OBJ file as a :class:`Mesh` (faces) or :class:`Curves` (``l`` or ``curv`` elements); a file with both
+    gives ``kind``, else ``prefer``, else it is refused."""
     parser = _Parser(path, decode_text(path, read_bytes(path)))
     parser.parse()
     has_faces = bool(parser.faces)
@@ -310,9 +311,12 @@ def read(path, kind=None):
         if parser.v_rest:
             raise FormatError(path, f"has {len(parser.v_rest)} vertices but no faces, lines or curves")
         raise FormatError(path, "holds no geometry (no v, f, l or curv statements)")
+    if kind is None and has_faces and has_curves and prefer in ("mesh", "curves"):
+        kind = prefer
     if kind is None:
         if has_faces and has_curves:
-            raise FormatError(path, "holds both faces and curves: say which to read (kind='mesh' or 'curves')")
+            raise FormatError(path, "holds both faces and curves: say which with --kind mesh or --kind curves "
+                                    "(kind= in Python)")
         kind = "mesh" if has_faces else "curves"
     if kind == "mesh" and not has_faces:
         raise FormatError(path, "holds curves, not faces")
