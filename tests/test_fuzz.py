@@ -173,3 +173,13 @@ def test_regression_files_through_the_real_command_line(tmp_path):
     for name, path, (status, lines) in zip(names, paths, blocks):
         want = MANIFEST[name]["info"]
         assert (status, lines) == ((0, []) if want is None else (2, [f"dresser: error: {path}{want}"])), name
+
+
+def test_damaged_geometry_through_the_hair_command_finds_nothing(tmp_path):
+    """Valid files with broken geometry (duplicated vertices, zero-area and flipped faces, a non-manifold fin, holes,
+    stray vertices, spikes, units 1000x off, another topology, a far piece, zero-length segments, hair inside the
+    head) through `dresser hair` in child processes: every run ends with 0, 1 (its QA says what broke) or 2 (one
+    line), never an internal error or a crash of a compiled library."""
+    summary = fuzz.geometry_campaign(8, seed=5, findings=tmp_path / "findings")
+    assert summary["findings"] == [], summary["findings"]
+    assert set(summary["status"]) <= {"0", "1", "2"}

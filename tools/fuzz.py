@@ -431,6 +431,136 @@ def _record(summary, verdict, findings):
             row["max_seconds_per_mb_large"] = max(row["max_seconds_per_mb_large"] or 0.0, per_mb)
 
 
+# -- damaged geometry through the algorithms -----------------------------------------------------------------------
+
+def _sphere(n, squash=(1.0, 1.0, 1.0)):
+    """A closed, outward-oriented triangle mesh on a Fibonacci point set, as (V, F)."""
+    import numpy as np
+    from scipy.spatial import ConvexHull
+
+    i = np.arange(n) + 0.5
+    phi, theta = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    P = np.stack([np.cos(theta) * np.sin(phi), np.cos(phi), np.sin(theta) * np.sin(phi)], axis=1) * squash
+    F = ConvexHull(P).simplices.astype(np.int64)
+    c, nrm = P[F].mean(axis=1), np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    F[(nrm * c).sum(axis=1) < 0] = F[(nrm * c).sum(axis=1) < 0][:, ::-1]
+    return P, F
+
+
+_GEOMETRY_DAMAGES = ("duplicate_vertices", "zero_area_faces", "flipped_faces", "non_manifold_fin", "holes",
+                     "stray_vertices", "spikes", "tiny_units", "huge_units", "other_topology", "far_piece",
+                     "zero_length_segments", "hair_inside")
+
+
+def damage_geometry(rng, workdir):
+    """One case of valid files with broken geometry: (argv of a dresser command, what was damaged)."""
+    import numpy as np
+
+    from dresser import Curves, Mesh, io
+
+    V, F = _sphere(int(rng.integers(150, 400)))
+    Vt, Ft = V * np.array([1.25, 1.0, 1.1]), F.copy()
+    top = np.flatnonzero(V[:, 1] > 0.4)[:int(rng.integers(5, 40))]
+    k = int(rng.integers(3, 8))
+    d = V[top] / np.linalg.norm(V[top], axis=1, keepdims=True)
+    P = (V[top][:, None] + (0.02 + np.linspace(0, 0.6, k))[None, :, None] * d[:, None]).reshape(-1, 3)
+    counts = np.full(top.size, k)
+    what = [str(x) for x in rng.choice(_GEOMETRY_DAMAGES, size=int(rng.integers(1, 3)), replace=False)]
+    target_side = bool(rng.integers(0, 2))
+    for w in what:
+        A, B = (Vt, Ft) if target_side else (V, F)
+        m = B.shape[0]
+        pick = rng.choice(m, size=max(1, m // 20), replace=False)
+        if w == "duplicate_vertices":
+            extra = B[pick].ravel()
+            newi = A.shape[0] + np.arange(extra.size)
+            A = np.vstack([A, A[extra]])
+            B = B.copy()
+            B[pick] = newi.reshape(-1, 3)
+        elif w == "zero_area_faces":
+            A = A.copy()
+            A[B[pick, 1]] = A[B[pick, 0]]
+        elif w == "flipped_faces":
+            B = B.copy()
+            B[pick] = B[pick][:, ::-1]
+        elif w == "non_manifold_fin":
+            far = int(np.argmax(np.linalg.norm(A - A[B[0, 0]], axis=1)))
+            B = np.vstack([B, [[B[0, 0], B[0, 1], far]]])
+        elif w == "holes":
+            B = np.delete(B, pick, axis=0)
+        elif w == "stray_vertices":
+            A = np.vstack([A, rng.normal(size=(5, 3)) * 3])
+        elif w == "spikes":
+            A = A.copy()
+            A[B[pick[:3], 0]] *= 3.0
+        elif w == "tiny_units":
+            A = A * 1e-3
+        elif w == "huge_units":
+            A = A * 1e3
+        elif w == "other_topology" and target_side:
+            A, B = _sphere(int(rng.integers(100, 500)), (1.2, 1.0, 1.1))
+        elif w == "far_piece":
+            Vf, Ff = _sphere(60)
+            B = np.vstack([B, Ff + A.shape[0]])
+            A = np.vstack([A, Vf * 0.2 + np.array([5.0, 0, 0])])
+        elif w == "zero_length_segments":
+            P = P.copy()
+            P[1::k] = P[0::k]
+        elif w == "hair_inside":
+            P = P * 0.5
+        if target_side:
+            Vt, Ft = A, B
+        else:
+            V, F = A, B
+    io.write(workdir / "head.obj", Mesh.from_triangles(V, F))
+    io.write(workdir / "target.obj", Mesh.from_triangles(Vt, Ft))
+    io.write(workdir / "hair.tfx", Curves(P, counts), ascii=True)
+    argv = ["hair", "--source-head", workdir / "head.obj", "--hair", workdir / "hair.tfx", "--target-head",
+            workdir / "target.obj", "-o", workdir / "out" / "result.tfx"]
+    (workdir / "out").mkdir(exist_ok=True)
+    return [str(a) for a in argv], ("target: " if target_side else "source: ") + ", ".join(what)
+
+
+def geometry_campaign(cases, seed, findings=None, timeout=120.0):
+    """``cases`` damaged-geometry runs of ``dresser hair`` in child processes (a crash of a compiled library is seen
+    as such); a finding is an internal error, a death by a signal, a hang, more than one error line, or an error
+    exit that left an output. Returns the summary."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    summary = {"cases": cases, "seed": seed, "status": {}, "findings": []}
+    for i in range(cases):
+        work = Path(tempfile.mkdtemp(prefix="dresser-geometry-"))
+        try:
+            argv, what = damage_geometry(rng, work)
+            try:
+                proc = subprocess.run([sys.executable, "-m", "dresser", "-q", *argv], capture_output=True, text=True,
+                                      timeout=timeout)
+                status, err = proc.returncode, proc.stderr
+            except subprocess.TimeoutExpired:
+                status, err = "hang", ""
+            lines = [line for line in err.splitlines() if line.strip()]
+            problem = ""
+            if status == "hang" or not isinstance(status, int) or status < 0 or status == 3 or status > 3:
+                problem = f"status {status}: {lines[-1] if lines else ''}"
+            elif status == 2 and (len(lines) != 1 or not lines[0].startswith("dresser: error: ")):
+                problem = f"refused with {len(lines)} lines: {lines[-1] if lines else ''}"
+            elif status == 2 and any((work / "out").iterdir()):
+                problem = "refused but left an output"
+            elif status in (0, 1) and any(not line.startswith("dresser: ") for line in lines):
+                problem = f"printed {next(line for line in lines if not line.startswith('dresser: '))!r}"
+            summary["status"][str(status)] = summary["status"].get(str(status), 0) + 1
+            if problem:
+                kept = None
+                if findings is not None:
+                    kept = Path(findings) / f"case{i:04d}"
+                    shutil.copytree(work, kept)
+                summary["findings"].append({"case": i, "damage": what, "problem": problem, "kept": str(kept)})
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+    return summary
+
+
 # -- regression corpus ---------------------------------------------------------------------------------------------
 
 BROKEN = ROOT / "tests/data/broken"
@@ -545,6 +675,10 @@ def main(argv=None):
     r.add_argument("--found-by", default="tools/fuzz.py campaign")
     r.add_argument("--convert-to", help="output extension of the convert check")
     r.add_argument("--refresh", action="store_true", help="recompute every entry's answers (after a wording change)")
+    gc_ = sub.add_parser("geometry", help="valid files with broken geometry through dresser hair (child processes)")
+    gc_.add_argument("--cases", type=int, default=60)
+    gc_.add_argument("--seed", type=int, default=1)
+    gc_.add_argument("--findings", default="fuzz-findings-geometry")
     sub.add_parser("worker")
     args, rest = p.parse_known_args(argv)
     if args.cmd == "seeds":
@@ -557,6 +691,12 @@ def main(argv=None):
         for key, entry in keep(args.file, args.name, args.was, args.found_by, args.convert_to,
                                args.refresh).items():
             print(f"{key}: info {entry['info']!r}; convert {entry['convert']!r}")
+    elif args.cmd == "geometry":
+        s = geometry_campaign(args.cases, args.seed, Path(args.findings))
+        print(f"{s['cases']} cases: exit status {s['status']}; {len(s['findings'])} findings")
+        for f in s["findings"]:
+            print(f"  case {f['case']} ({f['damage']}): {f['problem'][:200]}  kept {f['kept']}")
+        return 1 if s["findings"] else 0
     elif args.cmd == "worker":
         _worker()
     elif args.cmd == "check":
