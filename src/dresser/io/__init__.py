@@ -35,17 +35,19 @@ class Format:
     kinds: tuple
     reader: object
     writer: object
-    scene: bool = False  # files hold several objects: the reader takes ``object=`` and ``prefer=``
+    scene: bool = False  # files hold several objects, named FILE:PATH
+    accepts: tuple = ()  # keyword arguments the reader takes besides ``kind``: 'object' (scenes), 'prefer'
 
 
 _FORMATS: dict[str, Format] = {}
 _BY_EXTENSION: dict[str, str] = {}
 
 
-def register_format(name, extensions, kinds, reader, writer, scene=False):
+def register_format(name, extensions, kinds, reader, writer, scene=False, accepts=()):
     """Register a format for the given extensions (lower case, with the dot); ``scene``: its files hold several
-    objects (the reader then takes ``object=`` (a path inside the file) and ``prefer=`` (a kind))."""
-    fmt = Format(name, tuple(extensions), tuple(kinds), reader, writer, scene)
+    objects; ``accepts``: the keywords the reader takes besides ``kind`` ('object': a path inside a scene file,
+    'prefer': the kind to take from a file holding both)."""
+    fmt = Format(name, tuple(extensions), tuple(kinds), reader, writer, scene, tuple(accepts))
     _FORMATS[name] = fmt
     for ext in extensions:
         _BY_EXTENSION[ext] = name
@@ -102,7 +104,8 @@ def read(path, kind=None, prefer=None):
     if obj_path is not None and not fmt.scene:
         raise UnsupportedError(f"{path}:{obj_path}: {fmt.name} files hold one object; FILE:PATH names an object "
                                "of a scene file (USD)")
-    extra = {"object": obj_path, "prefer": prefer} if fmt.scene else ({"prefer": prefer} if fmt.name == "obj" else {})
+    extra = {key: value for key, value in (("object", obj_path), ("prefer", prefer))
+             if key in fmt.accepts and value is not None}
     try:
         # readers check every value they keep; numpy's warnings on the way (a NaN cast, an overflow in a sum of
         # corrupt counts) would only reach the user's terminal
@@ -194,11 +197,12 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
 def _register_builtin():
     from . import cyhair, obj, ply, skeleton_json, tfx, usd
 
-    register_format("obj", [".obj"], ("mesh", "curves"), obj.read, obj.write)
+    register_format("obj", [".obj"], ("mesh", "curves"), obj.read, obj.write, accepts=("prefer",))
     register_format("ply", [".ply"], ("mesh",), ply.read, ply.write)
     register_format("tfx", [".tfx"], ("curves",), tfx.read, tfx.write)
     register_format("cyhair", [".hair"], ("curves",), cyhair.read, cyhair.write)
-    register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write, scene=True)
+    register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write, scene=True,
+                    accepts=("object", "prefer"))
     register_format("skeleton-json", [".json"], ("skeleton",), skeleton_json.read, skeleton_json.write)
 
 

@@ -42,12 +42,16 @@ def read(path, kind=None):
     if need > total - pos:
         raise FormatError(path, f"the header's {n_strands} strands and {n_points} points need {need} bytes of "
                           f"arrays but {total - pos} follow: file truncated or counts wrong", offset=4)
+    if n_strands > n_points:  # every strand has at least one point
+        raise FormatError(path, f"{n_strands} strands cannot share {n_points} points", offset=4)
     if flags & _SEGMENTS:
         seg = np.frombuffer(data, "<u2", n_strands, pos).astype(np.int64)
         pos += 2 * n_strands
     else:
-        if dseg == 0 and n_points != n_strands:
-            raise FormatError(path, "no segments array and default segments 0", offset=16)
+        # every strand has the default's dseg + 1 points: check that arithmetic before any array of n_strands
+        if n_strands * (dseg + 1) != n_points:
+            raise FormatError(path, f"no segments array: {n_strands} strands of {dseg} default segments make "
+                                    f"{n_strands * (dseg + 1)} points, header says {n_points}", offset=4)
         seg = np.full(n_strands, dseg, np.int64)
     counts = seg + 1
     if int(counts.sum()) != n_points:
