@@ -55,11 +55,12 @@ def _number(name, *, low=None, high=None, integer=False, strict=False):
 def _cmd_info(args):
     from . import io
     from .info import describe, format_text
+    from .io._common import split_object
 
     results = []
     for path in args.files:
         # a scene of several objects: each one, named FILE:PATH (what --hair scene.usd:/Root/Groom takes)
-        objects = io.objects(path) if ":/" not in str(path) else None
+        objects = io.objects(path) if split_object(path)[1] is None else None
         if objects is not None and args.kind is not None:
             objects = [o for o in objects if o["kind"] == args.kind]
         names = [f"{path}:{o['path']}" for o in objects] if objects is not None and len(objects) > 1 else [path]
@@ -455,20 +456,12 @@ def _check_bodies(args, source, source_skel, garment, bodies, skels):
     import numpy as np
 
     from .errors import ValidationError
-    from .geometry.validate import check_near
+    from .geometry.validate import check_near, check_same_bones
 
     _check_solids([args.source_body], [source], targets=False)
     _check_solids(args.target_body, bodies)
-    names = tuple(source_skel.names)
     for path, skel in zip(args.target_skeleton, skels):
-        if tuple(skel.names) != names:
-            if len(skel.names) != len(names):
-                what = f"{len(skel.names)} bones against the source's {len(names)}"
-            else:
-                i = next(i for i, (a, b) in enumerate(zip(skel.names, names)) if a != b)
-                what = f"bone {i} is {skel.names[i]!r} where the source has {names[i]!r}"
-            raise ValidationError(f"{path}: its bones differ from those of the source skeleton {args.source_skeleton}"
-                                  f" ({what}); the rigs must have the same bones in the same order")
+        check_same_bones(source_skel, skel, f"the source skeleton {args.source_skeleton}", str(path))
     check_near(garment.V, source.V, str(args.garment), f"the source body {args.source_body}")
     _check_groups([args.garment], [garment], args.tight_group)
     size = float(np.linalg.norm(np.ptp(source.V, axis=0)))

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
-from ..geometry.validate import check_near, check_not_collapsed, check_solid
+from ..geometry.validate import check_near, check_not_collapsed, check_same_bones, check_solid
 from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
 from ..geometry.pushout import Spreader, push_out, way_out
@@ -164,8 +164,7 @@ class GarmentBinding:
         check_not_collapsed(target_body, "target body")
         if int(iterations) < 1:
             raise ValidationError(f"step 2 needs at least one iteration, got {iterations}")
-        if tuple(target_skeleton.names) != tuple(self.source_skeleton.names):
-            raise ValidationError("target skeleton's bones differ from the source skeleton's (names or order)")
+        check_same_bones(self.source_skeleton, target_skeleton)
         system = self.system(w_rl, w_fit)
         step1, p_m, d_b, d_q = self.scaling.apply(target_body, target_skeleton, details=True)
         timings["step1"] = time.perf_counter() - t

@@ -85,3 +85,18 @@ def check_near(P, V, what_p, what_v):
         hint = f"; sizes differ {ratio:.3g}x: other units?" if ratio > 5.0 or ratio < 0.2 else ""
         raise ValidationError(f"{what_p} ({size_p:.3g} across) is not placed on {what_v} ({size_v:.3g} across): "
                               f"their bounding boxes are {gap:.3g} apart{hint}")
+
+
+def check_same_bones(source, target, name_source="the source skeleton", name_target="target skeleton"):
+    """ValidationError when skeleton ``target`` does not have the bones of ``source`` in the same order, naming the
+    first difference (garment transfer pairs bones by position)."""
+    a, b = tuple(source.names), tuple(target.names)
+    if a == b:
+        return
+    if len(a) != len(b):
+        what = f"{len(b)} bones against the source's {len(a)}"
+    else:
+        i = next(i for i, (x, y) in enumerate(zip(b, a)) if x != y)
+        what = f"bone {i} is {b[i]!r} where the source has {a[i]!r}"
+    raise ValidationError(f"{name_target}: its bones differ from those of {name_source} ({what}); the rigs must "
+                          "have the same bones in the same order")

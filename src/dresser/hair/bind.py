@@ -224,7 +224,6 @@ class HairBinding:
         outside_src = ~self.inside_src
         check = self.candidates[outside_src[self.candidates] & ~pinned[self.candidates]]
         seg = s.segments
-        seg_check = self.segments_to_check
         point_in = inside_before.copy()
         seg_in = seg_before.copy()
         self._retest(P, P_read, balls, h, check, point_in, seg_in)
@@ -238,20 +237,12 @@ class HairBinding:
             elif bad.size:
                 P = spread.apply(P, bad, push_out(skin_t, P[bad], clearance))
                 counts["points_pushed"] += int(bad.size)
-            crossing = np.flatnonzero(seg_in)
-            if crossing.size:
-                Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
-                ins = skin_t.inside(Q)
-                if ins.any():
-                    push = push_out(skin_t, Q[ins], clearance)
-                    segs = seg_check[crossing[which[ins]]]
-                    # per crossing segment, the largest push of its inside samples moves both of its ends
-                    order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
-                    uniq, first = np.unique(segs[order], return_index=True)
-                    d = push[order][first]
-                    ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
-                    P = spread.apply(P, ends, np.concatenate([d, d]))
-                    counts["segments_pushed"] += int(uniq.size)
+            pushes = self._segment_pushes(P, skin_t, np.flatnonzero(seg_in), h, clearance)
+            if pushes is not None:
+                uniq, d = pushes
+                ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
+                P = spread.apply(P, ends, np.concatenate([d, d]))
+                counts["segments_pushed"] += int(uniq.size)
             if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
         # what the rounds left (a segment's spread push of the last round can carry a point back in): each point
@@ -265,19 +256,13 @@ class HairBinding:
             if bad.size:
                 P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
                 counts["points_pushed"] += int(bad.size)
-            if crossing.size:
-                Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
-                ins = skin_t.inside(Q)
-                if ins.any():
-                    push = push_out(skin_t, Q[ins], 2.0 * clearance)
-                    segs = seg_check[crossing[which[ins]]]
-                    order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
-                    uniq, first = np.unique(segs[order], return_index=True)
-                    d = push[order][first]
-                    for end in (0, 1):
-                        free = ~pinned[seg[uniq, end]]
-                        P[seg[uniq[free], end]] += d[free]
-                    counts["segments_pushed"] += int(uniq.size)
+            pushes = self._segment_pushes(P, skin_t, crossing, h, 2.0 * clearance)
+            if pushes is not None:
+                uniq, d = pushes
+                for end in (0, 1):
+                    free = ~pinned[seg[uniq, end]]
+                    P[seg[uniq[free], end]] += d[free]
+                counts["segments_pushed"] += int(uniq.size)
             if not self._retest(P, before, balls, h, check, point_in, seg_in):
                 break
         # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
@@ -288,6 +273,23 @@ class HairBinding:
         state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
                  "tucked_in": tucked_in, "tucked_dist": tucked_dist}
         return P, counts, state
+
+    def _segment_pushes(self, P, skin_t, crossing, h, gap):
+        """The segments ``segments_to_check[crossing]`` whose samples lie inside the skin (segment indices, (u,)) and,
+        per segment, the largest push of its inside samples to ``gap`` outside ((u, 3)), the push both of its ends
+        take; None when no sample is inside."""
+        if crossing.size == 0:
+            return None
+        seg, seg_check = self.structure.segments, self.segments_to_check
+        Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
+        ins = skin_t.inside(Q)
+        if not ins.any():
+            return None
+        push = push_out(skin_t, Q[ins], gap)
+        segs = seg_check[crossing[which[ins]]]
+        order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
+        uniq, first = np.unique(segs[order], return_index=True)
+        return uniq, push[order][first]
 
     def _retest(self, P, P_old, balls, h, check, point_in, seg_in):
         """Update, in place, the inside state of checked points and segments that moved since ``P_old``.

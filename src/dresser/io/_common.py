@@ -18,8 +18,7 @@ from ..errors import FormatError, OutputError
 MAX_ELEMENTS = 2**31 - 1
 
 
-#: formats whose files are scenes of several objects, named ``FILE:PATH`` (``scene.usda:/Root/Groom``)
-SCENE_EXTENSIONS = (".usd", ".usda", ".usdc")
+#: ``FILE:PATH``, one object of a scene file (``scene.usda:/Root/Groom``)
 _OBJECT_RE = re.compile(r"^(.*?\.(?:[A-Za-z0-9]+)):(/.*)$")
 
 
@@ -92,34 +91,31 @@ _INT_TOKEN = re.compile(r"[+-]?\d+")
 
 
 def parse_numbers(text, dtype=np.float64):
-    """(q,) every whitespace-separated number of ``text`` at C speed, or None when numpy cannot read all of it (a
-    token that is not a number, an integer beyond int64): the caller then finds the culprit and names its line.
-
-    numpy's parser stops, warns or raises at the first bad token depending on its version; all of that is None."""
+    """(q,) the whitespace-separated numbers at the start of ``text``, at C speed, or None when numpy refuses it.
+    numpy's parser stops, warns or raises at the first bad token depending on its version: the caller compares the
+    count it expects (every caller knows it) and, when short or None, finds the culprit and names its line."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            flat = np.fromstring(text, dtype=dtype, sep=" ")
+            return np.fromstring(text, dtype=dtype, sep=" ")
         except (ValueError, OverflowError):
             return None
-    expected = len(text.split())
-    return flat if flat.size == expected else None
 
 
 def parse_tokens(tokens, dtype=np.float64):
-    """(q,) the numbers ``tokens`` (strings) hold, one at a time; the index of the first token that is not a
-    number (of ``dtype``: integers must be integers within int64) as ``(None, i)``. The careful path of
-    :func:`parse_numbers`: what numpy refused, or a spelling it reads differently."""
+    """(q,) the numbers ``tokens`` (strings) hold, one at a time, or None when one is not a number (of ``dtype``:
+    integers must be integers within int64). The careful path of :func:`parse_numbers`: what numpy refused, or a
+    spelling it reads differently."""
     pattern = _INT_TOKEN if np.issubdtype(dtype, np.integer) else _NUMBER_TOKEN
     out = np.empty(len(tokens), dtype)
     for i, t in enumerate(tokens):
         if not pattern.fullmatch(t):
-            return None, i
+            return None
         v = int(t) if pattern is _INT_TOKEN else float(t)
         if pattern is _INT_TOKEN and not -2**63 <= v < 2**63:
-            return None, i
+            return None
         out[i] = v
-    return out, None
+    return out
 
 
 def number_text(x):

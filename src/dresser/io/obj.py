@@ -188,7 +188,7 @@ def _floats(parser, lines, rests, what, min_width, max_width):
     except ValueError:  # line by line: name the first bad one, or read what numpy's parser would not
         arr = np.full((len(rests), width), np.nan)
         for i, (ln, r) in enumerate(zip(lines, rests)):
-            vals, bad = parse_tokens(r.split())
+            vals = parse_tokens(r.split())
             if vals is None:
                 parser.fail(ln, f"{what} holds a value that is not a number: {r.strip()[:80]!r}")
             arr[i, :vals.size] = vals

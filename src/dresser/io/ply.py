@@ -502,9 +502,8 @@ def write(path, mesh, *, ascii=None, big_endian=False):
             lost.append(f"element {name!r} (PLY names are ASCII words)")
             order.remove(name)
             continue
-        keep = [p for p in props if _PLY_WORD.fullmatch(p[0])]
-        lost += [f"{name} property {p[0]!r} (PLY names are ASCII words)" for p in props if p not in keep]
-        elements[name] = (count, keep)
+        lost += [f"{name} property {p[0]!r} (PLY names are ASCII words)" for p in props if not _PLY_WORD.fullmatch(p[0])]
+        elements[name] = (count, [p for p in props if _PLY_WORD.fullmatch(p[0])])
     for name in order:
         count, props = elements[name]
         if name == "face" and count == 0 and "face" not in meta.get("ply_order", ("face",)):

@@ -120,7 +120,7 @@ def _read_ascii(path, data):
         off = np.concatenate([[0], np.cumsum(counts)])
         rows = []
         for k, row in enumerate(point_rows):  # the careful way: name the first bad line
-            vals, _ = parse_tokens(row.split())
+            vals = parse_tokens(row.split())
             if len(row.split()) != 3 or vals is None:
                 s = int(np.searchsorted(off, k, side="right") - 1)
                 what = "needs x y z" if len(row.split()) != 3 else "holds a non-number"

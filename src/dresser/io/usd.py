@@ -46,17 +46,24 @@ def _np(value, dtype=None):
 
 
 def read(path, kind=None, object=None, prefer=None):
-    Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
-    # USD reports a damaged file three ways: Tf.ErrorException (a RuntimeError with a multi-line text), a Python
-    # error while that text is decoded, and diagnostics printed straight onto the process's stderr. All three become
-    # one FormatError; what USD printed goes to the debug log, never onto the user's terminal.
+    _pxr()
+    return _guarded(path, lambda: _read(path, kind, object, prefer))
+
+
+def _guarded(path, work):
+    """``work()`` (which opens ``path`` with USD) behind every defence against damaged files. USD reports a damaged
+    file three ways: Tf.ErrorException (a RuntimeError with a multi-line text), a Python error while that text is
+    decoded, and diagnostics printed straight onto the process's stderr. All three become one FormatError; what USD
+    printed goes to the debug log, never onto the user's terminal. Before that, the bytes are checked
+    (:func:`_checked_bytes`), a binary file is read once in a child process (:func:`_probe`), and the address space is
+    capped while USD reads."""
     data = _checked_bytes(path)
     size = len(data)
     if data.startswith(b"PXR-USDC"):
         _probe(path, data)
-    with diagnostics_captured() as printed, _address_space_guard(size):
+    with diagnostics_captured(), _address_space_guard(size):
         try:
-            return _read(path, kind, object, prefer)
+            return work()
         except FormatError:
             raise
         except MemoryError:
@@ -64,7 +71,16 @@ def read(path, kind=None, object=None, prefer=None):
         except (RuntimeError, UnicodeError, ValueError, TypeError, IndexError, OverflowError) as e:
             if "bad_alloc" in _text(e):
                 raise _too_big(path, size) from None
-            raise _usd_error(path, e, printed) from None
+            raise _usd_error(path, e) from None
+
+
+def _open(path):
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    if stage is None:
+        raise FormatError(path, "USD cannot open it")
+    return stage
 
 
 #: the crate file's structural sections: each starts with a count of its entries
@@ -289,45 +305,31 @@ def list_objects(path):
     """Every mesh and curves prim of a USD file: dicts of ``path``, ``kind``, ``points`` and ``faces`` / ``curves``,
     meshes first, each in traversal order (errors as :func:`read`'s)."""
     _pxr()
-    data = _checked_bytes(path)
-    if data.startswith(b"PXR-USDC"):
-        _probe(path, data)
-    with diagnostics_captured() as printed, _address_space_guard(len(data)):
-        try:
-            from pxr import Usd, UsdGeom
+    return _guarded(path, lambda: _objects(path))
 
-            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-            if stage is None:
-                raise FormatError(path, "USD cannot open it")
-            meshes, curves = _geometry(stage)
-            out = []
-            for prim in meshes:
-                m = UsdGeom.Mesh(prim)
-                pts, counts = m.GetPointsAttr().Get(), m.GetFaceVertexCountsAttr().Get()
-                out.append({"path": str(prim.GetPath()), "kind": "mesh", "points": len(pts or ()),
-                            "faces": len(counts or ())})
-            for prim in curves:
-                c = UsdGeom.Curves(prim)
-                pts, counts = c.GetPointsAttr().Get(), c.GetCurveVertexCountsAttr().Get()
-                out.append({"path": str(prim.GetPath()), "kind": "curves", "points": len(pts or ()),
-                            "curves": len(counts or ())})
-            return out
-        except FormatError:
-            raise
-        except MemoryError:
-            raise _too_big(path, len(data)) from None
-        except (RuntimeError, UnicodeError, ValueError, TypeError, IndexError, OverflowError) as e:
-            if "bad_alloc" in _text(e):
-                raise _too_big(path, len(data)) from None
-            raise _usd_error(path, e, printed) from None
+
+def _objects(path):
+    from pxr import UsdGeom
+
+    stage = _open(path)  # kept while its prims are read: they hold only a weak reference to it
+    meshes, curves = _geometry(stage)
+    out = []
+    for prim in meshes:
+        m = UsdGeom.Mesh(prim)
+        pts, counts = m.GetPointsAttr().Get(), m.GetFaceVertexCountsAttr().Get()
+        out.append({"path": str(prim.GetPath()), "kind": "mesh", "points": len(pts or ()), "faces": len(counts or ())})
+    for prim in curves:
+        c = UsdGeom.Curves(prim)
+        pts, counts = c.GetPointsAttr().Get(), c.GetCurveVertexCountsAttr().Get()
+        out.append({"path": str(prim.GetPath()), "kind": "curves", "points": len(pts or ()),
+                    "curves": len(counts or ())})
+    return out
 
 
 def _read(path, kind, object=None, prefer=None):
     from pxr import Usd, UsdGeom
 
-    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    if stage is None:
-        raise FormatError(path, "USD cannot open it")
+    stage = _open(path)
     meshes, curves = _geometry(stage)
     prim, kind = _pick(path, meshes, curves, kind, object, prefer)
     meta = {"usd_prim_path": str(prim.GetPath()), "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
@@ -405,7 +407,7 @@ _capturing = False
 _log = logging.getLogger("dresser.usd")
 
 
-def _usd_error(path, exc, printed=()):
+def _usd_error(path, exc):
     """A one-line FormatError from USD's multi-line diagnostics, keeping the parser's line number."""
     import re
 
