@@ -52,9 +52,10 @@ class PatternedLDL:
     The garment's constrained step 2 refactors its matrix whenever contact rows join or leave the active set; every
     row it can ever activate is known at bind time, so the union of their patterns is fixed. qdldl (OSQP's LDL^T,
     wheels for every platform) refactors that way: on the 33k-vertex benchmark garment 0.025 s per update and 0.046 s
-    for the first factorization, where cholespy takes 0.19 s for each (it analyses every time); a 3-RHS solve costs
-    4.4 ms against cholespy's 2.1 ms (measured here). Without qdldl, every factorization is a fresh
-    :class:`Cholesky`.
+    for the first factorization, where cholespy takes 0.19 s for each (it analyses every time). Solves with several
+    right-hand sides use qdldl's factors in a compiled kernel (:mod:`dresser.kernels.ldl`: 4.0 ms for three against
+    8.1 ms for qdldl's three one-column solves on that garment, the same numbers bit for bit). Without qdldl, every
+    factorization is a fresh :class:`Cholesky`.
     """
 
     def __init__(self, pattern):
@@ -92,6 +93,11 @@ class PatternedLDL:
                 self._solver = qdldl.Solver(A)
             else:
                 self._solver.update(A)
+            # the factors for the several-right-hand-side solve (a compiled kernel: one pass over L for x, y, z)
+            L, D, perm = self._solver.factors()
+            L = sp.csc_matrix(L)
+            self._factors = (L.indptr.astype(np.int64), L.indices.astype(np.int64), np.asarray(L.data, np.float64),
+                             1.0 / np.asarray(D, np.float64), np.asarray(perm, np.int64))
         else:
             self._solver = Cholesky(A)
         return self
@@ -102,4 +108,8 @@ class PatternedLDL:
             return self._solver.solve(B)
         if B.ndim == 1:
             return self._solver.solve(B)
-        return np.stack([self._solver.solve(np.ascontiguousarray(B[:, j])) for j in range(B.shape[1])], axis=1)
+        from ..kernels.ldl import ldl_solve
+
+        X = np.empty_like(B, order="C")
+        ldl_solve(*self._factors, np.ascontiguousarray(B), X)
+        return X

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..deform.sparse_cholesky import Cholesky, PatternedLDL
+from ..kernels import shape as kernels
 
 
 def _frames(V, F, n):
@@ -83,10 +84,11 @@ class ShapeSystem:
         self.g = g
         a = 0.5 * self.area2
         self.a = a
+        self.area_total = float(a.sum())
         Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
         # the fourth vertex of a triangle appears in that triangle's term only: eliminate it (Schur complement)
-        self.k44 = Kt[:, 3, 3]
-        self.k34 = Kt[:, :3, 3]
+        self.k44 = np.ascontiguousarray(Kt[:, 3, 3])
+        self.k34 = np.ascontiguousarray(Kt[:, :3, 3])
         Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", self.k34, self.k34) / self.k44[:, None, None]
         L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
         self.vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
@@ -121,25 +123,9 @@ class ShapeSystem:
         ratio = self.k34 / self.k44[:, None]
         G = a[:, None, None] * (g[:, :3, :] - ratio[:, :, None] * g[:, 3:4, :])
         self.ag4 = a[:, None] * g[:, 3, :]
-        # the per-triangle products as sparse matrices over the vertices (t x k and k x t)
-        rows = np.repeat(np.arange(m), 3)
-        cols = F.ravel()
-
-        def tk(values):
-            return sp.csr_matrix((values.ravel(), (rows, cols)), shape=(m, k))
-
-        self.S3 = [tk(g[:, :3, j]) for j in range(3)]
-        self.GT = [tk(G[:, :, j]).T.tocsr() for j in range(3)]
-        # the same stacked, one sparse product per step each: (3m x k) and (k x 3m)
-        self.S_all = sp.vstack(self.S3).tocsr()
-        self.GT_all = sp.hstack(self.GT).tocsr()
-        self.K34 = tk(self.k34)
-        one = np.ones(m)
-        self.E1 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 1], F[:, 0]]))),
-                                shape=(m, k))
-        self.E2 = sp.csr_matrix((np.concatenate([one, -one]), (np.tile(np.arange(m), 2), np.concatenate([F[:, 2], F[:, 0]]))),
-                                shape=(m, k))
-        self.E_all = sp.vstack([self.E1, self.E2]).tocsr()
+        self.G = np.ascontiguousarray(G)  # (m, 3, 3): G[t, a, j] scatters column j of T_t to corner a
+        self.F = np.ascontiguousarray(F, np.int64)
+        self.g = np.ascontiguousarray(g)
 
     def blocks(self, d_b, d_q):
         """Per-vertex 3x3 blocks B_p of E_rl + E_fit for the target directions."""
@@ -161,7 +147,7 @@ class _State:
         self.s = system
         k, F = system.k, system.F
         self.B = system.blocks(d_b, d_q)
-        self.step1 = step1
+        self.step1 = np.ascontiguousarray(step1, np.float64)
         self.rhs_fixed = np.einsum("kij,kj->ki", self.B, step1)  # B p^
         self.lag = system.b[:, None, None] * np.eye(3)[None] - self.B  # (b I - B): moved to the right-hand side
         self.x = np.zeros((k + F.shape[0], 3))
@@ -172,6 +158,9 @@ class _State:
         self.x[k:] = Q[:, 0] + _unit(c) * np.sqrt(np.linalg.norm(c, axis=1))[:, None]
         self.energies = []
         self.prev = None
+        m = F.shape[0]
+        self.work = {"D": np.empty((m, 3, 3)), "T": np.empty((m, 3, 3)), "e_t": np.empty(m),
+                     "flipped": np.empty(m, np.bool_), "e_p": np.empty(k)}
 
     @property
     def X(self):
@@ -180,43 +169,35 @@ class _State:
     def step(self, tol, chol=None, extra_rhs=None):
         """One iteration; False (and no solve) when the energy changed by less than ``tol`` (relative)."""
         s = self.s
-        k, g, a, n = s.k, s.g, s.a, s.n_src
-        m = n.shape[0]
+        k = s.k
         X = self.X
         x4 = self.x[k:]
-        # D_t = sum_a x_a g_a^T, column by column: D[:, :, j] = S_j x + x4 g_4j (sparse products, no gathers)
-        SX = s.S_all @ X
-        D = [SX[j * m:(j + 1) * m] + x4 * g[:, 3, j, None] for j in range(3)]
-        EX = s.E_all @ X
-        c = _cross(EX[:m], EX[m:])  # the triangles' area vectors now
-        area_now = np.sqrt(np.einsum("ti,ti->t", c, c))
-        s_t = np.sqrt(np.maximum(area_now, 1e-300) / np.maximum(s.area2, 1e-300))
-        # T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) and |D - T| = |n^T D - s n^T|
-        r = np.empty((m, 3))
-        for j in range(3):
-            r[:, j] = np.einsum("ti,ti->t", n, D[j]) - s_t * n[:, j]
-        T = [D[j] - n * r[:, j, None] for j in range(3)]
-        e_shape = float(a @ np.einsum("tj,tj->t", r, r))
+        w = self.work
+        # D_t = sum_a x_a g_a^T; T = (I - n n^T) D + s n n^T, so D - T = n (n^T D - s n^T) (kernels.shape)
+        kernels.local_step(X, x4, s.F, s.g, s.n_src, s.area2, s.a, w["D"], w["T"], w["e_t"], w["flipped"])
+        D, T = w["D"], w["T"]
+        e_shape = float(w["e_t"].sum())
         # a triangle whose area vector now points against its source normal is mirrored within the source plane
-        flipped = np.flatnonzero(np.einsum("ti,ti->t", c, n) < 0)
+        flipped = np.flatnonzero(w["flipped"])
         self.flipped = int(flipped.size)
         if flipped.size:
             e_shape += self._unflip(D, T, flipped)
-        dv = X - self.step1
-        e_rest = float(np.einsum("ki,kij,kj->", dv, self.B, dv, optimize=True))
-        e = e_shape + e_rest
+        rhs = np.empty((k, 3))
+        kernels.vertex_terms(X, self.step1, self.B, self.lag, self.rhs_fixed, rhs, w["e_p"])
+        e = e_shape + float(w["e_p"].sum())
         self.energies.append(e)
         if self.prev is not None and abs(self.prev - e) <= tol * max(self.prev, 1e-300):
             return False
+        if e <= 1e-16 * s.area_total:  # at rounding level (an identity body): nothing left to fit but noise
+            return False
         self.prev = e
-        # right-hand side of the three vertices with the fourth eliminated: sum_j G_j^T T[:, :, j]
-        rhs = self.rhs_fixed + np.einsum("kij,kj->ki", self.lag, X, optimize=True) + s.GT_all @ np.concatenate(T)
+        # right-hand side of the three vertices with the fourth eliminated: sum over corners of T_t G_ta
+        kernels.scatter_shape(s.F, s.G, T, rhs)
         if extra_rhs is not None:
             rhs += extra_rhs
         self.x[:k] = (chol or s.chol).solve(rhs)
         # the fourth vertices: (a_t T g_4 - sum_j k34_j x_j) / k44
-        x4[:] = (T[0] * s.ag4[:, 0, None] + T[1] * s.ag4[:, 1, None] + T[2] * s.ag4[:, 2, None]
-                 - s.K34 @ self.x[:k]) / s.k44[:, None]
+        kernels.fourth_vertices(self.X, s.F, T, s.ag4, s.k34, s.k44, x4)
         return True
 
     def _unflip(self, D, T, f):
@@ -227,7 +208,7 @@ class _State:
         mirror included, because the free fourth vertex carries the normal: nothing would stop a contact from
         folding a triangle over its neighbours, nor unfold one that step 1 folded. Returns the energy added."""
         t1, t2 = self.s.plane_basis[0][f], self.s.plane_basis[1][f]
-        Df = [D[j][f] for j in range(3)]
+        Df = [D[f, j] for j in range(3)]
         Dt1 = Df[0] * t1[:, 0, None] + Df[1] * t1[:, 1, None] + Df[2] * t1[:, 2, None]
         Dt2 = Df[0] * t2[:, 0, None] + Df[1] * t2[:, 1, None] + Df[2] * t2[:, 2, None]
         A = np.stack([np.stack([np.einsum("ti,ti->t", t1, Dt1), np.einsum("ti,ti->t", t1, Dt2)], axis=1),
@@ -237,10 +218,10 @@ class _State:
         dA = S.mean(axis=1)[:, None, None] * np.einsum("tab,tbc->tac", U, Vt) - A
         B = np.stack([t1, t2], axis=1)  # (f, 2, 3): rows t1, t2
         dM = np.einsum("tai,tab,tbj->tij", B, dA, B)  # B^T dA B as a 3x3 acting on the plane
-        before = sum(np.einsum("ti,ti->t", Df[j] - T[j][f], Df[j] - T[j][f]) for j in range(3))
+        before = sum(np.einsum("ti,ti->t", Df[j] - T[f, j], Df[j] - T[f, j]) for j in range(3))
         for j in range(3):
-            T[j][f] += dM[:, :, j]
-        after = sum(np.einsum("ti,ti->t", Df[j] - T[j][f], Df[j] - T[j][f]) for j in range(3))
+            T[f, j] += dM[:, :, j]
+        after = sum(np.einsum("ti,ti->t", Df[j] - T[f, j], Df[j] - T[f, j]) for j in range(3))
         return float(self.s.a[f] @ (after - before))
 
 

@@ -7,11 +7,12 @@ test here is what the eye sees: two triangles meet exactly when an edge of one p
 triangles in general position), so checking the edges of each triangle of a candidate pair against the other finds
 every meeting, both ways.
 
-Candidate pairs come from bounding balls (a k-d tree of triangle centroids per size class, radii within a factor of
-two, so small and large triangles do not inflate each other's search radius), kept where the bounding boxes
-overlap; the narrow phase is :func:`segment_crosses_triangle` (orientation predicates: an edge crosses when its ends
-are strictly on both sides of the triangle's plane and the line passes through the closed triangle). Triangles that share two vertices (an edge) never count; triangles of one mesh that share a
-vertex are tested only with the edge opposite that vertex (the only way they can meet elsewhere).
+Candidate pairs are the triangles whose bounding boxes overlap (a uniform grid, compiled:
+:mod:`dresser.kernels.crossings`); the narrow phase is the predicate of :func:`segment_crosses_triangle`
+(orientation predicates: an edge crosses when its ends are strictly on both sides of the triangle's plane and the
+line passes through the closed triangle). Triangles that share two vertices (an edge) never count; triangles of
+one mesh that share a vertex are tested only with the edge opposite that vertex (the only way they can meet
+elsewhere).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .surface import triangle_size_classes
 
 
 def _orient(a, b, c, d):
@@ -53,54 +53,6 @@ def segment_crosses_triangle(p, q, P):
     return hit, t
 
 
-def _candidate_pairs(PA, PB=None):
-    """Triangle pairs (i into PA, j into PB, or i < j within PA) whose bounding balls meet."""
-    ca, ra, classes_a = triangle_size_classes(PA)
-    same = PB is None
-    cb, rb, classes_b = (ca, ra, classes_a) if same else triangle_size_classes(PB)
-    I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-    for x, (tree_a, mem_a, rmax_a) in enumerate(classes_a):
-        for y, (tree_b, mem_b, rmax_b) in enumerate(classes_b):
-            if same and y < x:
-                continue
-            reach = rmax_a + rmax_b
-            if same and x == y:
-                pairs = tree_a.query_pairs(reach, output_type="ndarray")
-                I.append(mem_a[pairs[:, 0]])
-                J.append(mem_a[pairs[:, 1]])
-            else:
-                m = tree_a.sparse_distance_matrix(tree_b, reach, output_type="ndarray")
-                I.append(mem_a[m["i"]])
-                J.append(mem_b[m["j"]])
-    I, J = np.concatenate(I), np.concatenate(J)
-    # the balls are loose: keep the pairs whose bounding boxes overlap (16x fewer unconnected pairs on a garment)
-    lo_a, hi_a = PA.min(axis=1), PA.max(axis=1)
-    lo_b, hi_b = (lo_a, hi_a) if same else (PB.min(axis=1), PB.max(axis=1))
-    tol = 1e-9 * (float(np.abs(hi_a).max()) + 1.0)
-    near = np.ones(I.size, bool)
-    for d in range(3):
-        near &= (lo_a[I, d] <= hi_b[J, d] + tol) & (lo_b[J, d] <= hi_a[I, d] + tol)
-    return I[near], J[near]
-
-
-def _shared_corners(FI, FJ):
-    """(q, 3) bool each: which corners of FI appear in FJ, and which of FJ in FI (explicit ors: reductions over
-    axes of three are slow)."""
-    eq = [[FI[:, a] == FJ[:, b] for b in range(3)] for a in range(3)]
-    shared_i = np.stack([eq[a][0] | eq[a][1] | eq[a][2] for a in range(3)], axis=1)
-    shared_j = np.stack([eq[0][b] | eq[1][b] | eq[2][b] for b in range(3)], axis=1)
-    return shared_i, shared_j
-
-
-def _separated(N, off, Q, tol, shared):
-    """(q,) bool: points ``Q (q, 3, 3)`` strictly on one side of the planes ``N . x = off`` (``tol`` absorbs
-    rounding); corners marked ``shared (q, 3)`` count as on both sides."""
-    s = np.einsum("qd,qkd->qk", N, Q) - off[:, None]
-    pos = (s > tol[:, None]) | shared
-    neg = (s < -tol[:, None]) | shared
-    return (pos[:, 0] & pos[:, 1] & pos[:, 2]) | (neg[:, 0] & neg[:, 1] & neg[:, 2])
-
-
 @dataclass(frozen=True)
 class Crossings:
     """Edge-triangle crossings between mesh A (``VA, FA``) and mesh B (``VB, FB``), or of one mesh with itself.
@@ -131,39 +83,11 @@ def _unique_crossings(edges, tri, t, n_tri):
     if edges.shape[0] == 0:
         return edges, tri, t
     e = np.sort(edges, axis=1)
+    t = np.where(e[:, 0] == edges[:, 0], t, 1.0 - t)  # t runs from the edge's first (smaller) vertex
     base = int(e.max()) + 1
     key = (e[:, 0] * base + e[:, 1]) * n_tri + tri
     _, first = np.unique(key, return_index=True)
     return e[first], tri[first], t[first]
-
-
-def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
-    """Edges of A's triangles I against B's triangles J, and B's J against A's I, skipping shared corners."""
-    n_shared = shared_i.sum(axis=1)
-    out = []
-    for V1, F1, V2, F2, T1, T2, sh in ((VA, FA, VB, FB, I, J, shared_i), (VB, FB, VA, FA, J, I, shared_j)):
-        A, B, T = [], [], []
-        free = np.flatnonzero(n_shared == 0)
-        for k in range(3):
-            A.append(F1[T1[free], k])
-            B.append(F1[T1[free], (k + 1) % 3])
-            T.append(T2[free])
-        one = np.flatnonzero(n_shared == 1)
-        if one.size:  # a shared corner: only the edge opposite it can pass through the other triangle
-            k = np.argmax(sh[one], axis=1)
-            rows = F1[T1[one]]
-            r = np.arange(one.size)
-            A.append(rows[r, (k + 1) % 3])
-            B.append(rows[r, (k + 2) % 3])
-            T.append(T2[one])
-        a, b, t = np.concatenate(A), np.concatenate(B), np.concatenate(T)
-        if a.size == 0:
-            out.append((np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)))
-            continue
-        hit, tt = segment_crosses_triangle(V1[a], V1[b], V2[F2[t]])
-        edges = np.stack([a[hit], b[hit]], axis=1)
-        out.append(_unique_crossings(edges, t[hit], tt[hit], F2.shape[0]))
-    return out
 
 
 def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None):
@@ -172,52 +96,55 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None):
     Within one mesh, pairs of triangles sharing a vertex are tested only with the edge opposite it, and pairs
     sharing an edge not at all, so a crossing is always between parts that do not touch in the mesh.
     ``subset``: only the pairs with a triangle among these (of the one mesh, or of B) are tested (the crossings of
-    the other triangles are known from an earlier call: :class:`CrossingTracker`).
+    the other triangles are known from an earlier call: :class:`CrossingTracker`). The work is one compiled pass
+    (:mod:`dresser.kernels.crossings`: a grid broad phase and the predicates of :func:`segment_crosses_triangle`).
     """
+    from ..kernels.crossings import crossings
+
     VA = np.ascontiguousarray(VA, np.float64)
-    FA = np.asarray(FA, np.int64)
+    FA = np.ascontiguousarray(FA, np.int64)
     same = VB is None
-    VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.asarray(FB, np.int64))
+    VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.ascontiguousarray(FB, np.int64))
     empty = (np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0))
     if FA.shape[0] == 0 or FB.shape[0] == 0 or (subset is not None and len(subset) == 0):
         return Crossings(*empty, *empty)
     PA, PB = VA[FA], VB[FB]
-    if subset is None:
-        I, J = _candidate_pairs(PA, None if same else PB)
-    else:
-        subset = np.asarray(subset, np.int64)
-        Js, I = _candidate_pairs(PB[subset], PA)
-        J = subset[Js]
-        if same:  # each unordered pair once, a triangle never with itself
-            both = np.isin(I, subset)
-            keep = (I != J) & (~both | (I < J))
-            I, J = I[keep], J[keep]
-    if same:
-        shared_i, shared_j = _shared_corners(FA[I], FA[J])
-    else:
-        shared_i = shared_j = np.zeros((I.size, 3), bool)
-    n_shared = shared_i.sum(axis=1)
-    NA = np.cross(PA[:, 1] - PA[:, 0], PA[:, 2] - PA[:, 0])
-    NB = NA if same else np.cross(PB[:, 1] - PB[:, 0], PB[:, 2] - PB[:, 0])
+    query = np.ones(FB.shape[0], bool)
+    if subset is not None:
+        query[:] = False
+        query[np.asarray(subset, np.int64)] = True
+    NA = _cross(PA[:, 1] - PA[:, 0], PA[:, 2] - PA[:, 0])
+    NB = NA if same else _cross(PB[:, 1] - PB[:, 0], PB[:, 2] - PB[:, 0])
     offA = np.einsum("fd,fd->f", NA, PA[:, 0])
     offB = offA if same else np.einsum("fd,fd->f", NB, PB[:, 0])
     reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
     tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
     tolB = tolA if same else 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
-    # a pair whose triangles lie wholly on one side of the other's plane cannot meet (shared corners count as on
-    # both sides)
-    sep_j = _separated(NA[I], offA[I], PB[J], tolA[I], shared_j)
-    sep_i = _separated(NB[J], offB[J], PA[I], tolB[J], shared_i)
-    keep = (n_shared < 2) & ~sep_j & ~sep_i
-    I, J, shared_i, shared_j = I[keep], J[keep], shared_i[keep], shared_j[keep]
-    (ae, bt, at_), (be, atri, bt_) = _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j)
+    box_tol = 1e-9 * (max(float(np.abs(PA).max()), float(np.abs(PB).max())) + 1.0)
+    out_a, out_b = crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol)
+    (ae, bt, at_), (be, atri, bt_) = (_hits(out_a, FB.shape[0]), _hits(out_b, FA.shape[0]))
     if same:  # one list: an edge of the mesh through a triangle of the mesh, once
-        e = np.concatenate([ae, be])
-        tri = np.concatenate([bt, atri])
-        t = np.concatenate([at_, bt_])
-        e, tri, t = _unique_crossings(e, tri, t, FA.shape[0])
+        e, tri, t = _unique_crossings(np.concatenate([ae, be]), np.concatenate([bt, atri]),
+                                      np.concatenate([at_, bt_]), FA.shape[0])
         return Crossings(e, tri, t, *empty)
     return Crossings(ae, bt, at_, be, atri, bt_)
+
+
+def _hits(found, n_tri):
+    """The kernel's (edge start, edge end, triangle, t) list as unique sorted crossings."""
+    if len(found) == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)
+    a = np.array(found, dtype=np.float64)  # indices below 2^53: exact
+    edges = a[:, :2].astype(np.int64)
+    return _unique_crossings(edges, a[:, 2].astype(np.int64), a[:, 3], n_tri)
+
+
+def _cross(u, v):
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
 
 
 class CrossingTracker:

@@ -1,0 +1,22 @@
+"""Compiled kernels (numba) for the loops numpy cannot fuse.
+
+numpy runs a per-element formula as a chain of whole-array passes (gather, multiply, reduce, scatter), each writing
+a temporary as large as the input; on the garment's 33k vertices and 66k triangles one local-global step is ~25 such
+passes. A kernel here runs the same formula once per element, in registers. Kernels are serial (deterministic: the
+same sums in the same order on every run) and release the interpreter lock, so the callers' thread pool runs two of
+them side by side. They are compiled on first use and cached beside the source (``cache=True``; numba falls back
+to a per-user cache directory where that is not writable), so only the first run after an install pays the
+compilation.
+
+numba is imported lazily by the modules that use kernels, never by ``import dresser``.
+"""
+
+from __future__ import annotations
+
+
+def njit(fn):
+    """``numba.njit`` the way every kernel here is compiled: cached, GIL released, numpy's error model (a
+    division by zero gives inf or nan as numpy would, never an exception), no fast-math (bit-stable results)."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
