@@ -50,12 +50,14 @@ class PatternedLDL:
     the symbolic analysis is done once, each :meth:`factor` redoes only the numbers.
 
     The garment's constrained step 2 refactors its matrix whenever contact rows join or leave the active set; every
-    row it can ever activate is known at bind time, so the union of their patterns is fixed. qdldl (OSQP's LDL^T,
-    wheels for every platform) refactors that way: on the 33k-vertex benchmark garment 0.025 s per update and 0.046 s
-    for the first factorization, where cholespy takes 0.19 s for each (it analyses every time). Solves with several
-    right-hand sides use qdldl's factors in a compiled kernel (:mod:`dresser.kernels.ldl`: 4.0 ms for three against
-    8.1 ms for qdldl's three one-column solves on that garment, the same numbers bit for bit). Without qdldl, every
-    factorization is a fresh :class:`Cholesky`.
+    row it can ever activate is known at bind time, so the union of their patterns is fixed. The analysis (on the
+    first :meth:`factor`, or :meth:`analyse`): the fill-reducing ordering is qdldl's (OSQP's LDL^T, wheels for every
+    platform; its approximate minimum degree ordering is the one thing used from it), then the elimination tree and
+    the column counts of L (:mod:`dresser.kernels.ldl`). Each factorization is the numbers only, compiled: on the
+    33k-vertex benchmark garment ~0.04 s, where cholespy takes 0.19 s (it analyses every time); a solve for x, y and
+    z reads L once (4 ms against 8 ms for qdldl's three one-column solves). The analysis is read-only once made, so
+    one pattern serves factorizations in several threads. Without qdldl, every factorization is a fresh
+    :class:`Cholesky`.
     """
 
     def __init__(self, pattern):
@@ -66,7 +68,7 @@ class PatternedLDL:
         self.indptr, self.indices = P.indptr.copy(), P.indices.copy()
         cols = np.repeat(np.arange(self.n), np.diff(self.indptr))
         self._keys = cols.astype(np.int64) * self.n + self.indices  # column-major order: sorted
-        self._solver = None
+        self._symbolic = None
         try:
             import qdldl  # noqa: F401 (only whether it is there)
         except ImportError:
@@ -83,33 +85,64 @@ class PatternedLDL:
     def matrix(self, data):
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
-    def factor(self, data):
-        """Factor the matrix with these values (in the pattern's order); returns self."""
-        A = self.matrix(np.asarray(data, np.float64))
-        if self.backend == "qdldl":
-            import qdldl
+    def analyse(self, data):
+        """The ordering (qdldl's, from a factorization of the matrix with these values), the permuted upper
+        triangle's layout and where each of its entries comes from in the pattern's data, the elimination tree."""
+        if self._symbolic is not None or self.backend != "qdldl":
+            return self
+        import qdldl
 
-            if self._solver is None:
-                self._solver = qdldl.Solver(A)
-            else:
-                self._solver.update(A)
-            # the factors for the several-right-hand-side solve (a compiled kernel: one pass over L for x, y, z)
-            L, D, perm = self._solver.factors()
-            L = sp.csc_matrix(L)
-            self._factors = (L.indptr.astype(np.int64), L.indices.astype(np.int64), np.asarray(L.data, np.float64),
-                             1.0 / np.asarray(D, np.float64), np.asarray(perm, np.int64))
-        else:
-            self._solver = Cholesky(A)
+        from ..kernels.ldl import etree
+
+        perm = np.asarray(qdldl.Solver(self.matrix(np.asarray(data, np.float64))).factors()[2], np.int64)
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(self.n)
+        rows = inv[self.indices]
+        cols = inv[np.repeat(np.arange(self.n), np.diff(self.indptr))]
+        upper = np.flatnonzero(rows <= cols)
+        source = upper[np.lexsort((rows[upper], cols[upper]))]
+        self._index = np.int32 if self.n < 2 ** 31 else np.int64
+        Ai = np.ascontiguousarray(rows[source], self._index)
+        Ap = np.zeros(self.n + 1, np.int64)
+        np.cumsum(np.bincount(cols[source], minlength=self.n), out=Ap[1:])
+        parent, counts = etree(Ap, Ai)
+        Lp = np.zeros(self.n + 1, np.int64)
+        np.cumsum(counts, out=Lp[1:])
+        self._symbolic = (Ap, Ai, source, Lp, parent, perm)
         return self
 
-    def solve(self, B):
-        B = np.asarray(B, dtype=np.float64)
+    def factor(self, data):
+        """The factorization of the matrix with these values (in the pattern's order): an object with ``solve``."""
+        data = np.asarray(data, np.float64)
         if self.backend != "qdldl":
-            return self._solver.solve(B)
-        if B.ndim == 1:
-            return self._solver.solve(B)
-        from ..kernels.ldl import ldl_solve
+            return Cholesky(self.matrix(data))
+        from ..kernels.ldl import factor
 
-        X = np.empty_like(B, order="C")
-        ldl_solve(*self._factors, np.ascontiguousarray(B), X)
-        return X
+        self.analyse(data)
+        Ap, Ai, source, Lp, parent, perm = self._symbolic
+        nnz = int(Lp[-1])
+        Li, Lx = np.empty(nnz, self._index), np.empty(nnz)  # 32-bit rows where they fit: less memory to stream
+        D, Dinv = np.empty(self.n), np.empty(self.n)
+        bad = factor(Ap, Ai, np.ascontiguousarray(data[source]), Lp, parent, Li, Lx, D, Dinv)
+        if bad:
+            raise np.linalg.LinAlgError(f"the matrix is not positive definite ({bad} nonpositive pivots)")
+        return _LDLFactor(Lp, Li, Lx, Dinv, perm)
+
+
+class _LDLFactor:
+    """One numeric L D L^T factorization of a :class:`PatternedLDL` pattern."""
+
+    def __init__(self, Lp, Li, Lx, Dinv, perm):
+        self._factors = (Lp, Li, Lx, Dinv, perm)
+        self.n = perm.size
+
+    def solve(self, B):
+        """Solve A X = B for ``B (n,)`` or ``(n, r)``."""
+        from ..kernels.ldl import solve
+
+        B = np.asarray(B, dtype=np.float64)
+        vec = B.ndim == 1
+        B2 = np.ascontiguousarray(B.reshape(self.n, -1))
+        X = np.empty_like(B2)
+        solve(*self._factors, B2, X)
+        return X.reshape(-1) if vec else X

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..deform.sparse_cholesky import Cholesky, PatternedLDL
+from ..kernels import anderson
 from ..kernels import shape as kernels
 
 
@@ -101,7 +102,6 @@ class ShapeSystem:
         self.reg = 1e-9 * float(a.mean())
         self.L = L
         self.base = (L + sp.diags(self.b + self.reg)).tocsr()
-        self.chol = Cholesky(self.base)
         # the union of the base pattern and every contact row's (``rows``: (r, s) vertex slots of the rows that
         # can be activated, fixed at bind time): each target refactors numerically only (PatternedLDL)
         B = self.base.tocoo()
@@ -118,6 +118,8 @@ class ShapeSystem:
         ldl = PatternedLDL(self.pattern)
         self.base_data = np.zeros(self.pattern.nnz)
         self.base_data[ldl.positions(B.row, B.col)] += B.data
+        self.ldl = ldl.analyse(self.base_data)  # the ordering and the elimination tree, shared by every target
+        self.chol = self.ldl.factor(self.base_data)  # no contact row active
         # the shape term's right-hand side per global step is G_t T_t^T (three vertices, fourth eliminated) and the
         # fourth vertex is recovered from a_t T_t g_4
         ratio = self.k34 / self.k44[:, None]
@@ -238,42 +240,56 @@ class _Anderson:
     """Anderson acceleration of a fixed-point map s -> g(s), depth m, in the difference form (Walker & Ni 2011):
     with the residual f = g - s and the last m differences of residuals (dF) and of iterates (dG), the next iterate
     is g - dG gamma, gamma the least-squares fit of f by dF (through the m x m normal equations, kept up to date one
-    column at a time: a step costs a few passes over the state instead of rebuilding the history)."""
+    column at a time). The history is a ring of m rows; a step is three compiled passes over the state
+    (:mod:`dresser.kernels.anderson`)."""
 
     def __init__(self, depth):
         self.depth = depth
+        self.buffers = None
         self.reset()
 
     def reset(self):
-        self.prev_f = self.prev_g = None
-        self.dF, self.dG = [], []
+        self.have_prev = False
+        self.rows = []  # ring slots, oldest first
         self.M = np.zeros((0, 0))
 
-    def step(self, f, g):
-        if self.prev_f is not None and self.depth:
-            df, dg = f - self.prev_f, g - self.prev_g
-            if len(self.dF) == self.depth:
-                self.dF.pop(0)
-                self.dG.pop(0)
-                self.M = self.M[1:, 1:]
-            dots = np.array([c @ df for c in self.dF])
-            n = len(self.dF)
-            M = np.empty((n + 1, n + 1))
-            M[:n, :n] = self.M
-            M[:n, n] = M[n, :n] = dots
-            M[n, n] = df @ df
-            self.M = M
-            self.dF.append(df)
-            self.dG.append(dg)
-        self.prev_f, self.prev_g = f, g
-        if not self.dF:
+    def residual(self, s, g):
+        """|g - s| (and f = g - s kept for :meth:`step`)."""
+        if self.buffers is None or self.buffers["f"].size != s.size:
+            n, d = s.size, max(self.depth, 1)
+            self.buffers = {"f": np.empty(n), "prev_f": np.empty(n), "prev_g": np.empty(n),
+                            "dF": np.empty((d, n)), "dG": np.empty((d, n))}
+            self.reset()
+        return float(np.sqrt(anderson.residual(s, g, self.buffers["f"])))
+
+    def step(self, g):
+        """The next iterate after :meth:`residual` (``g`` itself while the history is empty, else a new array)."""
+        b = self.buffers
+        f = b["f"]
+        if not self.have_prev or not self.depth:
+            b["prev_f"][:] = f
+            b["prev_g"][:] = g
+            self.have_prev = True
             return g
-        M = self.M.copy()
-        M[np.diag_indices_from(M)] += 1e-12 * np.trace(M) + 1e-300
-        gamma = np.linalg.solve(M, np.array([c @ f for c in self.dF]))
-        out = g.copy()
-        for gi, c in zip(gamma, self.dG):
-            out -= gi * c
+        if len(self.rows) == self.depth:
+            slot = self.rows.pop(0)
+            self.M = self.M[1:, 1:]
+        else:
+            slot = len(self.rows)
+        self.rows.append(slot)
+        rows = np.array(self.rows, np.int64)
+        n = rows.size
+        col, rhs = np.empty(n), np.empty(n)
+        anderson.push(f, g, b["prev_f"], b["prev_g"], b["dF"], b["dG"], slot, rows, col, rhs)
+        M = np.empty((n, n))
+        M[:n - 1, :n - 1] = self.M
+        M[:, n - 1] = M[n - 1, :] = col
+        self.M = M
+        A = M.copy()
+        A[np.diag_indices_from(A)] += 1e-12 * np.trace(A) + 1e-300
+        gamma = np.linalg.solve(A, rhs)
+        out = np.empty_like(g)
+        anderson.combine(g, b["dG"], rows, gamma, out)
         return out
 
 
@@ -304,7 +320,7 @@ class ConstrainedSolve:
         self.u = np.zeros((0, 3))
         self.chol = system.chol
         self.refactors = 0
-        self.ldl = PatternedLDL(system.pattern)
+        self.ldl = system.ldl
 
     @property
     def X(self):
@@ -392,11 +408,10 @@ class ConstrainedSolve:
             if not anderson:
                 continue
             g_k = self._pack()
-            f_k = g_k - s_k
-            res = float(np.sqrt(f_k @ f_k))
+            res = accel.residual(s_k, g_k)
             if res > 1.5 * last_res:  # the extrapolation overshot: plain step, fresh history
                 accel.reset()
-            self._unpack(accel.step(f_k, g_k))
+            self._unpack(accel.step(g_k))
             last_res = res
         return self
 
