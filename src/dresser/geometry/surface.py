@@ -56,23 +56,6 @@ def skin_face_mask(mesh, group=None):
     return find_skin(mesh).mask
 
 
-def triangle_size_classes(P):
-    """Triangles ``P (f, 3, 3)`` by size: (centroids (f, 3), radii (f,), classes), the radius bounding each triangle
-    around its centroid and one class per factor of two in radius, each as (k-d tree of its centroids, members, the
-    class's largest radius)."""
-    from scipy.spatial import cKDTree
-
-    c = P.mean(axis=1)
-    r = np.linalg.norm(P - c[:, None], axis=2).max(axis=1)
-    lo = max(float(r.min()), 1e-12 * (float(r.max()) or 1.0))
-    level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
-    classes = []
-    for lv in np.unique(level):
-        members = np.flatnonzero(level == lv)
-        classes.append((cKDTree(c[members]), members, float(r[members].max())))
-    return c, r, classes
-
-
 def segment_triangle_hits(a, d, P):
     """(q,) bool, (q,): does segment ``a -> a + d`` meet triangle ``P (q, 3, 3)``, and at which parameter t.
     Moller-Trumbore with closed bounds (touching counts), exact in double precision."""
@@ -90,72 +73,37 @@ def segment_triangle_hits(a, d, P):
 
 
 class TriangleIndex:
-    """Triangles ``P (f, 3, 3)`` indexed for segment queries: k-d trees of their centroids, one per size class
-    (:func:`triangle_size_classes`). Immutable once built."""
+    """Triangles ``P (f, 3, 3)`` indexed for segment queries: a uniform grid over their boxes
+    (:func:`dresser.kernels.segments.build_grid`, on the first query). Immutable once built."""
 
     def __init__(self, P):
         self.P = np.ascontiguousarray(P, np.float64)
-        self.classes = triangle_size_classes(self.P)[2] if self.P.shape[0] else []
+        self._grid = None
 
     def segment_hits(self, A, B):
         """Every crossing of the segments ``A (q, 3) -> B (q, 3)`` with the triangles, exact in double precision.
 
-        Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)): sign +1 where the segment runs
-        against the triangle's normal (enters, for an outward surface), -1 along it. Candidates come from the
-        k-d trees; the test is Moller-Trumbore with closed bounds.
+        Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)), sorted by segment then triangle: sign +1
+        where the segment runs against the triangle's normal (enters, for an outward surface), -1 along it.
+        Candidates come from a grid over the triangles (built on first use); the test is Moller-Trumbore with closed
+        bounds (compiled: :mod:`dresser.kernels.segments`).
         """
-        A = np.asarray(A, np.float64).reshape(-1, 3)
-        B = np.asarray(B, np.float64).reshape(-1, 3)
-        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-        if A.shape[0] == 0 or not self.classes:
-            return empty
-        classes = self.classes
+        from ..kernels import segments
+
+        A = np.ascontiguousarray(A, np.float64).reshape(-1, 3)
+        B = np.ascontiguousarray(B, np.float64).reshape(-1, 3)
         n_tri = self.P.shape[0]
-        # long segments are cut into pieces about as long as a typical triangle, so each piece's candidate ball
-        # stays small; the pieces' hits map back to their segment
-        typical = float(np.median([rmax for _, _, rmax in classes]))
-        length = np.linalg.norm(B - A, axis=1)
-        m = np.clip(np.ceil(length / (2.0 * typical)).astype(np.int64), 1, 256)
-        parent = np.repeat(np.arange(A.shape[0]), m)
-        j = np.arange(parent.size) - np.repeat(np.cumsum(m) - m, m)
-        t0, t1 = j / m[parent], (j + 1) / m[parent]
-        dAB = B - A
-        mid = A[parent] + (0.5 * (t0 + t1))[:, None] * dAB[parent]
-        half = 0.5 * length[parent] / m[parent]
-        segs, tris = [], []
-        K = 16
-        for tree, members, rmax in classes:
-            radius = half + rmax * (1 + 1e-9) + 1e-12
-            k = min(K, members.size)
-            dist, nb = tree.query(mid, k=k, distance_upper_bound=float(radius.max()))
-            dist, nb = dist.reshape(mid.shape[0], k), nb.reshape(mid.shape[0], k)
-            ok = dist <= radius[:, None]
-            rows, cols = np.nonzero(ok)
-            segs.append(rows)
-            tris.append(members[nb[rows, cols]])
-            full = np.flatnonzero(ok[:, -1]) if k < members.size else np.zeros(0, np.int64)
-            if full.size:  # more than k candidates: all of them, by radius
-                lists = tree.query_ball_point(mid[full], radius[full])
-                counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-                extra = np.fromiter((i for x in lists for i in x), np.int64, int(counts.sum()))
-                rep = np.repeat(full, counts)
-                # drop the ones the k nearest already gave
-                keep = ~np.isin(rep * members.size + extra, rows * members.size + nb[rows, cols])
-                segs.append(rep[keep])
-                tris.append(members[extra[keep]])
-        if not sum(x.size for x in segs):
-            return empty
-        seg, tri = parent[np.concatenate(segs)], np.concatenate(tris)
-        # a triangle near two pieces of one segment is tested once
-        pair = np.unique(seg * n_tri + tri)
-        seg, tri = pair // n_tri, pair % n_tri
-        P = self.P[tri]
-        d = B[seg] - A[seg]
-        hit, t = segment_triangle_hits(A[seg], d, P)
-        Ph = P[hit]
-        normal = np.cross(Ph[:, 1] - Ph[:, 0], Ph[:, 2] - Ph[:, 0])
-        sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
-        return seg[hit], tri[hit], t[hit], sign
+        if A.shape[0] == 0 or n_tri == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        if self._grid is None:
+            self._grid = segments.build_grid(self.P)
+        found = segments.segment_hits(self.P, *self._grid, A, B)
+        if len(found) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        h = np.array(found, np.float64)  # indices below 2^53: exact
+        seg, tri = h[:, 0].astype(np.int64), h[:, 1].astype(np.int64)
+        order = np.argsort(seg * n_tri + tri, kind="stable")
+        return seg[order], tri[order], h[order, 2], h[order, 3]
 
 
 @dataclass(frozen=True, eq=False)

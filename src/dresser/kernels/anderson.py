@@ -4,8 +4,6 @@ differences with every dot product the normal equations need, and the combinatio
 
 from __future__ import annotations
 
-import numpy as np
-
 from . import njit
 
 
