@@ -54,7 +54,7 @@ def _crossings_of(verts, V, F):
 
     mine = np.zeros(V.shape[0], bool)
     mine[verts] = True
-    return mesh_crossings(V, F, subset=np.flatnonzero(mine[F].any(axis=1))).count
+    return mesh_crossings(V, F, subset=np.flatnonzero(mine[F].any(axis=1)), compiled=True).count
 
 
 def crossings_per_part(parts, V, F):

@@ -191,8 +191,10 @@ class GarmentBinding:
         fixes = None
         # one full check each, side by side (the k-d trees and numpy's passes release the interpreter lock); the
         # repairs re-test only what they move
-        selfx, bodyx = _side_by_side(lambda: CrossingTracker(self.garment.F, V),
-                                     lambda: CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F)))
+        # (compiled crossings at every size: the garment's step 2 has started the kernels anyway)
+        selfx, bodyx = _side_by_side(lambda: CrossingTracker(self.garment.F, V, compiled=True),
+                                     lambda: CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F),
+                                                             compiled=True))
         for p in range(3):
             V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
             V, untangled = self._untangle(V, selfx, d_q)
@@ -561,7 +563,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
 
 def _source_checks(body, V, F):
     """The source fit's own self-intersections and body/garment crossings."""
-    return mesh_crossings(V, F), mesh_crossings(body.V, body.F, V, F)
+    return mesh_crossings(V, F, compiled=True), mesh_crossings(body.V, body.F, V, F, compiled=True)
 
 
 def read_tight(path):

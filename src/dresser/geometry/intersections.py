@@ -23,9 +23,14 @@ import numpy as np
 
 
 
+KERNEL_MIN_TRIANGLES = 100_000  # triangles of A and B from which one check pays the kernels' start in a process
+
+
 def _orient(a, b, c, d):
-    """(q,) 6 x the signed volume of tetrahedra (a, b, c, d): the side of d relative to the plane of abc."""
-    return np.einsum("qi,qi->q", a - d, np.cross(b - d, c - d))
+    """(q,) 6 x the signed volume of tetrahedra (a, b, c, d): the side of d relative to the plane of abc (the
+    products summed in the kernel's order, so both give the same bits)."""
+    u, x = a - d, _cross(b - d, c - d)
+    return u[:, 0] * x[:, 0] + u[:, 1] * x[:, 1] + u[:, 2] * x[:, 2]
 
 
 def segment_crosses_triangle(p, q, P):
@@ -90,17 +95,17 @@ def _unique_crossings(edges, tri, t, n_tri):
     return e[first], tri[first], t[first]
 
 
-def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None):
+def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
     """Every edge-triangle crossing between two triangle meshes, or of one mesh with itself (``VB, FB`` None).
 
     Within one mesh, pairs of triangles sharing a vertex are tested only with the edge opposite it, and pairs
     sharing an edge not at all, so a crossing is always between parts that do not touch in the mesh.
     ``subset``: only the pairs with a triangle among these (of the one mesh, or of B) are tested (the crossings of
     the other triangles are known from an earlier call: :class:`CrossingTracker`). The work is one compiled pass
-    (:mod:`dresser.kernels.crossings`: a grid broad phase and the predicates of :func:`segment_crosses_triangle`).
+    (:mod:`dresser.kernels.crossings`: a grid broad phase and the predicates of :func:`segment_crosses_triangle`)
+    from :data:`KERNEL_MIN_TRIANGLES` triangles on (``compiled`` None), numpy passes below (the same crossings);
+    ``compiled`` True or False picks one.
     """
-    from ..kernels.crossings import crossings
-
     VA = np.ascontiguousarray(VA, np.float64)
     FA = np.ascontiguousarray(FA, np.int64)
     same = VB is None
@@ -120,14 +125,147 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None):
     reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
     tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
     tolB = tolA if same else 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
-    box_tol = 1e-9 * (max(float(np.abs(PA).max()), float(np.abs(PB).max())) + 1.0)
-    out_a, out_b = crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol)
-    (ae, bt, at_), (be, atri, bt_) = (_hits(out_a, FB.shape[0]), _hits(out_b, FA.shape[0]))
+    if compiled is None:
+        compiled = FA.shape[0] + (0 if same else FB.shape[0]) >= KERNEL_MIN_TRIANGLES
+    if compiled:
+        from ..kernels.crossings import crossings
+
+        box_tol = 1e-9 * (max(float(np.abs(PA).max()), float(np.abs(PB).max())) + 1.0)
+        out_a, out_b = crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol)
+        (ae, bt, at_), (be, atri, bt_) = (_hits(out_a, FB.shape[0]), _hits(out_b, FA.shape[0]))
+    else:
+        (ae, bt, at_), (be, atri, bt_) = _numpy_crossings(VA, FA, VB, FB, PA, PB, same, subset, NA, offA, tolA,
+                                                          NB, offB, tolB)
     if same:  # one list: an edge of the mesh through a triangle of the mesh, once
         e, tri, t = _unique_crossings(np.concatenate([ae, be]), np.concatenate([bt, atri]),
                                       np.concatenate([at_, bt_]), FA.shape[0])
         return Crossings(e, tri, t, *empty)
     return Crossings(ae, bt, at_, be, atri, bt_)
+
+
+def _numpy_crossings(VA, FA, VB, FB, PA, PB, same, subset, NA, offA, tolA, NB, offB, tolB):
+    """The same crossings as the kernel, in numpy passes: k-d trees of triangle centroids per size class for the
+    broad phase, then the same predicates pair by pair. Below :data:`KERNEL_MIN_TRIANGLES` this costs less than
+    starting the compiled kernels in a fresh process (about a second); the two give the same crossings (tested)."""
+    if subset is None:
+        I, J = _candidate_pairs(PA, None if same else PB)
+    else:
+        subset = np.asarray(subset, np.int64)
+        Js, I = _candidate_pairs(PB[subset], PA)
+        J = subset[Js]
+        if same:  # each unordered pair once, a triangle never with itself
+            both = np.isin(I, subset)
+            keep = (I != J) & (~both | (I < J))
+            I, J = I[keep], J[keep]
+    if same:
+        shared_i, shared_j = _shared_corners(FA[I], FA[J])
+    else:
+        shared_i = shared_j = np.zeros((I.size, 3), bool)
+    n_shared = shared_i.sum(axis=1)
+    # a pair whose triangles lie wholly on one side of the other's plane cannot meet (shared corners count as on
+    # both sides)
+    sep_j = _separated(NA[I], offA[I], PB[J], tolA[I], shared_j)
+    sep_i = _separated(NB[J], offB[J], PA[I], tolB[J], shared_i)
+    keep = (n_shared < 2) & ~sep_j & ~sep_i
+    I, J, shared_i, shared_j = I[keep], J[keep], shared_i[keep], shared_j[keep]
+    return _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j)
+
+
+
+
+def triangle_size_classes(P):
+    """Triangles ``P (f, 3, 3)`` by size: (centroids (f, 3), radii (f,), classes), the radius bounding each triangle
+    around its centroid and one class per factor of two in radius, each as (k-d tree of its centroids, members, the
+    class's largest radius)."""
+    from scipy.spatial import cKDTree
+
+    c = P.mean(axis=1)
+    r = np.linalg.norm(P - c[:, None], axis=2).max(axis=1)
+    lo = max(float(r.min()), 1e-12 * (float(r.max()) or 1.0))
+    level = np.floor(np.log2(np.maximum(r, lo) / lo)).astype(np.int64)
+    classes = []
+    for lv in np.unique(level):
+        members = np.flatnonzero(level == lv)
+        classes.append((cKDTree(c[members]), members, float(r[members].max())))
+    return c, r, classes
+
+
+def _candidate_pairs(PA, PB=None):
+    """Triangle pairs (i into PA, j into PB, or i < j within PA) whose bounding balls meet."""
+    ca, ra, classes_a = triangle_size_classes(PA)
+    same = PB is None
+    cb, rb, classes_b = (ca, ra, classes_a) if same else triangle_size_classes(PB)
+    I, J = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for x, (tree_a, mem_a, rmax_a) in enumerate(classes_a):
+        for y, (tree_b, mem_b, rmax_b) in enumerate(classes_b):
+            if same and y < x:
+                continue
+            reach = rmax_a + rmax_b
+            if same and x == y:
+                pairs = tree_a.query_pairs(reach, output_type="ndarray")
+                I.append(mem_a[pairs[:, 0]])
+                J.append(mem_a[pairs[:, 1]])
+            else:
+                m = tree_a.sparse_distance_matrix(tree_b, reach, output_type="ndarray")
+                I.append(mem_a[m["i"]])
+                J.append(mem_b[m["j"]])
+    I, J = np.concatenate(I), np.concatenate(J)
+    # the balls are loose: keep the pairs whose bounding boxes overlap (16x fewer unconnected pairs on a garment)
+    lo_a, hi_a = PA.min(axis=1), PA.max(axis=1)
+    lo_b, hi_b = (lo_a, hi_a) if same else (PB.min(axis=1), PB.max(axis=1))
+    tol = 1e-9 * (float(np.abs(hi_a).max()) + 1.0)
+    near = np.ones(I.size, bool)
+    for d in range(3):
+        near &= (lo_a[I, d] <= hi_b[J, d] + tol) & (lo_b[J, d] <= hi_a[I, d] + tol)
+    return I[near], J[near]
+
+
+def _shared_corners(FI, FJ):
+    """(q, 3) bool each: which corners of FI appear in FJ, and which of FJ in FI (explicit ors: reductions over
+    axes of three are slow)."""
+    eq = [[FI[:, a] == FJ[:, b] for b in range(3)] for a in range(3)]
+    shared_i = np.stack([eq[a][0] | eq[a][1] | eq[a][2] for a in range(3)], axis=1)
+    shared_j = np.stack([eq[0][b] | eq[1][b] | eq[2][b] for b in range(3)], axis=1)
+    return shared_i, shared_j
+
+
+def _separated(N, off, Q, tol, shared):
+    """(q,) bool: points ``Q (q, 3, 3)`` strictly on one side of the planes ``N . x = off`` (``tol`` absorbs
+    rounding); corners marked ``shared (q, 3)`` count as on both sides."""
+    s = np.einsum("qd,qkd->qk", N, Q) - off[:, None]
+    pos = (s > tol[:, None]) | shared
+    neg = (s < -tol[:, None]) | shared
+    return (pos[:, 0] & pos[:, 1] & pos[:, 2]) | (neg[:, 0] & neg[:, 1] & neg[:, 2])
+
+
+def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
+    """Edges of A's triangles I against B's triangles J, and B's J against A's I, skipping shared corners."""
+    n_shared = shared_i.sum(axis=1)
+    out = []
+    for V1, F1, V2, F2, T1, T2, sh in ((VA, FA, VB, FB, I, J, shared_i), (VB, FB, VA, FA, J, I, shared_j)):
+        A, B, T = [], [], []
+        free = np.flatnonzero(n_shared == 0)
+        for k in range(3):
+            A.append(F1[T1[free], k])
+            B.append(F1[T1[free], (k + 1) % 3])
+            T.append(T2[free])
+        one = np.flatnonzero(n_shared == 1)
+        if one.size:  # a shared corner: only the edge opposite it can pass through the other triangle
+            k = np.argmax(sh[one], axis=1)
+            rows = F1[T1[one]]
+            r = np.arange(one.size)
+            A.append(rows[r, (k + 1) % 3])
+            B.append(rows[r, (k + 2) % 3])
+            T.append(T2[one])
+        a, b, t = np.concatenate(A), np.concatenate(B), np.concatenate(T)
+        a, b = np.minimum(a, b), np.maximum(a, b)  # every edge runs from its smaller vertex, as in the kernel
+        if a.size == 0:
+            out.append((np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)))
+            continue
+        hit, tt = segment_crosses_triangle(V1[a], V1[b], V2[F2[t]])
+        edges = np.stack([a[hit], b[hit]], axis=1)
+        out.append(_unique_crossings(edges, t[hit], tt[hit], F2.shape[0]))
+    return out
 
 
 def _hits(found, n_tri):
@@ -152,16 +290,17 @@ class CrossingTracker:
     current: after one full check, :meth:`update` re-tests only the pairs with a triangle that has a moved vertex
     (a repair moves a few hundred vertices of a 33k-vertex garment; the full check is 20x the cost)."""
 
-    def __init__(self, F, V, A=None):
+    def __init__(self, F, V, A=None, compiled=None):
         self.F = np.asarray(F, np.int64)
         self.A = A  # (VA, FA) or None
         self.V = np.array(V, np.float64)
+        self.compiled = compiled  # as mesh_crossings'
         self.cr = self._check(self.V, None)
 
     def _check(self, V, subset):
         if self.A is None:
-            return mesh_crossings(V, self.F, subset=subset)
-        return mesh_crossings(self.A[0], self.A[1], V, self.F, subset=subset)
+            return mesh_crossings(V, self.F, subset=subset, compiled=self.compiled)
+        return mesh_crossings(self.A[0], self.A[1], V, self.F, subset=subset, compiled=self.compiled)
 
     def update(self, V):
         """The crossings at ``V`` (:class:`Crossings`, as :func:`mesh_crossings` would give)."""

@@ -5,8 +5,9 @@ a temporary as large as the input; on the garment's 33k vertices and 66k triangl
 passes. A kernel here runs the same formula once per element, in registers. Kernels are serial (deterministic: the
 same sums in the same order on every run) and release the interpreter lock, so the callers' thread pool runs two of
 them side by side. They are compiled on first use and cached beside the source (``cache=True``; numba falls back
-to a per-user cache directory where that is not writable), so only the first run after an install pays the
-compilation.
+to a per-user cache directory where that is not writable, ``NUMBA_CACHE_DIR`` names another, and with no
+writable place at all they compile once per process), so only the first run after an install pays the
+compilation (~17 s for all of them here); a process that uses any pays ~1 s to start numba and load them.
 
 numba is imported lazily by the modules that use kernels, never by ``import dresser``.
 """
@@ -19,4 +20,8 @@ def njit(fn):
     division by zero gives inf or nan as numpy would, never an exception), no fast-math (bit-stable results)."""
     import numba
 
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    try:
+        return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    except RuntimeError:  # no cache location writable here (numba: "no locator available"): compile per process
+        return numba.njit(cache=False, nogil=True, error_model="numpy")(fn)
+

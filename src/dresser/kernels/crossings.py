@@ -147,9 +147,10 @@ def _edges_through(P1, F1, t1, P2, t2, shared, n_shared, out):
         k2 = (k + 1) % 3
         if n_shared == 1 and ((shared >> k) & 1 or (shared >> k2) & 1):
             continue  # a shared corner: only the edge opposite it can pass through the other triangle
-        hit, t = _segment_hit(P1, t1, k, k2, P2, t2)
+        c0, c1 = (k, k2) if F1[t1, k] < F1[t1, k2] else (k2, k)  # from the smaller vertex: one t per edge
+        hit, t = _segment_hit(P1, t1, c0, c1, P2, t2)
         if hit:
-            out.append((F1[t1, k], F1[t1, k2], t2, t))
+            out.append((F1[t1, c0], F1[t1, c1], t2, t))
 
 
 @njit

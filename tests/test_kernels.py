@@ -1,0 +1,189 @@
+"""The compiled kernels (dresser.kernels) against references written here or kept in numpy: the same crossings bit
+for bit, the same segment hits, the same LDL solutions, the same local step, and an Anderson acceleration that
+accelerates."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401 (sp.linalg)
+
+from crossings import edge_triangle_crossings
+from dresser import io
+from dresser.geometry.intersections import mesh_crossings
+from dresser.geometry.surface import TriangleIndex, segment_triangle_hits
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def body():
+    return io.read(DATA / "bodies/neutral_default/body_skin.obj")
+
+
+@pytest.fixture(scope="module")
+def worksuit():
+    return io.read(DATA / "garments/neutral_default/male_worksuit01.obj")
+
+
+def _same(a, b):
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("a_edges", "b_tri", "a_t", "b_edges", "a_tri", "b_t"))
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.002])
+def test_compiled_and_numpy_crossings_are_the_same_bits(body, worksuit, noise):
+    """A multi-layer suit that crosses itself (126 pairs in the source) and the body (205): full checks, both
+    ways, and checks of a subset, compiled and in numpy, give the same crossings and parameters exactly."""
+    rng = np.random.default_rng(7)
+    V = worksuit.V + noise * rng.standard_normal(worksuit.V.shape)
+    F = worksuit.F
+    subset = rng.choice(F.shape[0], 400, replace=False)
+    cases = [((V, F), {}), ((body.V, body.F, V, F), {}), ((V, F), {"subset": subset}),
+             ((body.V, body.F, V, F), {"subset": subset})]
+    counts = []
+    for args, kw in cases:
+        a = mesh_crossings(*args, compiled=True, **kw)
+        b = mesh_crossings(*args, compiled=False, **kw)
+        assert _same(a, b)
+        counts.append(a.count)
+    assert counts[0] > 100 and counts[1] > 100  # the test can fail: there are crossings to find
+    # the parameters run from each edge's smaller vertex
+    cr = mesh_crossings(V, F, compiled=True)
+    assert (cr.a_edges[:, 0] < cr.a_edges[:, 1]).all()
+    P = V[cr.a_edges[:, 0]] + cr.a_t[:, None] * (V[cr.a_edges[:, 1]] - V[cr.a_edges[:, 0]])
+    tri = V[F[cr.b_tri]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.abs(np.einsum("qd,qd->q", P - tri[:, 0], n)).max() < 1e-9  # the point lies in the triangle's plane
+
+
+def test_compiled_crossings_match_the_independent_count(body, worksuit):
+    """Body and garment, both ways: the same (edge, triangle) pairs as the tests' own counter."""
+    cr = mesh_crossings(body.V, body.F, worksuit.V, worksuit.F, compiled=True)
+    e, t = edge_triangle_crossings(body.V, body.F, worksuit.V, worksuit.F)
+    assert sorted(zip(map(tuple, np.sort(e, axis=1).tolist()), t.tolist())) == \
+        sorted(zip(map(tuple, cr.a_edges.tolist()), cr.b_tri.tolist()))
+    e, t = edge_triangle_crossings(worksuit.V, worksuit.F, body.V, body.F)
+    assert sorted(zip(map(tuple, np.sort(e, axis=1).tolist()), t.tolist())) == \
+        sorted(zip(map(tuple, cr.b_edges.tolist()), cr.a_tri.tolist()))
+
+
+def test_compiled_crossings_with_a_few_huge_triangles():
+    """Triangles far larger than the grid's cells (kept out of the grid) still meet every small one."""
+    rng = np.random.default_rng(3)
+    small = rng.random((1000, 3, 3)) * 0.05 + rng.random((1000, 1, 3)) * 4.0 - 2.0
+    big = np.array([[[-3.0, -3, 0.0], [3, -3, 0.01], [0, 3, -0.01]], [[-3.0, 0, -3], [3, 0.02, -3], [0, -0.01, 3]]])
+    P = np.concatenate([small, big])
+    V = P.reshape(-1, 3)
+    F = np.arange(V.shape[0]).reshape(-1, 3)
+    a = mesh_crossings(V, F, compiled=True)
+    b = mesh_crossings(V, F, compiled=False)
+    assert _same(a, b)
+    assert np.isin(a.b_tri, [1000, 1001]).sum() > 10
+
+
+def test_segment_hits_are_every_hit_of_a_brute_force(body):
+    idx = TriangleIndex(body.V[body.F])
+    rng = np.random.default_rng(11)
+    lo, hi = body.V.min(axis=0), body.V.max(axis=0)
+    A = lo + rng.random((300, 3)) * (hi - lo)
+    B = A + rng.standard_normal((300, 3)) * 0.2 * np.linalg.norm(hi - lo)
+    seg, tri, t, sign = idx.segment_hits(A, B)
+    assert seg.size > 50
+    # brute force: every segment against every triangle
+    ss, tt = np.meshgrid(np.arange(300), np.arange(body.F.shape[0]), indexing="ij")
+    ss, tt = ss.ravel(), tt.ravel()
+    hit, par = segment_triangle_hits(A[ss], B[ss] - A[ss], idx.P[tt])
+    assert seg.tolist() == ss[hit].tolist() and tri.tolist() == tt[hit].tolist()
+    assert np.allclose(t, par[hit], rtol=0, atol=1e-12)
+    P = idx.P[tri]
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    assert np.array_equal(sign, -np.sign(np.einsum("qd,qd->q", n, B[seg] - A[seg])))
+
+
+def test_patterned_ldl_solves_like_a_direct_solver_and_refuses_indefinite():
+    from dresser.deform.sparse_cholesky import PatternedLDL
+
+    rng = np.random.default_rng(5)
+    n = 400
+    R = sp.random(n, n, density=0.01, random_state=5)
+    pattern = (R + R.T + sp.eye(n)).tocsc()
+    ldl = PatternedLDL(pattern)
+    rows = ldl.indices
+    cols = np.repeat(np.arange(n), np.diff(ldl.indptr))
+    for _ in range(2):  # two matrices on the one pattern
+        A = pattern.copy()
+        A.data = rng.random(A.nnz) - 0.5
+        A = ((A + A.T) * 0.5 + sp.diags(np.full(n, 4.0))).tocsr()  # symmetric, diagonally dominant
+        data = np.asarray(A[rows, cols]).ravel()  # in the pattern's order
+        B = rng.random((n, 3))
+        X = ldl.factor(data).solve(B)
+        ref = sp.linalg.spsolve(ldl.matrix(data).tocsc(), B)
+        assert np.abs(X - ref).max() < 1e-10
+        assert np.abs(ldl.factor(data).solve(B[:, 0]) - ref[:, 0]).max() < 1e-10
+    bad = data.copy()
+    bad[ldl.positions(np.arange(n), np.arange(n))] = -1.0
+    with pytest.raises(np.linalg.LinAlgError):
+        ldl.factor(bad)
+
+
+def test_the_local_step_kernel_is_the_formula():
+    """D_t = sum_a x_a g_a^T, T = D - n (n^T D - s n^T), e_t = a_t |n^T D - s n^T|^2, s = sqrt(area now / area at
+    the source), written out in numpy."""
+    from dresser.kernels.shape import local_step
+
+    rng = np.random.default_rng(2)
+    k, m = 30, 40
+    X, x4 = rng.random((k, 3)), rng.random((m, 3))
+    F = rng.integers(0, k, (m, 3))
+    g, n = rng.standard_normal((m, 4, 3)), rng.standard_normal((m, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    area2, a = rng.random(m) + 0.1, rng.random(m)
+    D, T, e, flipped = np.empty((m, 3, 3)), np.empty((m, 3, 3)), np.empty(m), np.empty(m, bool)
+    local_step(X, x4, F, g, n, area2, a, D, T, e, flipped)
+    Xs = np.concatenate([X[F], x4[:, None]], axis=1)  # (m, 4, 3)
+    D_ref = np.einsum("tai,taj->tji", Xs, g)  # D[t, j, i]: component i of column j
+    c = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    s = np.sqrt(np.linalg.norm(c, axis=1) / area2)
+    r = np.einsum("ti,tji->tj", n, D_ref) - s[:, None] * n
+    assert np.allclose(D, D_ref, atol=1e-12)
+    assert np.allclose(T, D_ref - r[:, :, None] * n[:, None, :], atol=1e-12)
+    assert np.allclose(e, a * (r * r).sum(axis=1), atol=1e-12)
+    assert np.array_equal(flipped, np.einsum("ti,ti->t", c, n) < 0)
+
+
+def test_anderson_accelerates_a_slow_linear_fixed_point():
+    """x -> M x + b with M's spectral radius 0.95: after 30 steps Anderson (depth 5) is 100x closer than the plain
+    iteration, and every iterate is the textbook one (Walker & Ni: gamma the least-squares fit of f by the
+    residual differences, x = g - dG gamma)."""
+    from dresser.garment.shape import _Anderson
+
+    rng = np.random.default_rng(1)
+    n = 60
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    M = Q @ np.diag(np.linspace(0.2, 0.95, n)) @ Q.T
+    b = rng.standard_normal(n)
+    x_star = np.linalg.solve(np.eye(n) - M, b)
+    x = np.zeros(n)
+    for _ in range(30):
+        x = M @ x + b
+    plain = np.linalg.norm(x - x_star)
+    acc, x, ref = _Anderson(5), np.zeros(n), np.zeros(n)
+    fs, gs = [], []
+    for _ in range(30):
+        g = M @ x + b
+        acc.residual(x, g)
+        x = acc.step(g)
+        # the textbook iterate from the same history
+        g_ref = M @ ref + b
+        fs.append(g_ref - ref)
+        gs.append(g_ref)
+        if len(fs) > 1:
+            dF = np.diff(np.array(fs[-6:]), axis=0).T
+            dG = np.diff(np.array(gs[-6:]), axis=0).T
+            ref = g_ref - dG @ np.linalg.lstsq(dF, fs[-1], rcond=None)[0]
+        else:
+            ref = g_ref
+        assert np.linalg.norm(x - ref) <= 1e-6 * max(np.linalg.norm(ref - x_star), 1e-3)
+    assert np.linalg.norm(x - x_star) < 1e-2 * plain
