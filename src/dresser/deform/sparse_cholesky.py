@@ -86,47 +86,90 @@ class PatternedLDL:
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
     def analyse(self, data):
-        """The ordering (qdldl's, from a factorization of the matrix with these values), the permuted upper
-        triangle's layout and where each of its entries comes from in the pattern's data, the elimination tree."""
+        """The ordering (qdldl's, from a factorization of the matrix with these values, then a postorder of its
+        elimination tree: the same fill, every subtree a contiguous range of rows), the permuted upper triangle's
+        layout and where each of its entries comes from in the pattern's data, the elimination tree, the column
+        counts, and a split of the rows for two threads (:meth:`factor`)."""
         if self._symbolic is not None or self.backend != "qdldl":
             return self
         import qdldl
 
-        from ..kernels.ldl import etree
+        from ..kernels.ldl import etree, postorder
 
         perm = np.asarray(qdldl.Solver(self.matrix(np.asarray(data, np.float64))).factors()[2], np.int64)
+        self._index = np.int32 if self.n < 2 ** 31 else np.int64
+        layout = self._layout(perm)
+        perm = perm[postorder(etree(*layout[:2])[0])]
+        Ap, Ai, source = self._layout(perm)
+        parent, counts = etree(Ap, Ai)
+        Lp = np.zeros(self.n + 1, np.int64)
+        np.cumsum(counts, out=Lp[1:])
+        self._symbolic = (Ap, Ai, source, Lp, parent, perm, _split(parent, counts))
+        return self
+
+    def _layout(self, perm):
+        """The upper triangle of P A P^T (row i of it is row perm[i] of A): Ap, Ai and the pattern's data index of
+        every entry."""
         inv = np.empty_like(perm)
         inv[perm] = np.arange(self.n)
         rows = inv[self.indices]
         cols = inv[np.repeat(np.arange(self.n), np.diff(self.indptr))]
         upper = np.flatnonzero(rows <= cols)
         source = upper[np.lexsort((rows[upper], cols[upper]))]
-        self._index = np.int32 if self.n < 2 ** 31 else np.int64
         Ai = np.ascontiguousarray(rows[source], self._index)
         Ap = np.zeros(self.n + 1, np.int64)
         np.cumsum(np.bincount(cols[source], minlength=self.n), out=Ap[1:])
-        parent, counts = etree(Ap, Ai)
-        Lp = np.zeros(self.n + 1, np.int64)
-        np.cumsum(counts, out=Lp[1:])
-        self._symbolic = (Ap, Ai, source, Lp, parent, perm)
-        return self
+        return Ap, Ai, source
 
     def factor(self, data):
-        """The factorization of the matrix with these values (in the pattern's order): an object with ``solve``."""
+        """The factorization of the matrix with these values (in the pattern's order): an object with ``solve``.
+
+        With two cores, a subtree of the elimination tree holding about half of the work and the rows before it
+        are factored side by side (they share no column), then the rows after them; the result does not depend on
+        the split (every row's arithmetic is the same)."""
         data = np.asarray(data, np.float64)
         if self.backend != "qdldl":
             return Cholesky(self.matrix(data))
-        from ..kernels.ldl import factor
+        from ..kernels.ldl import factor_rows
+        from ..parallel import pool
 
         self.analyse(data)
-        Ap, Ai, source, Lp, parent, perm = self._symbolic
+        Ap, Ai, source, Lp, parent, perm, (lo, hi) = self._symbolic
         nnz = int(Lp[-1])
         Li, Lx = np.empty(nnz, self._index), np.empty(nnz)  # 32-bit rows where they fit: less memory to stream
         D, Dinv = np.empty(self.n), np.empty(self.n)
-        bad = factor(Ap, Ai, np.ascontiguousarray(data[source]), Lp, parent, Li, Lx, D, Dinv)
+        Ax = np.ascontiguousarray(data[source])
+        next_free = Lp[:-1].copy()
+        args = (Ap, Ai, Ax, Lp, parent, Li, Lx, D, Dinv, next_free)
+        p = pool()
+        if p is not None and lo < hi:
+            side = p.submit(factor_rows, lo, hi, *args)
+            bad = factor_rows(0, lo, *args) + side.result()
+        else:
+            bad = factor_rows(0, hi, *args)
+        bad += factor_rows(hi, self.n, *args)
         if bad:
             raise np.linalg.LinAlgError(f"the matrix is not positive definite ({bad} nonpositive pivots)")
         return _LDLFactor(Lp, Li, Lx, Dinv, perm)
+
+
+def _split(parent, counts):
+    """(lo, hi): rows lo..hi-1 are one subtree of the postordered elimination tree and rows 0..lo-1 precede it, the
+    two about equal in work (a column of c nonzeros costs ~c^2), so they factor side by side; rows hi.. follow."""
+    n = parent.size
+    if n == 0:
+        return 0, 0
+    size = np.ones(n, np.int64)  # subtree sizes: children come before their parent
+    for j in range(n):
+        if parent[j] != -1:
+            size[parent[j]] += size[j]
+    work = np.zeros(n + 1)
+    np.cumsum(counts.astype(np.float64) ** 2 + 1.0, out=work[1:])
+    j = np.arange(n)
+    lo = j - size + 1
+    before, inside = work[lo], work[j + 1] - work[lo]
+    best = int(np.argmax(np.minimum(before, inside)))
+    return int(lo[best]), best + 1
 
 
 class _LDLFactor:

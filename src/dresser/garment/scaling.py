@@ -26,23 +26,16 @@ from .reference import reference_bones
 
 
 def _closest_on_segments(P, A, B):
-    """For points P (k,3) and segments A,B (r,3): index (k,), parameter (k,), point (k,3) of the closest."""
-    AB = B - A
-    L2 = np.maximum((AB * AB).sum(axis=1), 1e-300)
-    best_d = np.full(P.shape[0], np.inf)
-    best_i = np.zeros(P.shape[0], np.int64)
-    best_t = np.zeros(P.shape[0])
-    for chunk in np.array_split(np.arange(P.shape[0]), max(1, P.shape[0] // 4096)):
-        Q = P[chunk]
-        t = np.clip(np.einsum("kd,rd->kr", Q, AB) - (A * AB).sum(axis=1)[None, :], 0, None) / L2[None, :]
-        t = np.clip(t, 0.0, 1.0)
-        C = A[None] + t[:, :, None] * AB[None]
-        d = ((C - Q[:, None, :]) ** 2).sum(axis=2)
-        i = np.argmin(d, axis=1)
-        best_i[chunk] = i
-        best_t[chunk] = t[np.arange(chunk.size), i]
-        best_d[chunk] = d[np.arange(chunk.size), i]
-    return best_i, best_t, A[best_i] + best_t[:, None] * AB[best_i]
+    """For points P (k,3) and segments A,B (r,3): index (k,), parameter (k,), point (k,3) of the closest (compiled:
+    every pair in one pass, :mod:`dresser.kernels.segments_closest`)."""
+    from ..kernels.segments_closest import closest_on_segments
+
+    P = np.ascontiguousarray(P, np.float64)
+    index, param, point = np.zeros(P.shape[0], np.int64), np.zeros(P.shape[0]), np.zeros((P.shape[0], 3))
+    if A.shape[0]:
+        closest_on_segments(P, np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64), index,
+                            param, point)
+    return index, param, point
 
 
 @dataclass(frozen=True, eq=False)

@@ -509,6 +509,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     t0 = time.perf_counter()
     if not isinstance(garment, Mesh):
         raise ValidationError("the garment must be a mesh")
+    import numba  # noqa: F401 - the garment's step 2 runs compiled kernels: started now, every check may use them
     check_solid(source_body.V, "source body")
     check_near(garment.V, source_body.V, "the garment", "the source body")
     body_edge = mean_edge_length(source_body)

@@ -26,6 +26,14 @@ import numpy as np
 KERNEL_MIN_TRIANGLES = 100_000  # triangles of A and B from which one check pays the kernels' start in a process
 
 
+def kernels_started():
+    """Whether this process has started the compiled kernels (numba imported): from then on they cost nothing
+    more to use."""
+    import sys
+
+    return "numba" in sys.modules
+
+
 def _orient(a, b, c, d):
     """(q,) 6 x the signed volume of tetrahedra (a, b, c, d): the side of d relative to the plane of abc (the
     products summed in the kernel's order, so both give the same bits)."""
@@ -103,8 +111,8 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
     ``subset``: only the pairs with a triangle among these (of the one mesh, or of B) are tested (the crossings of
     the other triangles are known from an earlier call: :class:`CrossingTracker`). The work is one compiled pass
     (:mod:`dresser.kernels.crossings`: a grid broad phase and the predicates of :func:`segment_crosses_triangle`)
-    from :data:`KERNEL_MIN_TRIANGLES` triangles on (``compiled`` None), numpy passes below (the same crossings);
-    ``compiled`` True or False picks one.
+    from :data:`KERNEL_MIN_TRIANGLES` triangles on or once this process has started the kernels (``compiled``
+    None), numpy passes otherwise (the same crossings, bit for bit); ``compiled`` True or False picks one.
     """
     VA = np.ascontiguousarray(VA, np.float64)
     FA = np.ascontiguousarray(FA, np.int64)
@@ -125,8 +133,8 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
     reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
     tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
     tolB = tolA if same else 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
-    if compiled is None:
-        compiled = FA.shape[0] + (0 if same else FB.shape[0]) >= KERNEL_MIN_TRIANGLES
+    if compiled is None:  # both give the same bits: the cheaper one for this process
+        compiled = FA.shape[0] + (0 if same else FB.shape[0]) >= KERNEL_MIN_TRIANGLES or kernels_started()
     if compiled:
         from ..kernels.crossings import crossings
 

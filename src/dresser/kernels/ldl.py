@@ -33,17 +33,52 @@ def etree(Ap, Ai):
 
 
 @njit
-def factor(Ap, Ai, Ax, Lp, parent, Li, Lx, D, Dinv):
-    """L (unit lower, CSC ``Lp, Li, Lx`` without the diagonal) and D of P A P^T, row by row; returns the number of
-    nonpositive pivots (0 for a positive definite matrix)."""
+def postorder(parent):
+    """A postorder of the forest ``parent`` (children before their parent, every subtree contiguous), children in
+    increasing order: order[i] is the node placed i-th."""
+    n = parent.size
+    head = np.full(n, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    for j in range(n - 1, -1, -1):  # children lists, increasing
+        p = parent[j]
+        if p != -1:
+            nxt[j] = head[p]
+            head[p] = j
+    order = np.empty(n, np.int64)
+    stack = np.empty(n, np.int64)
+    k = 0
+    for root in range(n):
+        if parent[root] != -1:
+            continue
+        top = 0
+        stack[0] = root
+        while top >= 0:
+            j = stack[top]
+            c = head[j]
+            if c == -1:
+                top -= 1
+                order[k] = j
+                k += 1
+            else:
+                head[j] = nxt[c]
+                top += 1
+                stack[top] = c
+    return order
+
+
+@njit
+def factor_rows(k0, k1, Ap, Ai, Ax, Lp, parent, Li, Lx, D, Dinv, next_free):
+    """Rows k0..k1-1 of L (unit lower, CSC ``Lp, Li, Lx`` without the diagonal) and D of P A P^T (the up-looking
+    algorithm, row by row); ``next_free[c]``: the next free slot of column c (Lp[c] before the first row). Rows of a
+    subtree of a postordered elimination tree touch only that subtree's columns, so two disjoint subtrees can be
+    factored side by side. Returns the number of nonpositive pivots (0 for a positive definite matrix)."""
     n = Ap.size - 1
     y = np.zeros(n)
     marked = np.zeros(n, np.bool_)
     pattern = np.empty(n, np.int64)
     stack = np.empty(n, np.int64)
-    next_free = Lp[:n].copy()
     bad = 0
-    for k in range(n):
+    for k in range(k0, k1):
         D[k] = 0.0
         m = 0
         for p in range(Ap[k], Ap[k + 1]):
