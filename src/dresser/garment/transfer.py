@@ -91,6 +91,20 @@ def _inside_stretches(edges, t, k):
     return edges[first], 0.5 * (t[first] + t_out)
 
 
+def _min_clearance(skin, V, inside, lower_bound, first=256):
+    """The smallest signed distance of the points ``V`` to the skin (negative inside), exact: the points inside and
+    the ``first`` with the smallest lower bounds (``lower_bound``: bounds of the distance to the hole-filled skin,
+    which is never farther than the skin) are measured, then every other point whose bound is below the best found."""
+    idx = np.union1d(np.flatnonzero(inside), np.argsort(lower_bound, kind="stable")[:first])
+    d = skin.distance(V[idx])
+    d[inside[idx]] *= -1.0
+    best = float(d.min())
+    more = np.setdiff1d(np.flatnonzero(lower_bound < best), idx)
+    if more.size:
+        best = min(best, float(skin.distance(V[more]).min()))
+    return best
+
+
 def _crossing_keys(cr, k, m):
     """One int64 key per self-crossing (edge, triangle) of a garment with ``k`` vertices and ``m`` triangles."""
     e, tri = cr.pairs()
@@ -224,7 +238,8 @@ class GarmentBinding:
         final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
         report, spots = self._report(V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
                                      {"step1_inside": step1_inside, "final_in": final_in,
-                                      "inside_tests": tracker.tested}, target_body, cr_body, selfx.update(V))
+                                      "inside_tests": tracker.tested, "lower_bound": tracker.lower_bound(V)},
+                                     target_body, cr_body, selfx.update(V))
         timings["qa"] = time.perf_counter() - t
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
@@ -439,8 +454,7 @@ class GarmentBinding:
             a = np.degrees(np.arccos(np.clip((normals(P) * n0).sum(axis=1), -1.0, 1.0)))
             return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
 
-        sd = skin.distance(V)
-        sd[checks["final_in"]] *= -1.0
+        min_clearance = _min_clearance(skin, V, checks["final_in"], checks["lower_bound"])
         E = self.structure.segments
         l0 = np.linalg.norm(G.V[E[:, 1]] - G.V[E[:, 0]], axis=1)
         l1 = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
@@ -475,7 +489,7 @@ class GarmentBinding:
             "rigid_parts": {"count": int(self.parts.count),
                             "lifted": int(np.count_nonzero(layer_fixes.get("part_lifts", [])))},
             "inside_tests": {"vertex_tests": checks["inside_tests"], "vertices": int(V.shape[0])},
-            "min_clearance": float(sd.min()),
+            "min_clearance": min_clearance,
             "margin": self.margin,
             "normal_deviation_deg": deviation(V),
             "normal_deviation_deg_step1": deviation(step1),

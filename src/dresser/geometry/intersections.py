@@ -115,9 +115,9 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
     None), numpy passes otherwise (the same crossings, bit for bit); ``compiled`` True or False picks one.
     """
     VA = np.ascontiguousarray(VA, np.float64)
-    FA = np.ascontiguousarray(FA, np.int64)
+    FA = np.require(FA, np.int64, ["C", "W"])  # writable too: one compiled signature for every caller
     same = VB is None
-    VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.ascontiguousarray(FB, np.int64))
+    VB, FB = (VA, FA) if same else (np.ascontiguousarray(VB, np.float64), np.require(FB, np.int64, ["C", "W"]))
     empty = (np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0))
     if FA.shape[0] == 0 or FB.shape[0] == 0 or (subset is not None and len(subset) == 0):
         return Crossings(*empty, *empty)
@@ -139,8 +139,17 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
         from ..kernels.crossings import crossings
 
         box_tol = 1e-9 * (max(float(np.abs(PA).max()), float(np.abs(PB).max())) + 1.0)
-        out_a, out_b = crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol)
-        (ae, bt, at_), (be, atri, bt_) = (_hits(out_a, FB.shape[0]), _hits(out_b, FA.shape[0]))
+        cap = 4096
+        while True:
+            ints, ts = np.empty((cap, 4), np.int64), np.empty(cap)
+            n = crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol, ints, ts)
+            if n <= cap:
+                break
+            cap = n
+        ints, ts = ints[:n], ts[:n]
+        a, b = ints[:, 0] == 0, ints[:, 0] == 1
+        ae, bt, at_ = _unique_crossings(ints[a, 1:3], ints[a, 3], ts[a], FB.shape[0])
+        be, atri, bt_ = _unique_crossings(ints[b, 1:3], ints[b, 3], ts[b], FA.shape[0])
     else:
         (ae, bt, at_), (be, atri, bt_) = _numpy_crossings(VA, FA, VB, FB, PA, PB, same, subset, NA, offA, tolA,
                                                           NB, offB, tolB)
@@ -274,15 +283,6 @@ def _edge_tests(VA, FA, VB, FB, I, J, shared_i, shared_j):
         edges = np.stack([a[hit], b[hit]], axis=1)
         out.append(_unique_crossings(edges, t[hit], tt[hit], F2.shape[0]))
     return out
-
-
-def _hits(found, n_tri):
-    """The kernel's (edge start, edge end, triangle, t) list as unique sorted crossings."""
-    if len(found) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros(0)
-    a = np.array(found, dtype=np.float64)  # indices below 2^53: exact
-    edges = a[:, :2].astype(np.int64)
-    return _unique_crossings(edges, a[:, 2].astype(np.int64), a[:, 3], n_tri)
 
 
 def _cross(u, v):

@@ -97,13 +97,16 @@ class TriangleIndex:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         if self._grid is None:
             self._grid = segments.build_grid(self.P)
-        found = segments.segment_hits(self.P, *self._grid, A, B)
-        if len(found) == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-        h = np.array(found, np.float64)  # indices below 2^53: exact
-        seg, tri = h[:, 0].astype(np.int64), h[:, 1].astype(np.int64)
+        cap = max(1024, A.shape[0])
+        while True:
+            ints, floats = np.empty((cap, 2), np.int64), np.empty((cap, 2))
+            n = segments.segment_hits(self.P, *self._grid, A, B, ints, floats)
+            if n <= cap:
+                break
+            cap = n
+        seg, tri = ints[:n, 0], ints[:n, 1]
         order = np.argsort(seg * n_tri + tri, kind="stable")
-        return seg[order], tri[order], h[order, 2], h[order, 3]
+        return seg[order], tri[order], floats[:n, 0][order], floats[:n, 1][order]
 
 
 @dataclass(frozen=True, eq=False)

@@ -117,9 +117,9 @@ def _cells(lo, hi, origin, h, dims):
 
 
 @njit
-def _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out_a, out_b):
-    """Narrow phase of pair (i of A, j of B): hits appended as (edge start, edge end, triangle, t) of A's edges
-    through B's triangle (``out_a``) and B's edges through A's triangle (``out_b``)."""
+def _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out):
+    """Narrow phase of pair (i of A, j of B): hits recorded in ``out`` (see :func:`_record`), A's edges through
+    B's triangle as side 0, B's edges through A's triangle as side 1."""
     shared_i = 0  # bit masks of the corners each triangle shares with the other
     shared_j = 0
     n_shared = 0
@@ -136,12 +136,12 @@ def _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out_a
         return
     if _separated(NB, offB, tolB, j, PA, i, shared_i):
         return
-    _edges_through(PA, FA, i, PB, j, shared_i, n_shared, out_a)
-    _edges_through(PB, FB, j, PA, i, shared_j, n_shared, out_b)
+    _edges_through(PA, FA, i, PB, j, shared_i, n_shared, 0, out)
+    _edges_through(PB, FB, j, PA, i, shared_j, n_shared, 1, out)
 
 
 @njit
-def _edges_through(P1, F1, t1, P2, t2, shared, n_shared, out):
+def _edges_through(P1, F1, t1, P2, t2, shared, n_shared, side, out):
     """The edges of triangle t1 of P1 through triangle t2 of P2 (only the edge opposite a shared corner)."""
     for k in range(3):
         k2 = (k + 1) % 3
@@ -150,14 +150,30 @@ def _edges_through(P1, F1, t1, P2, t2, shared, n_shared, out):
         c0, c1 = (k, k2) if F1[t1, k] < F1[t1, k2] else (k2, k)  # from the smaller vertex: one t per edge
         hit, t = _segment_hit(P1, t1, c0, c1, P2, t2)
         if hit:
-            out.append((F1[t1, c0], F1[t1, c1], t2, t))
+            _record(out, side, F1[t1, c0], F1[t1, c1], t2, t)
 
 
 @njit
-def crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol, cell=CELL):
+def _record(out, side, a, b, tri, t):
+    """One hit into ``out`` = (count (1,), ints (cap, 4): side, edge start, edge end, triangle; t (cap,)): stored
+    while there is room, always counted (the caller retries with room for all)."""
+    count, ints, ts = out
+    n = count[0]
+    if n < ts.size:
+        ints[n, 0] = side
+        ints[n, 1] = a
+        ints[n, 2] = b
+        ints[n, 3] = tri
+        ts[n] = t
+    count[0] = n + 1
+
+
+@njit
+def crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_tol, ints, ts, cell=CELL):
     """Every crossing between A and B (``same``: B is A, each unordered pair once). ``query`` (nb,) bool: the
-    triangles of B whose pairs are tested (for one mesh, a pair with both triangles in the query once). Returns
-    two lists of (edge start, edge end, triangle, t): A's edges through B's triangles, B's edges through A's."""
+    triangles of B whose pairs are tested (for one mesh, a pair with both triangles in the query once). The hits go
+    to ``ints`` (cap, 4: side (0: an edge of A through a triangle of B, 1: the reverse), edge start, edge end,
+    triangle) and ``ts`` (cap,); returns their number (more than cap: call again with room for all)."""
     na, nb = PA.shape[0], PB.shape[0]
     loA = np.empty((na, 3))
     hiA = np.empty((na, 3))
@@ -176,14 +192,12 @@ def crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_t
         dims[d] = max(int(np.floor((top[d] - origin[d]) / h)) + 1, 1)
     # A's grid: (cell, triangle) entries sorted by cell; big triangles apart
     count = np.zeros(na, np.int64)
-    big_a = []
     for t in range(na):
         x0, y0, z0, x1, y1, z1 = _cells(loA[t], hiA[t], origin, h, dims)
         c = (x1 - x0 + 1) * (y1 - y0 + 1) * (z1 - z0 + 1)
-        if c > BIG:
-            big_a.append(t)
-        else:
+        if c <= BIG:
             count[t] = c
+    big_a = np.flatnonzero(count == 0)
     keys = np.empty(count.sum(), np.int64)
     tris = np.empty(count.sum(), np.int64)
     n = 0
@@ -200,42 +214,41 @@ def crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_t
     order = np.argsort(keys, kind="mergesort")
     keys = keys[order]
     tris = tris[order]
-    is_big_a = np.zeros(na, np.bool_)
-    for t in big_a:
-        is_big_a[t] = True
-    out_a = [(np.int64(0), np.int64(0), np.int64(0), 0.0)]
-    out_b = [(np.int64(0), np.int64(0), np.int64(0), 0.0)]
-    out_a.clear()
-    out_b.clear()
+    out = (np.zeros(1, np.int64), ints, ts)
+    cand = np.empty(na, np.int64)  # the partners of one query triangle (one call site of the narrow phase)
     for j in range(nb):
         if not query[j]:
             continue
+        nc = 0
         x0, y0, z0, x1, y1, z1 = _cells(loB[j], hiB[j], origin, h, dims)
         c = (x1 - x0 + 1) * (y1 - y0 + 1) * (z1 - z0 + 1)
         if c > BIG:  # a big query triangle: every triangle of A by its box
             for i in range(na):
-                if _wanted(i, j, same, query) and _overlap(loA[i], hiA[i], loB[j], hiB[j]):
-                    _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out_a, out_b)
-            continue
-        for z in range(z0, z1 + 1):
-            for y in range(y0, y1 + 1):
-                for x in range(x0, x1 + 1):
-                    key = x + dims[0] * (y + dims[1] * z)
-                    s = np.searchsorted(keys, key)
-                    while s < keys.size and keys[s] == key:
-                        i = tris[s]
-                        s += 1
-                        if not _wanted(i, j, same, query) or not _overlap(loA[i], hiA[i], loB[j], hiB[j]):
-                            continue
-                        # the pair once: in the cell of the lower corner of the boxes' overlap
-                        if (_cell(max(loA[i, 0], loB[j, 0]), origin[0], h, dims[0]) == x
-                                and _cell(max(loA[i, 1], loB[j, 1]), origin[1], h, dims[1]) == y
-                                and _cell(max(loA[i, 2], loB[j, 2]), origin[2], h, dims[2]) == z):
-                            _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out_a, out_b)
-        for i in big_a:
+                cand[nc] = i
+                nc += 1
+        else:
+            for z in range(z0, z1 + 1):
+                for y in range(y0, y1 + 1):
+                    for x in range(x0, x1 + 1):
+                        key = x + dims[0] * (y + dims[1] * z)
+                        s = np.searchsorted(keys, key)
+                        while s < keys.size and keys[s] == key:
+                            i = tris[s]
+                            s += 1
+                            # the pair once: in the cell of the lower corner of the boxes' overlap
+                            if (_cell(max(loA[i, 0], loB[j, 0]), origin[0], h, dims[0]) == x
+                                    and _cell(max(loA[i, 1], loB[j, 1]), origin[1], h, dims[1]) == y
+                                    and _cell(max(loA[i, 2], loB[j, 2]), origin[2], h, dims[2]) == z):
+                                cand[nc] = i
+                                nc += 1
+            for i in big_a:
+                cand[nc] = i
+                nc += 1
+        for q in range(nc):
+            i = cand[q]
             if _wanted(i, j, same, query) and _overlap(loA[i], hiA[i], loB[j], hiB[j]):
-                _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out_a, out_b)
-    return out_a, out_b
+                _test_pair(i, j, PA, PB, FA, FB, same, NA, offA, tolA, NB, offB, tolB, out)
+    return out[0][0]
 
 
 @njit

@@ -50,24 +50,18 @@ def build_grid(P):
     for d in range(3):
         dims[d] = max(int(np.floor((hi[:, d].max() - origin[d]) / h)) + 1, 1)
     count = np.zeros(m, np.int64)
-    n_big = 0
     for t in range(m):
         c = 1
         for d in range(3):
             c *= _cell(hi[t, d], origin[d], h, dims[d]) - _cell(lo[t, d], origin[d], h, dims[d]) + 1
-        if c > BIG:
-            n_big += 1
-        else:
+        if c <= BIG:
             count[t] = c
-    big = np.empty(n_big, np.int64)
+    big = np.flatnonzero(count == 0)
     keys = np.empty(count.sum(), np.int64)
     tris = np.empty(count.sum(), np.int64)
     n = 0
-    b = 0
     for t in range(m):
         if count[t] == 0:
-            big[b] = t
-            b += 1
             continue
         x0, x1 = _cell(lo[t, 0], origin[0], h, dims[0]), _cell(hi[t, 0], origin[0], h, dims[0])
         y0, y1 = _cell(lo[t, 1], origin[1], h, dims[1]), _cell(hi[t, 1], origin[1], h, dims[1])
@@ -105,12 +99,12 @@ def _hit(a, d, P, t):
 
 
 @njit
-def segment_hits(P, origin, h, dims, keys, tris, big, lo, hi, A, B):
-    """Every (segment, triangle, parameter, sign) where segment A[s] -> B[s] meets a triangle (sign +1 against
-    the triangle's normal, -1 along it), sorted by segment then triangle."""
+def segment_hits(P, origin, h, dims, keys, tris, big, lo, hi, A, B, ints, floats):
+    """Every (segment, triangle) into ``ints`` (cap, 2) and (parameter, sign) into ``floats`` (cap, 2) where
+    segment A[s] -> B[s] meets a triangle (sign +1 against the triangle's normal, -1 along it), in segment order;
+    returns their number (more than cap: call again with room for all)."""
     stamp = np.full(P.shape[0], -1, np.int64)
-    found = [(np.int64(0), np.int64(0), 0.0, 0.0)]
-    found.clear()
+    found = (np.zeros(1, np.int64), ints, floats)
     scale = 0.0
     for d in range(3):
         scale = max(scale, abs(origin[d]) + h * dims[d])
@@ -146,7 +140,7 @@ def segment_hits(P, origin, h, dims, keys, tris, big, lo, hi, A, B):
             if stamp[t] != s:
                 stamp[t] = s
                 _record(s, t, a_, d_, P, found)
-    return found
+    return found[0][0]
 
 
 @njit
@@ -163,4 +157,11 @@ def _record(s, t, a, d, P, found):
         n1 = (P[t, 1, 2] - P[t, 0, 2]) * (P[t, 2, 0] - P[t, 0, 0]) - (P[t, 1, 0] - P[t, 0, 0]) * (P[t, 2, 2] - P[t, 0, 2])
         n2 = (P[t, 1, 0] - P[t, 0, 0]) * (P[t, 2, 1] - P[t, 0, 1]) - (P[t, 1, 1] - P[t, 0, 1]) * (P[t, 2, 0] - P[t, 0, 0])
         side = n0 * d[0] + n1 * d[1] + n2 * d[2]
-        found.append((s, t, par, -1.0 if side > 0 else (1.0 if side < 0 else 0.0)))
+        count, ints, floats = found
+        n = count[0]
+        if n < ints.shape[0]:
+            ints[n, 0] = s
+            ints[n, 1] = t
+            floats[n, 0] = par
+            floats[n, 1] = -1.0 if side > 0 else (1.0 if side < 0 else 0.0)
+        count[0] = n + 1
