@@ -4,11 +4,14 @@
 
 Prints the median over REPEATS runs of: bind, the first apply (male_heavy) and the next one (female_avg), the time of
 every apply step, and in the same run the step-1-only baseline, with the issue's targets (30k-vertex garment: bind +
-first apply within 3 s, each further body within 1.5 s, on 2 cores).
+first apply within 3 s, each further body within 1.5 s, on 2 cores). Then the same bind + first apply in a fresh
+process (what a command-line run pays on top: numba's start and the cached kernels' load, ~1 s).
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -84,6 +87,32 @@ def run(label, garment, src, src_skel, targets, target=None):
               f"{'met' if med[2] <= each else 'MISSED'} ({med[2]:.2f} s)")
 
 
+FRESH = """
+import time, sys
+sys.path.insert(0, {bench!r})
+from garment import ROOT, subdivide
+from dresser import io
+from dresser.garment import bind_garment
+src = io.read(ROOT / "bodies/neutral_default/body_skin.obj")
+skel = io.read(ROOT / "bodies/neutral_default/skeleton_default.json")
+body = io.read(ROOT / "bodies/male_heavy/body_skin.obj")
+body_skel = io.read(ROOT / "bodies/male_heavy/skeleton_default.json")
+suit = subdivide(subdivide(io.read(ROOT / "garments/neutral_default/male_casualsuit02.obj")))
+t = time.perf_counter()
+bind_garment(src, skel, suit).apply(body, body_skel)
+print(time.perf_counter() - t)
+"""
+
+
+def fresh_process(repeats=REPEATS):
+    """Median wall time of bind + first apply of the 33k-vertex garment in a fresh interpreter (inputs read before
+    the clock starts; the kernels' cache is what the in-process runs left)."""
+    code = FRESH.format(bench=str(Path(__file__).resolve().parent))
+    times = [float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                                  text=True).stdout.split()[-1]) for _ in range(repeats)]
+    return float(np.median(times))
+
+
 def main():
     src = io.read(ROOT / "bodies/neutral_default/body_skin.obj")
     src_skel = io.read(ROOT / "bodies/neutral_default/skeleton_default.json")
@@ -92,6 +121,8 @@ def main():
     suit = io.read(ROOT / "garments/neutral_default/male_casualsuit02.obj")
     run("male_casualsuit02", suit, src, src_skel, targets)
     run("male_casualsuit02 subdivided twice", subdivide(subdivide(suit)), src, src_skel, targets, target=(3.0, 1.5))
+    print(f"  in a fresh process (numba started and the cached kernels loaded in the run): bind + first apply "
+          f"{fresh_process():.2f} s (median of {REPEATS})")
 
 
 if __name__ == "__main__":
