@@ -157,3 +157,71 @@ def test_long_hair_onto_a_bust_stays_outside_its_shoulders(data, tmp_path, capsy
     P = io.read(out).P
     low = P[:, 1] < head.V[:, 1].min()  # below the chin: the neck and the shoulders the source head does not have
     assert low.sum() > 100 and not skin.inside(P[low]).any()
+
+
+def _with_pieces(body, extra):
+    """``body`` with more pieces appended (vertices after its own, faces after its own, one group each)."""
+    V, fv, sizes = [body.V], [body.face_vertices], [body.face_sizes]
+    old = body.face_sets.get("group")
+    names = list(old.names) if old is not None else []
+    index = [old.index if old is not None else np.full(body.n_faces, -1)]
+    n = body.n_vertices
+    for name, (P, F) in extra:
+        V.append(P)
+        fv.append(F.ravel() + n)
+        sizes.append(np.full(F.shape[0], 3))
+        index.append(np.full(F.shape[0], len(names)))
+        names.append(name)
+        n += P.shape[0]
+    return Mesh(np.vstack(V), np.concatenate(fv), np.concatenate(sizes),
+                face_sets={"group": FaceSet(tuple(names), np.concatenate(index))})
+
+
+def test_a_body_delivered_with_eyes_and_another_body_gives_the_same_garment(data, tmp_path, capsys):
+    """Bodies in garment (issue 15.1): the body file also holds two eyes inside the head and a whole second body
+    beside it (as big as the first). The skin found by itself is the body the garment lies on; the result is the
+    one-piece run's, and the command line says what was left out."""
+    from dresser.garment import bind_garment
+
+    src = io.read(data / "bodies/neutral_default/body_skin.obj")
+    src_skel = io.read(data / "bodies/neutral_default/skeleton_default.json")
+    tgt = io.read(data / "bodies/male_heavy/body_skin.obj")
+    tgt_skel = io.read(data / "bodies/male_heavy/skeleton_default.json")
+    suit = io.read(data / "garments/neutral_default/male_casualsuit02.obj")
+
+    def pieces(body):
+        top = body.V[np.argmax(body.V[:, 1])]
+        eye = 0.12 * float(np.ptp(body.V[:, 0]))
+        return [("eye_l", _ball(80, eye, top + [0.25, -1.0, 0.6])), ("eye_r", _ball(80, eye, top + [-0.25, -1.0, 0.6])),
+                ("other_body", (body.V + [30.0, 0.0, 0.0], body.F))]
+
+    src_x, tgt_x = _with_pieces(src, pieces(src)), _with_pieces(tgt, pieces(tgt))
+    plain = bind_garment(src, src_skel, suit).apply(tgt, tgt_skel)
+    binding = bind_garment(src_x, src_skel, suit)
+    assert binding.body_skin["by"] == "garment vertices"
+    chosen = binding.body_skin["chosen"]
+    assert len(chosen) == 1 and chosen[0]["faces"] == src.n_faces
+    assert len(binding.body_skin["left_out"]) == 3
+    res = binding.apply(tgt_x, tgt_skel)
+    assert np.abs(res.garment.V - plain.garment.V).max() < 1e-9 * float(np.ptp(tgt.V))
+    assert res.report["body_garment_crossings"]["final"] == 0
+    assert res.report["body_skin"]["left_out"]
+    # the command line
+    a, b = tmp_path / "src.obj", tmp_path / "tgt.obj"
+    io.write(a, src_x)
+    io.write(b, tgt_x)
+    code = main(["garment", "--source-body", str(a), "--source-skeleton", str(data / "bodies/neutral_default/skeleton_default.json"),
+                 "--target-body", str(b), "--target-skeleton", str(data / "bodies/male_heavy/skeleton_default.json"),
+                 "--garment", str(data / "garments/neutral_default/male_casualsuit02.obj"), "-o", str(tmp_path / "out.obj"),
+                 "--report", str(tmp_path / "r.json")])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "left out" in out and "other_body" in out
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["body_skin"]["chosen"][0]["faces"] == src.n_faces
+    # a named group overrides: the second body chosen by name is refused as too far from the garment
+    code = main(["garment", "--source-body", str(a), "--source-skeleton", str(data / "bodies/neutral_default/skeleton_default.json"),
+                 "--target-body", str(b), "--target-skeleton", str(data / "bodies/male_heavy/skeleton_default.json"),
+                 "--garment", str(data / "garments/neutral_default/male_casualsuit02.obj"), "-o", str(tmp_path / "out2.obj"),
+                 "--body-group", "nosuchgroup"])
+    assert code == 2 and "nosuchgroup" in capsys.readouterr().err

@@ -406,6 +406,7 @@ def _cmd_garment(args):
     bodies = [io.read(b, kind="mesh") for b in args.target_body]
     skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
     _check_targets(source, args.target_body, bodies, "body")
+    _check_groups([args.source_body], [source], args.body_group)
     _check_bodies(args, source, source_skel, garment, bodies, skels)
     inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
     if args.tight:
@@ -420,7 +421,10 @@ def _cmd_garment(args):
         bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
         raise FormatError(args.tight, f"tight vertex {bad} is not a vertex of the garment {args.garment} "
                                       f"(0 to {garment.n_vertices - 1})")
-    binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin)
+    binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin,
+                           body_group=args.body_group)
+    if not args.quiet and binding.body_skin.get("left_out"):
+        print(f"{args.source_body}: {binding.body_skin['summary']}")
     from .progress import bar, enabled
 
     results = []
@@ -649,9 +653,9 @@ def build_parser():
                       help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
     hair.add_argument("--head-group", metavar="NAME", action="append",
                       help="OBJ group that is the skin; repeat (or separate by commas) for a skin split over groups "
-                           "(default: the largest connected piece)")
+                           "(default: found by itself: seams welded, the piece the hair roots lie on)")
     hair.add_argument("--target-group", metavar="NAME",
-                      help="skin group of target heads of another topology (default: their largest connected piece)")
+                      help="skin group of target heads of another topology (default: found by itself, as the source's)")
     hair.add_argument("--correspondence", nargs="+", metavar="S_ON_T",
                       help="for targets of another topology: the source head registered onto each (dresser register); "
                            "without it they are registered automatically")
@@ -679,6 +683,10 @@ def build_parser():
                      help="output file; with several targets a folder or a pattern with {target}")
     gar.add_argument("--tight", metavar="FILE", help="tight vertices: indices one a line, or a JSON list")
     gar.add_argument("--tight-group", metavar="NAME", help="OBJ group of the garment that is tight")
+    gar.add_argument("--body-group", metavar="NAME", action="append",
+                     help="OBJ group of the bodies that is the skin; repeat (or separate by commas) for several "
+                          "(default: found by itself: seams welded, the piece the garment lies on; eyes, teeth, "
+                          "lashes or other clothes in the body's file are left out)")
     gar.add_argument("--margin", type=_number("--margin", low=0), help="minimum distance from the skin, body units "
                                                   "(default 0.3 x the body's mean edge length)")
     gar.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=25, help="local-global iterations of step 2")

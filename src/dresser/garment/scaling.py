@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
+from ..geometry.edges import polygons_of
 from ..geometry.surface import Surface, triangle_frames
 from .reference import reference_bones
 
@@ -83,13 +84,16 @@ class ProportionalScaling:
         return P, p_m, d_b, u
 
 
-def bind_garment_scaling(source_body, source_skeleton, garment_V, *, margin):
-    """Compute step-1 references of garment vertices ``garment_V (k, 3)`` on the source body."""
+def bind_garment_scaling(source_body, source_skeleton, garment_V, *, margin, skin_mask=None):
+    """Compute step-1 references of garment vertices ``garment_V (k, 3)`` on the source body (on its polygons
+    ``skin_mask``, all by default)."""
     garment_V = np.asarray(garment_V, np.float64)
     if len(source_skeleton.names) == 0:
         raise ValidationError("skeleton has no bones")
-    body = Surface.from_mesh(source_body, mask=np.ones(source_body.n_faces, bool))
-    refs = reference_bones(source_skeleton, body, depth=0.5 * mean_edge_length(source_body))
+    if skin_mask is None:
+        skin_mask = np.ones(source_body.n_faces, bool)
+    body = Surface.from_mesh(source_body, mask=skin_mask)
+    refs = reference_bones(source_skeleton, body, depth=0.5 * mean_edge_length(polygons_of(source_body, skin_mask)))
     seg = refs.segments(source_skeleton)
     idx, t, p_b = _closest_on_segments(garment_V, seg[:, 0], seg[:, 1])
     inside = body.inside(garment_V)

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
+from ..geometry.edges import polygons_of
 from ..geometry.validate import check_near, check_not_collapsed, check_same_bones, check_solid
 from ..geometry.intersections import CrossingTracker, mesh_crossings
 from ..geometry.pieces import PieceStructure
@@ -147,6 +148,8 @@ class GarmentBinding:
     source_body_crossings: int  # body/garment edge-triangle crossings of the source fit
     source_points: dict  # where the source itself lets skin through cloth and cloth through cloth (QA spots)
     part_crossings: np.ndarray  # (parts,) crossings of every rigid part with the rest in the source
+    body_F: np.ndarray = None  # (t, 3) the triangles of the body's skin (every target's too)
+    body_skin: dict = None  # how the skin was chosen (report)
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
     cache: dict = field(default_factory=dict, repr=False)  # topology facts built on first use (edge rings)
 
@@ -184,7 +187,7 @@ class GarmentBinding:
         timings["step1"] = time.perf_counter() - t
         t = time.perf_counter()
         skin = self.skin.with_positions(target_body.V)
-        body_N = vertex_normals(target_body.V, target_body.F)
+        body_N = vertex_normals(target_body.V, self.body_F)
         tracker = InsideTracker(skin, step1)
         step1_inside = int(tracker.ins.sum())
         timings["skin_index"] = time.perf_counter() - t
@@ -207,7 +210,7 @@ class GarmentBinding:
         # repairs re-test only what they move
         # (compiled crossings at every size: the garment's step 2 has started the kernels anyway)
         selfx, bodyx = _side_by_side(lambda: CrossingTracker(self.garment.F, V, compiled=True),
-                                     lambda: CrossingTracker(self.garment.F, V, A=(target_body.V, target_body.F),
+                                     lambda: CrossingTracker(self.garment.F, V, A=(target_body.V, self.body_F),
                                                              compiled=True))
         for p in range(3):
             V, fold_fixes = self._smooth_folds(V, selfx, skin, tracker)
@@ -241,6 +244,7 @@ class GarmentBinding:
                                       "inside_tests": tracker.tested, "lower_bound": tracker.lower_bound(V)},
                                      target_body, cr_body, selfx.update(V))
         timings["qa"] = time.perf_counter() - t
+        report["body_skin"] = self.body_skin
         report["timings_s"] = {**{f"bind_{k}": v for k, v in self.timings.items()}, **timings}
         return GarmentResult(self.garment.with_points(V), report, step1, spots)
 
@@ -507,7 +511,8 @@ class GarmentBinding:
         return report, spots
 
 
-def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_group=None, margin=None):
+def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_group=None, margin=None,
+                 body_group=None):
     """Bind a garment fitted on ``source_body`` (with ``source_skeleton``) once; apply it to many bodies.
 
     Parameters
@@ -519,6 +524,11 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     margin : float, optional
         Minimum distance from the skin (eps), in the body's units; default 0.3 x the body's mean edge length
         (2.7 mm on the MakeHuman bodies, in decimetres).
+    body_group : str or list of str, optional
+        OBJ group(s) of the body that are its skin. Default: found by itself
+        (:func:`~dresser.geometry.skin.find_skin`: coincident vertices welded, the large piece the garment lies on;
+        eyes, teeth, lashes or another garment delivered in the body's file are left out). Every target body uses
+        the same polygons (the bodies share their topology).
     """
     t0 = time.perf_counter()
     if not isinstance(garment, Mesh):
@@ -526,7 +536,9 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     import numba  # noqa: F401 - the garment's step 2 runs compiled kernels: started now, every check may use them
     check_solid(source_body.V, "source body")
     check_near(garment.V, source_body.V, "the garment", "the source body")
-    body_edge = mean_edge_length(source_body)
+    body_mask, body_skin = _body_skin(source_body, garment, body_group)
+    body_F = np.ascontiguousarray(source_body.F[np.flatnonzero(body_mask[source_body.triangle_face])])
+    body_edge = mean_edge_length(polygons_of(source_body, body_mask))
     margin = 0.3 * body_edge if margin is None else float(margin)
     if not margin >= 0 or not np.isfinite(margin):
         raise ValidationError(f"margin must be a finite number >= 0, got {margin}")
@@ -539,7 +551,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         faces = garment.face_mask(tight_group)
         corners = np.repeat(faces, garment.face_sizes)
         idx = np.union1d(idx, garment.face_vertices[corners])
-    scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin)
+    scaling = bind_garment_scaling(source_body, source_skeleton, garment.V, margin=margin, skin_mask=body_mask)
     timings = {"references": time.perf_counter() - t0}
     t = time.perf_counter()
     G_F = garment.F
@@ -547,11 +559,11 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
 
     p = pool()
     # the source's own crossings (the longest bind step) beside the contacts
-    source_job = p.submit(_source_checks, source_body, garment.V, G_F) if p is not None else None
+    source_job = p.submit(_source_checks, source_body.V, body_F, garment.V, G_F) if p is not None else None
     structure = PieceStructure.of(garment)
     parts = find_rigid_parts(garment.V, G_F, structure.piece, reach=3.0 * body_edge)
     cover_faces = np.flatnonzero(~parts.vertex_mask[G_F].any(axis=1))
-    coverage = find_coverage(source_body.V, source_body.F, garment.V, G_F, depth=1.5 * body_edge,
+    coverage = find_coverage(source_body.V, body_F, garment.V, G_F, depth=1.5 * body_edge,
                              reach=6.0 * body_edge, faces=cover_faces)
     body_distance = scaling.body.distance(garment.V)
     rings2 = ring_neighbourhood(G_F, garment.n_vertices, 2)
@@ -564,21 +576,35 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     system = ShapeSystem(garment.V, G_F, tight=idx, w_rl=W_RL, w_fit=W_FIT, rows=rows)
     timings["step2_system"] = time.perf_counter() - t
     t = time.perf_counter()
-    src_self, src_body_cr = source_job.result() if source_job is not None else _source_checks(source_body, garment.V, G_F)
+    src_self, src_body_cr = (source_job.result() if source_job is not None
+                             else _source_checks(source_body.V, body_F, garment.V, G_F))
     src_body = src_body_cr.count
     timings["source_checks"] = time.perf_counter() - t  # what was left of them after the contacts and the system
     binding = GarmentBinding(source_body, source_skeleton, garment, scaling, idx, margin, structure, body_edge,
                              scaling.body, timings, coverage, layers, parts, body_distance,
                              (np.sort(_crossing_keys(src_self, garment.n_vertices, G_F.shape[0])), src_self.count),
                              src_body, _spots(source_body.V, garment.V, src_body_cr, src_self),
-                             crossings_per_part(parts, garment.V, G_F),
+                             crossings_per_part(parts, garment.V, G_F), body_F, body_skin,
                              systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
     return binding
 
 
-def _source_checks(body, V, F):
+def _source_checks(body_V, body_F, V, F):
     """The source fit's own self-intersections and body/garment crossings."""
-    return mesh_crossings(V, F, compiled=True), mesh_crossings(body.V, body.F, V, F, compiled=True)
+    return mesh_crossings(V, F, compiled=True), mesh_crossings(body_V, body_F, V, F, compiled=True)
+
+
+def _body_skin(body, garment, group):
+    """(polygon mask, report) of the body's skin: the groups named, or the welded piece the garment lies on."""
+    from ..geometry.skin import find_skin
+    from ..geometry.surface import skin_face_mask
+
+    if group is not None:
+        mask = skin_face_mask(body, group)
+        names = [group] if isinstance(group, str) else list(group)
+        return mask, {"by": "groups", "groups": names, "faces": int(mask.sum())}
+    choice = find_skin(body, near=garment.V, near_name="garment vertices", share=0.3)
+    return choice.mask, {**choice.report(), "summary": choice.summary()}
 
 
 def read_tight(path):

@@ -43,6 +43,17 @@ def edge_lengths(V, E):
     return np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
 
 
+def polygons_of(mesh, mask):
+    """The polygons ``mask (m,) bool`` of ``mesh`` as a mesh over the same vertices (order kept)."""
+    from ..model import Mesh
+
+    mask = np.asarray(mask, bool)
+    if mask.all():
+        return mesh
+    corners = np.repeat(mask, mesh.face_sizes)
+    return Mesh(mesh.V, mesh.face_vertices[corners], mesh.face_sizes[mask])
+
+
 def mean_edge_length(mesh):
     """Mean length of the mesh's undirected polygon edges (quads count their four sides, not diagonals).
 

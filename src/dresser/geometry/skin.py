@@ -58,7 +58,7 @@ class SkinChoice:
         """One line: what was chosen, and what was left out (the largest ``limit`` pieces named)."""
         def name(p):
             groups = ", ".join(p["groups"][:3]) + (" ..." if len(p["groups"]) > 3 else "")
-            near = f", {p['near_points']} roots" if self.by == "hair roots" else ""
+            near = f", {p['near_points']} {self.by.split()[-1]}" if self.by != "most faces" else ""
             return f"{p['faces']} faces{f' ({groups})' if groups else ''}{near}"
 
         chosen = [p for p in self.pieces if p["chosen"]]
@@ -127,10 +127,13 @@ def hair_roots(hair):
     return P[structure.roots] if structure.is_strands else P
 
 
-def find_skin(mesh, near=None):
+def find_skin(mesh, near=None, near_name="hair roots", share=SHARE):
     """The skin of ``mesh`` (:class:`SkinChoice`): among the welded pieces large enough to be a head or body (at
     least a fifth of the largest one's area: not an eye, a tooth or a hair band), the ones the points ``near (q, 3)``
-    lie on (a groom's roots: :func:`hair_roots`), else the one with the most faces."""
+    lie on (a groom's roots: :func:`hair_roots`; a garment's vertices), else the one with the most faces.
+    ``near_name``: what the near points are, for the report; ``share``: a piece holding at least this share of the
+    most any piece holds is skin too (a head whose halves are not welded; a garment also lies partly on other
+    clothes delivered with its body, so garments ask for more)."""
     welded = weld(mesh.V)
     piece = welded_pieces(mesh, welded)
     k = int(piece.max()) + 1 if piece.size else 0
@@ -151,9 +154,9 @@ def find_skin(mesh, near=None):
         on = d2 <= (NEAR_REACH * diag) ** 2
         if on.any():
             held = np.bincount(tri_piece[tris[tri[on]]], minlength=k)
-            by = "hair roots"
-    if by == "hair roots":
-        chosen = candidate & (held >= max(1, SHARE * held.max()))
+            by = near_name
+    if by == near_name:
+        chosen = candidate & (held >= max(1, share * held.max()))
     else:
         chosen = np.zeros(k, bool)
         if k:
