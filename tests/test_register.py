@@ -285,3 +285,61 @@ print("ok")
 """
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), (proc.returncode, proc.stderr[-2000:])
+
+
+def _coarse_lod(mesh, k):
+    """A game LOD of ``mesh`` with a known correspondence: ``k`` of its vertices (farthest points over the edge
+    graph), re-triangulated as the dual of their graph-Voronoi regions (a triangle wherever a face's corners lie in
+    three regions, oriented as that face). Returns (the LOD, the kept vertex of every LOD vertex)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    from dresser.model import Mesh
+
+    F = mesh.F
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    w = np.linalg.norm(mesh.V[E[:, 0]] - mesh.V[E[:, 1]], axis=1)
+    n = mesh.n_vertices
+    G = sp.csr_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+    used = np.zeros(n, bool)
+    used[np.unique(F)] = True
+    S = [int(np.flatnonzero(used)[0])]
+    dist = dijkstra(G, indices=S[0])
+    for _ in range(k - 1):
+        S.append(int(np.argmax(np.where(used, dist, -1.0))))
+        dist = np.minimum(dist, dijkstra(G, indices=S[-1]))
+    S = np.array(S)
+    _, _, nearest = dijkstra(G, indices=S, min_only=True, return_predecessors=True)
+    region = np.full(n, -1)
+    region[used] = np.searchsorted(np.sort(S), nearest[used])
+    region[used] = np.argsort(S)[region[used]]
+    R = region[F]
+    ok = (R[:, 0] != R[:, 1]) & (R[:, 1] != R[:, 2]) & (R[:, 0] != R[:, 2]) & (R >= 0).all(axis=1)
+    _, first = np.unique(np.sort(R[ok], axis=1), axis=0, return_index=True)
+    return Mesh.from_triangles(mesh.V[S], R[ok][np.sort(first)]), S
+
+
+def test_a_280_vertex_lod_aligns_and_checks_itself(data):
+    """A 280-vertex LOD of the base head onto the wide head: its vertices are spread evenly where the full head's
+    crowd in the face, so point moments started the alignment 25 % small and it ended upside down (34 % of the
+    diagonal off its true vertices) with every check passed. Now the surface moments start it too: the true vertices
+    within 1.5 % median, 3.5 % p95 (measured 0.98 / 2.27 %), and a wrong pose fails the check on covering the
+    target."""
+    head = io.read(data / "heads/mh_head_00_base.obj")
+    target = io.read(data / "heads/mh_head_05_wide_fat.obj")
+    lod, kept = _coarse_lod(head, 280)
+    reg = register(lod, target)
+    diag = float(np.linalg.norm(np.ptp(target.V[np.unique(target.F)], axis=0)))
+    err = np.linalg.norm(reg.mesh.V - target.V[kept], axis=1) / diag
+    print(f"\n280-vertex LOD -> wide head: true vertices median {100 * np.median(err):.2f} % p95 "
+          f"{100 * np.percentile(err, 95):.2f} %, cover p90 {100 * reg.report['target_cover_p90_relative']:.2f} %")
+    assert np.median(err) < 0.015 and np.percentile(err, 95) < 0.035
+    assert reg.report["target_cover_p90_relative"] < 0.03
+    # the wrong pose (the source turned upside down and shrunk, then fitted): the cover check fails it
+    from dresser.register import _coverage
+    from dresser.geometry.surface import Surface
+
+    tsurf = Surface.build(target.V, target.F)
+    c = target.V.mean(axis=0)
+    wrong = (reg.mesh.V - c) * [0.75, -0.75, -0.75] + c
+    assert _coverage(tsurf, wrong, lod.F, tsurf.diagonal) > 0.08

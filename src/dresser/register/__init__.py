@@ -157,6 +157,7 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
                     (0.001, "0.001x")):
         if abs(np.log10(ratio / k)) < 0.35:
             units = name
+    cover = _coverage(tsurf, V, Fs, diag)
     p95 = float(np.percentile(d, 95) / diag) if d.size else np.inf
     failed = []
     if not p95 <= CHECK_P95:
@@ -168,10 +169,14 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
     if int(over.sum()) < CHECK_OVERLAP * Fs.shape[0]:
         failed.append(f"only {int(over.sum())} of {Fs.shape[0]} faces overlap the target (limit "
                       f"{100 * CHECK_OVERLAP:g} %)")
+    if not cover <= CHECK_COVER:
+        failed.append(f"the target's skin within the fit's extent is {100 * cover:.2g} % of its diagonal from the fit "
+                      f"at p90 (limit {100 * CHECK_COVER:g} %): the fit covers only part of it (a wrong pose?)")
     return {
         "check": {"passed": not failed, "failed": failed,
                   "limits": {"p95_relative": CHECK_P95, "flipped_fraction": CHECK_FLIPPED,
-                             "overlap_fraction": CHECK_OVERLAP}},
+                             "overlap_fraction": CHECK_OVERLAP, "cover_p90_relative": CHECK_COVER}},
+        "target_cover_p90_relative": cover,
         "source_vertices": int(source.n_vertices), "skin_vertices": int(used.size), "skin_faces": int(Fs.shape[0]),
         "overlap_vertices": int(valid.sum()), "overlap_faces": int(over.sum()),
         "distance": {"median": float(np.median(d)) if d.size else None, "p95": float(np.percentile(d, 95)) if d.size
@@ -191,10 +196,28 @@ def _report(source, Fs, used, V, valid, tsurf, Vs, scale, R, t, ainfo, ninfo, ti
 
 #: a registration checks itself: its overlapping part within this fraction of the target's diagonal at p95 (good fits
 #: here: 0.06-0.14 %), at most this fraction of triangles flipped (here: <= 0.04 %), at least this fraction of the
-#: source skin's faces over the target (here: 63-80 %)
+#: source skin's faces over the target (here: 63-80 %), and the target's skin vertices within the fit's extent within
+#: this fraction of the diagonal from the fit at p90 (good fits here 0.35-1.7 %, ICT onto MakeHuman 4.3 %: MakeHuman's
+#: mouth and eye sockets; a 280-vertex head in a wrong pose that passed the other three 12.7-19.8 %)
 CHECK_P95 = 0.01
 CHECK_FLIPPED = 0.01
 CHECK_OVERLAP = 0.2
+CHECK_COVER = 0.08
+
+
+def _coverage(tsurf, V, Fs, diag):
+    """p90 over the target's skin vertices inside the fit's bounding box (grown by 2 % of the diagonal: a bust's
+    shoulders beside a head-only fit are outside it) of their distance to the fitted surface, over the diagonal."""
+    used = np.unique(tsurf.F)
+    fit = np.unique(Fs)
+    lo, hi = V[fit].min(axis=0) - 0.02 * diag, V[fit].max(axis=0) + 0.02 * diag
+    T = tsurf.V[used]
+    inside = np.all((T >= lo) & (T <= hi), axis=1)
+    if not inside.any():
+        return float("inf")
+    d2 = igl.point_mesh_squared_distance(np.ascontiguousarray(T[inside]), np.ascontiguousarray(V, np.float64),
+                                         np.ascontiguousarray(Fs, np.int64))[0]
+    return float(np.percentile(np.sqrt(d2), 90) / diag)
 
 
 class LandmarkError(ValidationError):

@@ -52,7 +52,21 @@ def _rotations():
     return out
 
 
-def _pca(V):
+def _pca(V, F=None):
+    """Centroid, principal axes (columns, right-handed) and radii of points ``V``, or of the surface ``(V, F)``
+    (area-weighted triangle centroids: a mesh whose vertices crowd in the face, a full head beside a uniform game
+    LOD, has the moments of its surface, not of its vertex distribution)."""
+    if F is not None:
+        P = V[F]
+        w = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+        X = P.mean(axis=1)
+        w = w / max(float(w.sum()), 1e-300)
+        c = w @ X
+        w_, E = np.linalg.eigh(((X - c) * w[:, None]).T @ (X - c))
+        E = E[:, ::-1]
+        if np.linalg.det(E) < 0:
+            E[:, 2] *= -1
+        return c, E, np.sqrt(np.maximum(w_[::-1], 0))
     c = V.mean(axis=0)
     w, E = np.linalg.eigh(np.cov((V - c).T))
     E = E[:, ::-1]
@@ -285,7 +299,9 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
     evenly; its normals then come from the faces and ``src_N`` is not used. ``landmarks`` = (source points (l, 3), target points (l, 3)) gives a direct fit (three or more), refined
     by ICP. Returns (s, R, t, info).
     """
+    moments_src = None
     if src_F is not None:
+        moments_src = _pca(np.asarray(src_V, np.float64), np.asarray(src_F, np.int64))
         src_V, src_N = _dense(src_V, src_F)
     n = src_V.shape[0]
     pick = np.unique(np.linspace(0, n - 1, min(n, samples)).round().astype(np.int64))  # evenly over the vertex order
@@ -303,10 +319,19 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
         s, R, t, score = _icp(P, N, fine, s, R, t, 20, back=back.scoring_only())
         return s, R, t, {"method": "landmarks", "score": score / diag}
     coarse = _Points(tV, tN)
-    cs, Es, rs = _pca(src_V)
-    ct, Et, rt = _pca(tV)
-    s0 = float(np.sqrt((rt ** 2).sum() / max((rs ** 2).sum(), 1e-300)))
-    candidates = [Et @ Pm @ Es.T for Pm in _rotations()] + _rotations()
+    # starts: every axis-aligned rotation and every match of the principal axes, at the scale and centres of the
+    # point moments; when the source is a surface, the same again from the surface moments of both (a coarse LOD's
+    # vertices are spread evenly, a full head's crowd in the face: their point moments start 25 % too small and no
+    # start reached the right basin on a 280-vertex MakeHuman head; the surface moments alone mislead where the two
+    # cover different parts, a bust against a head)
+    moments = [(_pca(src_V), _pca(tV))]
+    if moments_src is not None:
+        moments.append((moments_src, _pca(target.V, target.F)))
+    starts = []
+    for (cs, Es, rs), (ct, Et, rt) in moments:
+        s0 = float(np.sqrt((rt ** 2).sum() / max((rs ** 2).sum(), 1e-300)))
+        for R0 in [Et @ Pm @ Es.T for Pm in _rotations()] + _rotations():
+            starts.append((s0, R0, ct - s0 * R0 @ cs))
     # screening: ~500 source points against at most ~4000 target points; four steps for every candidate, six more
     # for the best dozen (a wrong start is plain after four), then the best four go on at full resolution
     few = max(1, P.shape[0] // 400)
@@ -314,8 +339,7 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
     screen = _Points(tV[::sparse], tN[::sparse])
     back_screen = _Back(tV, tN, 400)
     scored = []
-    for R0 in candidates:
-        t0 = ct - s0 * R0 @ cs
+    for s0, R0, t0 in starts:
         s, R, t, score = _icp(P[::few], N[::few], screen, s0, R0, t0, 4, back=back_screen)
         scored.append((score, len(scored), s, R, t))
     scored.sort(key=lambda x: x[:2])
@@ -337,7 +361,7 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
         if best is None or score < best[0]:
             best = (score, s, R, t)
     score, s, R, t = best
-    info = {"method": "automatic", "candidates": len(candidates), "score": score / diag}
+    info = {"method": "automatic", "candidates": len(starts), "score": score / diag}
     plane_s = mirror_plane(src_V, src_N)
     plane_t = mirror_plane(tV, tN)
     info["mirror"] = {"source": plane_s[2], "target": plane_t[2], "tolerance": MIRROR_TOLERANCE, "used": False}
