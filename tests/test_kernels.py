@@ -187,3 +187,86 @@ def test_anderson_accelerates_a_slow_linear_fixed_point():
             ref = g_ref
         assert np.linalg.norm(x - ref) <= 1e-6 * max(np.linalg.norm(ref - x_star), 1e-3)
     assert np.linalg.norm(x - x_star) < 1e-2 * plain
+
+
+def test_numpy_twins_compute_what_the_kernels_compute():
+    """Without numba (or with DRESSER_KERNELS=0) every kernel name is bound to a numpy version: the same results."""
+    from dresser.kernels import anderson, segments_closest, shape
+
+    rng = np.random.default_rng(8)
+    k, m = 50, 70
+    X, x4, step1 = rng.random((k, 3)), rng.random((m, 3)), rng.random((k, 3))
+    F = np.array([rng.choice(k, 3, replace=False) for _ in range(m)])
+    g, n = rng.standard_normal((m, 4, 3)), rng.standard_normal((m, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    area2, a = rng.random(m) + 0.1, rng.random(m)
+    out = [[np.empty((m, 3, 3)), np.empty((m, 3, 3)), np.empty(m), np.empty(m, bool)] for _ in range(2)]
+    shape.local_step(X, x4, F, g, n, area2, a, *out[0])
+    shape._np_local_step(X, x4, F, g, n, area2, a, *out[1])
+    for u, v in zip(*out):
+        assert np.allclose(u, v, atol=1e-12) if u.dtype != bool else np.array_equal(u, v)
+    B, lag, fixed = rng.random((k, 3, 3)), rng.random((k, 3, 3)), rng.random((k, 3))
+    G, T, ag4, k34, k44 = rng.random((m, 3, 3)), out[0][1], rng.random((m, 3)), rng.random((m, 3)), rng.random(m) + 1
+    res = []
+    for fn in ((shape.vertex_terms, shape.scatter_shape, shape.fourth_vertices),
+               (shape._np_vertex_terms, shape._np_scatter_shape, shape._np_fourth_vertices)):
+        rhs, e, x4o = np.empty((k, 3)), np.empty(k), np.empty((m, 3))
+        fn[0](X, step1, B, lag, fixed, rhs, e)
+        fn[1](F, G, T, rhs)
+        fn[2](X, F, T, ag4, k34, k44, x4o)
+        res.append((rhs, e, x4o))
+    for u, v in zip(*res):
+        assert np.allclose(u, v, atol=1e-10)
+    N = 40
+    f, gg, s = rng.random(N), rng.random(N), rng.random(N)
+    assert np.isclose(anderson.residual(s, gg, np.empty(N)), anderson._np_residual(s, gg, np.empty(N)))
+    runs = []
+    for push, combine in ((anderson.push, anderson.combine), (anderson._np_push, anderson._np_combine)):
+        dF, dG = rng.random((3, N)), rng.random((3, N))
+        dF[:], dG[:] = np.arange(3 * N).reshape(3, N) / N, np.arange(3 * N).reshape(3, N)[::-1] / N
+        pf, pg, col, rhs, o = np.zeros(N), np.ones(N), np.empty(2), np.empty(2), np.empty(N)
+        push(f, gg, pf, pg, dF, dG, 1, np.array([0, 1]), col, rhs)
+        combine(gg, dG, np.array([0, 1]), np.array([0.3, -0.2]), o)
+        runs.append((dF, dG, col, rhs, o, pf, pg))
+    for u, v in zip(*runs):
+        assert np.allclose(u, v, atol=1e-12)
+    P, A2, B2 = rng.random((300, 3)), rng.random((20, 3)), rng.random((20, 3))
+    outs = []
+    for fn in (segments_closest.closest_on_segments, segments_closest._np_closest_on_segments):
+        idx, t, pt = np.empty(300, np.int64), np.empty(300), np.empty((300, 3))
+        fn(P, A2, B2, idx, t, pt)
+        outs.append((idx, t, pt))
+    assert np.array_equal(outs[0][0], outs[1][0])
+    assert np.allclose(outs[0][1], outs[1][1], atol=1e-12) and np.allclose(outs[0][2], outs[1][2], atol=1e-12)
+
+
+def test_a_garment_without_the_kernels_is_the_same_garment(tmp_path):
+    """DRESSER_KERNELS=0 (what a machine without numba gets): the casual suit onto the heavy body in a child
+    process equals the compiled run to 1e-9 of the body's size."""
+    import subprocess
+    import sys
+
+    code = f"""
+import numpy as np
+from dresser import io
+from dresser.garment import bind_garment
+d = {str(DATA)!r} + "/"
+src, skel = io.read(d + "bodies/neutral_default/body_skin.obj"), io.read(d + "bodies/neutral_default/skeleton_default.json")
+body, bskel = io.read(d + "bodies/male_heavy/body_skin.obj"), io.read(d + "bodies/male_heavy/skeleton_default.json")
+res = bind_garment(src, skel, io.read(d + "garments/neutral_default/male_casualsuit02.obj")).apply(body, bskel)
+import dresser.kernels as k
+np.save({str(tmp_path / "V")!r} + ("_numba" if k.available() else "_numpy"), res.garment.V)
+print(res.report["body_garment_crossings"]["final"], res.report["penetrating_vertices"]["final"])
+"""
+    import os
+
+    outs = {}
+    for flag in ("1", "0"):
+        env = dict(os.environ, DRESSER_KERNELS=flag)
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs[flag] = proc.stdout.split()
+    assert outs["1"] == outs["0"] == ["0", "0"]
+    a, b = np.load(tmp_path / "V_numba.npy"), np.load(tmp_path / "V_numpy.npy")
+    body = io.read(DATA / "bodies/male_heavy/body_skin.obj")
+    assert np.abs(a - b).max() < 1e-9 * float(np.ptp(body.V))

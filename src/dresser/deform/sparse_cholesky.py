@@ -90,7 +90,9 @@ class PatternedLDL:
         elimination tree: the same fill, every subtree a contiguous range of rows), the permuted upper triangle's
         layout and where each of its entries comes from in the pattern's data, the elimination tree, the column
         counts, and a split of the rows for two threads (:meth:`factor`)."""
-        if self._symbolic is not None or self.backend != "qdldl":
+        from ..kernels import available
+
+        if self._symbolic is not None or self.backend != "qdldl" or not available():
             return self
         import qdldl
 
@@ -130,6 +132,10 @@ class PatternedLDL:
         data = np.asarray(data, np.float64)
         if self.backend != "qdldl":
             return Cholesky(self.matrix(data))
+        from ..kernels import available
+
+        if not available():  # qdldl's own factorization (its ordering and numbers; slower, one column per solve)
+            return _QdldlFactor(self.matrix(data))
         from ..kernels.ldl import factor_rows
         from ..parallel import pool
 
@@ -170,6 +176,22 @@ def _split(parent, counts):
     before, inside = work[lo], work[j + 1] - work[lo]
     best = int(np.argmax(np.minimum(before, inside)))
     return int(lo[best]), best + 1
+
+
+class _QdldlFactor:
+    """A qdldl factorization (no kernels here): solves one column at a time."""
+
+    def __init__(self, A):
+        import qdldl
+
+        self._solver = qdldl.Solver(A)
+        self.n = A.shape[0]
+
+    def solve(self, B):
+        B = np.asarray(B, dtype=np.float64)
+        if B.ndim == 1:
+            return self._solver.solve(B)
+        return np.stack([self._solver.solve(np.ascontiguousarray(B[:, j])) for j in range(B.shape[1])], axis=1)
 
 
 class _LDLFactor:

@@ -533,7 +533,9 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     t0 = time.perf_counter()
     if not isinstance(garment, Mesh):
         raise ValidationError("the garment must be a mesh")
-    import numba  # noqa: F401 - the garment's step 2 runs compiled kernels: started now, every check may use them
+    from ..kernels import available
+
+    available()  # the garment's step 2 runs the compiled kernels: started now, so every check may use them
     check_solid(source_body.V, "source body")
     check_near(garment.V, source_body.V, "the garment", "the source body")
     body_mask, body_skin = _body_skin(source_body, garment, body_group)

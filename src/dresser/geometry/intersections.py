@@ -133,8 +133,11 @@ def mesh_crossings(VA, FA, VB=None, FB=None, *, subset=None, compiled=None):
     reach = max(float(np.abs(VA).max()), float(np.abs(VB).max()))
     tolA = 1e-12 * (np.abs(offA) + np.linalg.norm(NA, axis=1) * reach)
     tolB = tolA if same else 1e-12 * (np.abs(offB) + np.linalg.norm(NB, axis=1) * reach)
+    from ..kernels import available
+
     if compiled is None:  # both give the same bits: the cheaper one for this process
         compiled = FA.shape[0] + (0 if same else FB.shape[0]) >= KERNEL_MIN_TRIANGLES or kernels_started()
+    compiled = compiled and available()
     if compiled:
         from ..kernels.crossings import crossings
 

@@ -79,6 +79,7 @@ class TriangleIndex:
     def __init__(self, P):
         self.P = np.ascontiguousarray(P, np.float64)
         self._grid = None
+        self._classes = None  # the numpy path's k-d trees
 
     def segment_hits(self, A, B):
         """Every crossing of the segments ``A (q, 3) -> B (q, 3)`` with the triangles, exact in double precision.
@@ -88,8 +89,10 @@ class TriangleIndex:
         Candidates come from a grid over the triangles (built on first use); the test is Moller-Trumbore with closed
         bounds (compiled: :mod:`dresser.kernels.segments`).
         """
-        from ..kernels import segments
+        from ..kernels import available, segments
 
+        if not available():
+            return self._segment_hits_numpy(A, B)
         A = np.ascontiguousarray(A, np.float64).reshape(-1, 3)
         B = np.ascontiguousarray(B, np.float64).reshape(-1, 3)
         n_tri = self.P.shape[0]
@@ -107,6 +110,66 @@ class TriangleIndex:
         seg, tri = ints[:n, 0], ints[:n, 1]
         order = np.argsort(seg * n_tri + tri, kind="stable")
         return seg[order], tri[order], floats[:n, 0][order], floats[:n, 1][order]
+
+
+    def _segment_hits_numpy(self, A, B):
+        """The same hits without the kernels: k-d trees of the triangle centroids per size class."""
+        A = np.asarray(A, np.float64).reshape(-1, 3)
+        B = np.asarray(B, np.float64).reshape(-1, 3)
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+        if A.shape[0] == 0 or self.P.shape[0] == 0:
+            return empty
+        if self._classes is None:
+            from .intersections import triangle_size_classes
+
+            self._classes = triangle_size_classes(self.P)[2]
+        classes = self._classes
+        n_tri = self.P.shape[0]
+        # long segments are cut into pieces about as long as a typical triangle, so each piece's candidate ball
+        # stays small; the pieces' hits map back to their segment
+        typical = float(np.median([rmax for _, _, rmax in classes]))
+        length = np.linalg.norm(B - A, axis=1)
+        m = np.clip(np.ceil(length / (2.0 * typical)).astype(np.int64), 1, 256)
+        parent = np.repeat(np.arange(A.shape[0]), m)
+        j = np.arange(parent.size) - np.repeat(np.cumsum(m) - m, m)
+        t0, t1 = j / m[parent], (j + 1) / m[parent]
+        dAB = B - A
+        mid = A[parent] + (0.5 * (t0 + t1))[:, None] * dAB[parent]
+        half = 0.5 * length[parent] / m[parent]
+        segs, tris = [], []
+        K = 16
+        for tree, members, rmax in classes:
+            radius = half + rmax * (1 + 1e-9) + 1e-12
+            k = min(K, members.size)
+            dist, nb = tree.query(mid, k=k, distance_upper_bound=float(radius.max()))
+            dist, nb = dist.reshape(mid.shape[0], k), nb.reshape(mid.shape[0], k)
+            ok = dist <= radius[:, None]
+            rows, cols = np.nonzero(ok)
+            segs.append(rows)
+            tris.append(members[nb[rows, cols]])
+            full = np.flatnonzero(ok[:, -1]) if k < members.size else np.zeros(0, np.int64)
+            if full.size:  # more than k candidates: all of them, by radius
+                lists = tree.query_ball_point(mid[full], radius[full])
+                counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+                extra = np.fromiter((i for x in lists for i in x), np.int64, int(counts.sum()))
+                rep = np.repeat(full, counts)
+                # drop the ones the k nearest already gave
+                keep = ~np.isin(rep * members.size + extra, rows * members.size + nb[rows, cols])
+                segs.append(rep[keep])
+                tris.append(members[extra[keep]])
+        if not sum(x.size for x in segs):
+            return empty
+        seg, tri = parent[np.concatenate(segs)], np.concatenate(tris)
+        # a triangle near two pieces of one segment is tested once
+        pair = np.unique(seg * n_tri + tri)
+        seg, tri = pair // n_tri, pair % n_tri
+        P = self.P[tri]
+        d = B[seg] - A[seg]
+        hit, t = segment_triangle_hits(A[seg], d, P)
+        Ph = P[hit]
+        normal = np.cross(Ph[:, 1] - Ph[:, 0], Ph[:, 2] - Ph[:, 0])
+        sign = -np.sign(np.einsum("qd,qd->q", normal, d[hit]))
+        return seg[hit], tri[hit], t[hit], sign
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,15 +9,39 @@ to a per-user cache directory where that is not writable, ``NUMBA_CACHE_DIR`` na
 writable place at all they compile once per process), so only the first run after an install pays the
 compilation (~17 s for all of them here); a process that uses any pays ~1 s to start numba and load them.
 
-numba is imported lazily by the modules that use kernels, never by ``import dresser``.
+numba is imported lazily by the modules that use kernels, never by ``import dresser``. Where numba cannot be
+imported (a platform or Python without its wheels) or ``DRESSER_KERNELS=0`` is set, every kernel module binds the
+same names to numpy versions with the same arguments and results (tested against each other): slower, never
+missing.
 """
 
 from __future__ import annotations
 
 
+_AVAILABLE = []
+
+
+def available():
+    """Whether the compiled kernels run here (numba importable and not switched off by ``DRESSER_KERNELS=0``);
+    decided once per process."""
+    if not _AVAILABLE:
+        import os
+
+        ok = os.environ.get("DRESSER_KERNELS", "1") != "0"
+        if ok:
+            try:
+                import numba  # noqa: F401
+            except ImportError:
+                ok = False
+        _AVAILABLE.append(ok)
+    return _AVAILABLE[0]
+
+
 def njit(fn):
     """``numba.njit`` the way every kernel here is compiled: cached, GIL released, numpy's error model (a
     division by zero gives inf or nan as numpy would, never an exception), no fast-math (bit-stable results)."""
+    if not available():
+        return fn  # the module rebinds the name to its numpy version
     import numba
 
     try:

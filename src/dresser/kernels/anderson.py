@@ -4,7 +4,9 @@ differences with every dot product the normal equations need, and the combinatio
 
 from __future__ import annotations
 
-from . import njit
+import numpy as np
+
+from . import available, njit
 
 
 @njit
@@ -47,3 +49,26 @@ def combine(g, dG, rows, gamma, out):
         for i in range(n):
             v -= gamma[i] * dG[rows[i], j]
         out[j] = v
+
+
+def _np_residual(s, g, f):
+    np.subtract(g, s, out=f)
+    return float(f @ f)
+
+
+def _np_push(f, g, prev_f, prev_g, dF, dG, slot, rows, M_col, rhs):
+    np.subtract(f, prev_f, out=dF[slot])
+    np.subtract(g, prev_g, out=dG[slot])
+    prev_f[:] = f
+    prev_g[:] = g
+    H = dF[rows]
+    M_col[:] = H @ dF[slot]
+    rhs[:] = H @ f
+
+
+def _np_combine(g, dG, rows, gamma, out):
+    out[:] = g - gamma @ dG[rows]
+
+
+if not available():
+    residual, push, combine = _np_residual, _np_push, _np_combine

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import njit
+from . import available, njit
 
 
 @njit
@@ -37,3 +37,20 @@ def closest_on_segments(P, A, B, index, param, point):
         param[k] = bt
         for d in range(3):
             point[k, d] = A[bi, d] + bt * AB[bi, d]
+
+
+def _np_closest_on_segments(P, A, B, index, param, point):
+    AB = B - A
+    L2 = np.maximum((AB * AB).sum(axis=1), 1e-300)
+    for chunk in np.array_split(np.arange(P.shape[0]), max(1, P.shape[0] // 4096)):
+        Q = P[chunk]
+        t = np.clip((Q @ AB.T - (A * AB).sum(axis=1)[None, :]) / L2[None, :], 0.0, 1.0)
+        d = ((A[None] + t[:, :, None] * AB[None] - Q[:, None, :]) ** 2).sum(axis=2)
+        i = np.argmin(d, axis=1)
+        index[chunk] = i
+        param[chunk] = t[np.arange(chunk.size), i]
+    point[:] = A[index] + param[:, None] * AB[index]
+
+
+if not available():
+    closest_on_segments = _np_closest_on_segments

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import njit
+from . import available, njit
 
 
 @njit
@@ -78,3 +78,35 @@ def fourth_vertices(X, F, T, ag4, k34, k44, x4):
         for i in range(3):
             x4[t, i] = (T[t, 0, i] * ag4[t, 0] + T[t, 1, i] * ag4[t, 1] + T[t, 2, i] * ag4[t, 2]
                         - k34[t, 0] * X[f0, i] - k34[t, 1] * X[f1, i] - k34[t, 2] * X[f2, i]) / k44[t]
+
+
+def _np_local_step(X, x4, F, g, n, area2, a, D, T, e, flipped):
+    P = X[F]
+    D[:] = np.einsum("tai,taj->tji", P, g[:, :3]) + x4[:, None, :] * g[:, 3, :, None]
+    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    s = np.sqrt(np.maximum(np.linalg.norm(c, axis=1), 1e-300) / np.maximum(area2, 1e-300))
+    r = np.einsum("ti,tji->tj", n, D) - s[:, None] * n
+    T[:] = D - r[:, :, None] * n[:, None, :]
+    e[:] = a * np.einsum("tj,tj->t", r, r)
+    flipped[:] = np.einsum("ti,ti->t", c, n) < 0.0
+
+
+def _np_vertex_terms(X, step1, B, lag, rhs_fixed, rhs, e):
+    rhs[:] = rhs_fixed + np.einsum("kij,kj->ki", lag, X)
+    d = X - step1
+    e[:] = np.einsum("ki,kij,kj->k", d, B, d)
+
+
+def _np_scatter_shape(F, G, T, rhs):
+    contrib = np.einsum("tcj,tji->tci", G, T)  # (m, 3 corners, 3)
+    for i in range(3):
+        rhs[:, i] += np.bincount(F.ravel(), weights=contrib[:, :, i].ravel(), minlength=rhs.shape[0])
+
+
+def _np_fourth_vertices(X, F, T, ag4, k34, k44, x4):
+    x4[:] = (np.einsum("tji,tj->ti", T, ag4) - np.einsum("ta,tai->ti", k34, X[F])) / k44[:, None]
+
+
+if not available():
+    local_step, vertex_terms, scatter_shape, fourth_vertices = (_np_local_step, _np_vertex_terms, _np_scatter_shape,
+                                                                _np_fourth_vertices)
