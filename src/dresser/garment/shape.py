@@ -227,15 +227,6 @@ class _State:
         return float(self.s.a[f] @ (after - before))
 
 
-def _cross(u, v):
-    """Row-wise cross product of (q, 3) arrays (numpy's cross is several times slower on many short rows)."""
-    out = np.empty_like(u)
-    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    return out
-
-
 class _Anderson:
     """Anderson acceleration of a fixed-point map s -> g(s), depth m, in the difference form (Walker & Ni 2011):
     with the residual f = g - s and the last m differences of residuals (dF) and of iterates (dG), the next iterate

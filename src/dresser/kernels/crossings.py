@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import njit
+from .segments import grid_entries
 
 BIG = 64
 CELL = 1.0
@@ -190,30 +191,7 @@ def crossings(PA, FA, PB, FB, same, query, NA, offA, tolA, NB, offB, tolB, box_t
     dims = np.empty(3, np.int64)
     for d in range(3):
         dims[d] = max(int(np.floor((top[d] - origin[d]) / h)) + 1, 1)
-    # A's grid: (cell, triangle) entries sorted by cell; big triangles apart
-    count = np.zeros(na, np.int64)
-    for t in range(na):
-        x0, y0, z0, x1, y1, z1 = _cells(loA[t], hiA[t], origin, h, dims)
-        c = (x1 - x0 + 1) * (y1 - y0 + 1) * (z1 - z0 + 1)
-        if c <= BIG:
-            count[t] = c
-    big_a = np.flatnonzero(count == 0)
-    keys = np.empty(count.sum(), np.int64)
-    tris = np.empty(count.sum(), np.int64)
-    n = 0
-    for t in range(na):
-        if count[t] == 0:
-            continue
-        x0, y0, z0, x1, y1, z1 = _cells(loA[t], hiA[t], origin, h, dims)
-        for z in range(z0, z1 + 1):
-            for y in range(y0, y1 + 1):
-                for x in range(x0, x1 + 1):
-                    keys[n] = x + dims[0] * (y + dims[1] * z)
-                    tris[n] = t
-                    n += 1
-    order = np.argsort(keys, kind="mergesort")
-    keys = keys[order]
-    tris = tris[order]
+    keys, tris, big_a = grid_entries(loA, hiA, origin, h, dims)  # A's grid, big triangles apart
     out = (np.zeros(1, np.int64), ints, ts)
     cand = np.empty(na, np.int64)  # the partners of one query triangle (one call site of the narrow phase)
     for j in range(nb):

@@ -49,6 +49,15 @@ def build_grid(P):
     h = max(ext, span / 1024.0, 1e-300)
     for d in range(3):
         dims[d] = max(int(np.floor((hi[:, d].max() - origin[d]) / h)) + 1, 1)
+    keys, tris, big = grid_entries(lo, hi, origin, h, dims)
+    return origin, h, dims, keys, tris, big, lo, hi
+
+
+@njit
+def grid_entries(lo, hi, origin, h, dims):
+    """The grid of boxes ``lo, hi (m, 3)``: (cell keys, their boxes, sorted by cell; the boxes covering more than
+    ``BIG`` cells, kept out)."""
+    m = lo.shape[0]
     count = np.zeros(m, np.int64)
     for t in range(m):
         c = 1
@@ -73,7 +82,7 @@ def build_grid(P):
                     tris[n] = t
                     n += 1
     order = np.argsort(keys, kind="mergesort")
-    return origin, h, dims, keys[order], tris[order], big, lo, hi
+    return keys[order], tris[order], big
 
 
 @njit
