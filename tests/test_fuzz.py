@@ -183,3 +183,18 @@ def test_damaged_geometry_through_the_hair_command_finds_nothing(tmp_path):
     summary = fuzz.geometry_campaign(8, seed=5, findings=tmp_path / "findings")
     assert summary["findings"] == [], summary["findings"]
     assert set(summary["status"]) <= {"0", "1", "2"}
+
+
+def test_alembic_without_its_extra_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+    """Where alembic3d is missing (other platforms: no wheels), an .abc file is refused in one line naming the
+    extra, exit status 2."""
+    import sys
+
+    from dresser.cli import main
+
+    monkeypatch.setitem(sys.modules, "alembic3d", None)  # import alembic3d now raises ImportError
+    path = tmp_path / "groom.abc"
+    path.write_bytes(b"Ogawa" + bytes(64))
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "dresser[alembic]" in err and "\n" not in err

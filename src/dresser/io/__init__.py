@@ -1,7 +1,7 @@
 """Readers and writers, one module per format, behind one :func:`read` / :func:`write` pair.
 
 The format follows the file extension (``.obj``, ``.ply``, ``.tfx``, ``.hair``, ``.usd``/``.usda``/``.usdc``,
-``.json`` for skeletons). Writers go to a temporary file beside the output and rename it when complete,
+``.abc``, ``.json`` for skeletons). Writers go to a temporary file beside the output and rename it when complete,
 so a failed write leaves nothing behind and an existing file is replaced only by a finished one.
 """
 
@@ -132,9 +132,9 @@ def objects(path):
     fmt = format_for(path)
     if not fmt.scene:
         return None
-    from . import usd
+    from . import abc, usd
 
-    return usd.list_objects(path)
+    return (abc if fmt.name == "alembic" else usd).list_objects(path)
 
 
 #: Coordinates beyond this magnitude are taken as corrupt data or nonsensical units (1e8 mm = 100 km).
@@ -195,7 +195,7 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
 
 
 def _register_builtin():
-    from . import cyhair, obj, ply, skeleton_json, tfx, usd
+    from . import abc, cyhair, obj, ply, skeleton_json, tfx, usd
 
     register_format("obj", [".obj"], ("mesh", "curves"), obj.read, obj.write, accepts=("prefer",))
     register_format("ply", [".ply"], ("mesh",), ply.read, ply.write)
@@ -204,6 +204,8 @@ def _register_builtin():
     register_format("usd", [".usd", ".usda", ".usdc"], ("mesh", "curves"), usd.read, usd.write, scene=True,
                     accepts=("object", "prefer"))
     register_format("skeleton-json", [".json"], ("skeleton",), skeleton_json.read, skeleton_json.write)
+    register_format("alembic", [".abc"], ("mesh", "curves"), abc.read, abc.write, scene=True,
+                    accepts=("object", "prefer"))
 
 
 _register_builtin()
