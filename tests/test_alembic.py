@@ -184,3 +184,30 @@ def test_the_command_line_reads_and_writes_alembic(data, tmp_path, capsys):
     assert main(["info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "curves" in text and "root_uv" in text
+
+
+def test_an_indexed_parameter_is_read_expanded(tmp_path):
+    """Houdini and Maya often write indexed parameters (values + indices): read as the values gathered."""
+    import imath
+
+    path = str(tmp_path / "ix.abc")
+
+    def write():
+        archive = Abc.OArchive(path)
+        c = AbcGeom.OCurves(archive.getTop(), "C")
+        P = imath.V3fArray(4)
+        np.asarray(memoryview(P))[...] = np.arange(12).reshape(4, 3)
+        nv = imath.IntArray(2)
+        np.asarray(memoryview(nv))[...] = [2, 2]
+        c.getSchema().set(AbcGeom.OCurvesSchemaSample(P, nv, AbcGeom.CurveType.kLinear,
+                                                      AbcGeom.CurvePeriodicity.kNonPeriodic))
+        p = AbcGeom.OFloatGeomParam(c.getSchema().getArbGeomParams(), "tag", True,
+                                    AbcGeom.GeometryScope.kUniformScope, 1)
+        vals = imath.FloatArray(2)
+        vals[0], vals[1] = 7.5, 2.5
+        idx = imath.UnsignedIntArray(2)
+        idx[0], idx[1] = 1, 0
+        p.set(AbcGeom.OFloatGeomParamSample(vals, idx, AbcGeom.GeometryScope.kUniformScope))
+
+    write()
+    assert io.read(path).curve_attributes["tag"].tolist() == [2.5, 7.5]

@@ -184,19 +184,35 @@ def _arb(path, obj, schema, n_points, n_curves, skip=()):
     arb = schema.getArbGeomParams()
     if not arb.valid():
         return out, types
+    skipped = []
     for i in range(arb.getNumProperties()):
         header = arb.getPropertyHeader(i)
         name = header.getName()
-        if name in skip or not header.isArray():
+        if name in skip:
             continue
-        prop = arb.getProperty(name)
-        try:
-            values = _array(prop.getValue())
-        except (RuntimeError, TypeError, ValueError):
-            continue  # a compound (indexed) parameter: read through its vals below
         scope = header.getMetaData().get("geoScope") or "con"
-        types[name] = str(header.getDataType())
+        try:
+            if header.isArray():
+                values = _array(arb.getProperty(name).getValue())
+                types[name] = str(header.getDataType())
+            elif header.isCompound():  # an indexed parameter: .vals gathered by .indices
+                comp = Abc.ICompoundProperty(arb, name)
+                vals = comp.getProperty(".vals")
+                values = _array(vals.getValue())
+                index = np.asarray(_array(comp.getProperty(".indices").getValue()), np.int64).reshape(-1)
+                if index.size and (index.min() < 0 or index.max() >= values.shape[0]):
+                    raise FormatError(path, f"object {obj.getFullName()}: parameter {name!r} indexes past its values")
+                values = values[index]
+                types[name] = str(comp.getPropertyHeader(".vals").getDataType())
+            else:
+                skipped.append(name)
+                continue
+        except (RuntimeError, TypeError, ValueError, KeyError):
+            skipped.append(name)  # a type the bindings cannot hand over (strings, boxes): named in the metadata
+            continue
         out[name] = (values, scope)
+    if skipped:
+        types["(not read)"] = skipped
     return out, types
 
 
