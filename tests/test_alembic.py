@@ -147,8 +147,20 @@ def test_several_objects_under_transforms_are_named_and_read_in_world_space(data
         io.read(path)
     with pytest.raises(FormatError, match="holds no mesh or curves at /Nope"):
         io.read(f"{path}:/Nope")
-    # the transform is reported when written back (it went into the positions)
-    assert any("transform" in x for x in io.write(tmp_path / "g.abc", g))
+    # written back under the transform it was read from: the same local positions, the same world positions
+    out = tmp_path / "g.abc"
+    assert io.write(out, g) == []  # back in its own space the positions are float32 values again: nothing lost
+    archive, objs = _objects(out)
+    xs = AbcGeom.IXform(objs["/Groom"], Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
+    assert tuple(xs.getTranslation()) == (0.0, 2.0, 0.0)
+    local = AbcGeom.ICurves(objs["/Groom/GroomShape"], Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
+    assert np.allclose(np.array(memoryview(local.getPositions())), groom.P.astype(np.float32), atol=1e-5)
+    assert np.allclose(io.read(out).P, g.P, atol=1e-5)
+    # a path that no longer matches the transforms read: positions in world space, said so
+    import dataclasses
+
+    moved = dataclasses.replace(g, metadata={**dict(g.metadata), "abc_object_path": "/Other/Shape"})
+    assert any("transform" in x for x in io.write(tmp_path / "h.abc", moved))
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "not_ogawa"])

@@ -70,11 +70,11 @@ def list_objects(path):
         raise FormatError(path, f"not a readable Alembic archive: {_one_line(e)}") from None
     out = []
     Abc, AbcGeom, _ = _abc()
-    for obj, _ in meshes:
+    for obj, _, _ in meshes:
         s = AbcGeom.IPolyMesh(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
         out.append({"path": obj.getFullName(), "kind": "mesh", "points": len(s.getPositions()),
                     "faces": len(s.getFaceCounts())})
-    for obj, _ in curves:
+    for obj, _, _ in curves:
         s = AbcGeom.ICurves(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
         out.append({"path": obj.getFullName(), "kind": "curves", "points": len(s.getPositions()),
                     "curves": len(s.getCurvesNumVertices())})
@@ -86,42 +86,45 @@ def _one_line(e):
 
 
 def _geometry(path):
-    """(meshes, curves): lists of (object, world matrix (4, 4) column-vector convention), in the archive's order."""
+    """(meshes, curves): lists of (object, world matrix (4, 4) column-vector convention, the transforms above it:
+    [(name, local matrix (4, 4), inherits)]), in the archive's order."""
     Abc, AbcGeom, _ = _abc()
     archive = Abc.IArchive(os.fspath(path))
     meshes, curves = [], []
-    stack = [(archive.getTop(), np.eye(4))]
+    stack = [(archive.getTop(), np.eye(4), ())]
     while stack:
-        obj, M = stack.pop()
+        obj, M, chain = stack.pop()
         md = obj.getMetaData()
         if AbcGeom.IXform.matches(md):
             sample = AbcGeom.IXform(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
             m = sample.getMatrix()
             local = np.array([[m[i][j] for j in range(4)] for i in range(4)], np.float64).T  # imath: row vectors
-            M = local if sample.getInheritsXforms() is False else M @ local
+            inherits = sample.getInheritsXforms() is not False
+            M = M @ local if inherits else local
+            chain = chain + ((obj.getName(), local, inherits),)
         elif AbcGeom.IPolyMesh.matches(md):
-            meshes.append((obj, M))
+            meshes.append((obj, M, chain))
         elif AbcGeom.ICurves.matches(md):
-            curves.append((obj, M))
+            curves.append((obj, M, chain))
         for i in reversed(range(obj.getNumChildren())):
-            stack.append((obj.getChild(i), M))
+            stack.append((obj.getChild(i), M, chain))
     return meshes, curves
 
 
 def _pick(path, meshes, curves, kind, object, prefer):
     def names(items, limit=5):
-        text = ", ".join(o.getFullName() for o, _ in items[:limit])
+        text = ", ".join(o.getFullName() for o, _, _ in items[:limit])
         return text + (f" and {len(items) - limit} more" if len(items) > limit else "")
 
     if object is not None:
         for items, k in ((meshes, "mesh"), (curves, "curves")):
-            for o, M in items:
+            for o, M, chain in items:
                 if o.getFullName() == object:
                     if kind is not None and kind != k:
                         raise FormatError(path, f"{object} holds {k}, expected {kind}")
-                    return o, M, k
+                    return o, M, chain, k
         held = ", ".join(f"{o.getFullName()} ({k})" for items, k in ((meshes, "mesh"), (curves, "curves"))
-                         for o, _ in items[:5])
+                         for o, _, _ in items[:5])
         raise FormatError(path, f"holds no mesh or curves at {object}; it holds {held or 'no geometry'}")
     if kind is None:
         if meshes and curves:
@@ -142,19 +145,21 @@ def _pick(path, meshes, curves, kind, object, prefer):
     if len(items) > 1:
         raise FormatError(path, f"holds {len(items)} {kind} objects ({names(items)}): name one as "
                                 f"{path}:{items[0][0].getFullName()}")
-    o, M = items[0]
-    return o, M, kind
+    o, M, chain = items[0]
+    return o, M, chain, kind
 
 
 def _read(path, kind, object, prefer):
     meshes, curves = _geometry(path)
-    obj, M, kind = _pick(path, meshes, curves, kind, object, prefer)
+    obj, M, chain, kind = _pick(path, meshes, curves, kind, object, prefer)
     if not np.isfinite(M).all():
         raise FormatError(path, f"object {obj.getFullName()}: its transform is not finite")
     meta = {"abc_object_path": obj.getFullName(), "up_axis": "Y"}
     transform = None if np.array_equal(M, np.eye(4)) else M
     if transform is not None:
         meta["abc_applied_transform"] = transform.tolist()
+        # the transforms above it, to write the object back under them (positions back in its own space)
+        meta["abc_transforms"] = [{"name": n, "matrix": m.tolist(), "inherits": bool(i)} for n, m, i in chain]
     if kind == "mesh":
         return _read_mesh(path, obj, meta, transform)
     return _read_curves(path, obj, meta, transform)
@@ -426,28 +431,66 @@ def _probe(path):
 def write(path, obj, **options):
     if options:
         raise TypeError(f"Alembic takes no options, got {', '.join(options)}")
-    Abc, AbcGeom, imath = _abc()
+    _abc()
     lost = []
     name = str(obj.metadata.get("abc_object_path", "/Groom/GroomShape" if isinstance(obj, Curves)
                                 else "/Mesh/MeshShape"))
     parts = [p for p in name.split("/") if p] or ["Shape"]
     if len(parts) == 1:
         parts = [parts[0], parts[0] + "Shape"]
-    if "abc_applied_transform" in obj.metadata:
-        lost.append("the transform above the object (written into its positions, under identity transforms)")
-    _write_archive(os.fspath(path), obj, parts, lost)
+    chain = _transforms_back(obj, parts, lost)
+    if chain is not None:  # under the transforms it was read from: positions back into the object's own space
+        inv = np.linalg.inv(np.array(obj.metadata["abc_applied_transform"], np.float64))
+        obj = _moved(obj, inv)
+    _write_archive(os.fspath(path), obj, parts, chain, lost)
     return lost
 
 
-def _write_archive(path, obj, parts, lost):
+def _transforms_back(obj, parts, lost):
+    """The transforms read above the object, when they still match its path and invert; else None (and the note)."""
+    meta = obj.metadata
+    if "abc_applied_transform" not in meta:
+        return None
+    chain = meta.get("abc_transforms")
+    try:
+        ok = (chain is not None and [c["name"] for c in chain] == parts[:-1]
+              and np.isfinite(np.linalg.cond(np.array(meta["abc_applied_transform"], np.float64))))
+    except (TypeError, KeyError, ValueError, np.linalg.LinAlgError):
+        ok = False
+    if not ok:
+        lost.append("the transform above the object (written into its positions, under identity transforms)")
+        return None
+    return chain
+
+
+def _moved(obj, M):
+    """``obj`` with its positions (and normals) taken through the 4x4 matrix ``M``."""
+    import dataclasses
+
+    R, t = M[:3, :3], M[:3, 3]
+    if isinstance(obj, Curves):
+        return dataclasses.replace(obj, P=obj.P @ R.T + t)
+    normals = obj.normals
+    if normals is not None:
+        normals = normals @ np.linalg.inv(R)  # normals take the inverse transpose
+        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    return dataclasses.replace(obj, V=obj.V @ R.T + t, normals=normals)
+
+
+def _write_archive(path, obj, parts, chain, lost):
     """Everything Alembic writes lives in this frame: the archive is finished when its objects are released."""
     Abc, AbcGeom, imath = _abc()
     archive = Abc.OArchive(path)
     parent = archive.getTop()
     xforms = []
-    for p in parts[:-1]:
+    for k, p in enumerate(parts[:-1]):
         x = AbcGeom.OXform(parent, p)
-        x.getSchema().set(AbcGeom.XformSample())
+        sample = AbcGeom.XformSample()
+        if chain is not None:
+            m = np.array(chain[k]["matrix"], np.float64).T  # imath: row vectors
+            sample.setMatrix(imath.M44d(*[tuple(float(v) for v in row) for row in m]))
+            sample.setInheritsXforms(bool(chain[k]["inherits"]))
+        x.getSchema().set(sample)
         xforms.append(x)
         parent = x
     if isinstance(obj, Curves):
