@@ -37,6 +37,43 @@ def split_object(path):
     return m.group(1), m.group(2)
 
 
+def pick_object(path, meshes, curves, kind, object, prefer, name, noun, types):
+    """The object of a scene file to read and its kind (USD, Alembic): the one whose ``name(item)`` is ``object``,
+    else the only one of the kind asked (or, in a file holding both kinds, preferred). ``noun``: what the format
+    calls its objects ('prim'); ``types``: its schema names per kind, for the message when there is none."""
+    def names(items, limit=5):
+        text = ", ".join(name(x) for x in items[:limit])
+        return text + (f" and {len(items) - limit} more" if len(items) > limit else "")
+
+    if object is not None:
+        for items, k in ((meshes, "mesh"), (curves, "curves")):
+            for x in items:
+                if name(x) == object:
+                    if kind is not None and kind != k:
+                        raise FormatError(path, f"{object} holds {k}, expected {kind}")
+                    return x, k
+        held = ", ".join(f"{name(x)} ({k})" for items, k in ((meshes, "mesh"), (curves, "curves")) for x in items[:5])
+        raise FormatError(path, f"holds no mesh or curves at {object}; it holds {held or 'no geometry'}")
+    if kind is None:
+        if meshes and curves:
+            if prefer == "curves" and len(curves) == 1:
+                kind = "curves"
+            elif prefer == "mesh" and len(meshes) == 1:
+                kind = "mesh"
+            else:
+                raise FormatError(path, f"holds meshes ({names(meshes)}) and curves ({names(curves)}): name "
+                                        f"one as {path}:{name((curves if prefer == 'curves' else meshes)[0])}")
+        else:
+            kind = "mesh" if meshes else ("curves" if curves else None)
+    items = meshes if kind == "mesh" else curves
+    if not items:
+        raise FormatError(path, f"holds no {types.get(kind, 'mesh or curves')} {noun}")
+    if len(items) > 1:
+        raise FormatError(path, f"holds {len(items)} {kind} {noun}s ({names(items)}): name one as "
+                                f"{path}:{name(items[0])}")
+    return items[0], kind
+
+
 def read_bytes(path):
     """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
     p = Path(path)

@@ -14,7 +14,8 @@ name in ``metadata['abc_object_path']``, so a file with several objects is read 
   ``groom_color`` keep their names.
 - Meshes: positions, faces (Alembic winds polygons clockwise: every face is reversed on reading and again on
   writing, so vertex order and face order never change), texture coordinates (``uv``, per vertex or per corner,
-  indexed or not), normals (``N``), face sets (as the mesh's ``group`` face set), arbitrary parameters.
+  indexed or not), normals (``N``), face sets (as the mesh's ``group`` face set). A mesh's arbitrary parameters are
+  not read yet; its vertex and face attributes are reported as lost when written.
 
 Alembic is Y-up by convention and has no units; dresser does not convert either. Alembic stores positions as
 float32: the float64 precision they cannot hold is reported, as for USD. A damaged archive can make the Alembic
@@ -30,6 +31,7 @@ import sys
 import numpy as np
 
 from ..errors import FormatError, MissingDependencyError
+from ._common import pick_object
 from ..model import Curves, FaceSet, Mesh
 
 ROOT_UV = "groom_root_uv"  # Unreal's name for the root UV of a strand (dresser: root_uv)
@@ -62,14 +64,13 @@ def read(path, kind=None, object=None, prefer=None):
 def list_objects(path):
     """Every curves and mesh object of the archive: dicts of ``path``, ``kind``, ``points`` and ``curves`` /
     ``faces``, meshes first, each in the archive's order."""
-    _abc()
+    Abc, AbcGeom, _ = _abc()
     _probe(path)
     try:
         meshes, curves = _geometry(path)
     except (RuntimeError, ValueError, TypeError) as e:
         raise FormatError(path, f"not a readable Alembic archive: {_one_line(e)}") from None
     out = []
-    Abc, AbcGeom, _ = _abc()
     for obj, _, _ in meshes:
         s = AbcGeom.IPolyMesh(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema().getValue()
         out.append({"path": obj.getFullName(), "kind": "mesh", "points": len(s.getPositions()),
@@ -111,47 +112,10 @@ def _geometry(path):
     return meshes, curves
 
 
-def _pick(path, meshes, curves, kind, object, prefer):
-    def names(items, limit=5):
-        text = ", ".join(o.getFullName() for o, _, _ in items[:limit])
-        return text + (f" and {len(items) - limit} more" if len(items) > limit else "")
-
-    if object is not None:
-        for items, k in ((meshes, "mesh"), (curves, "curves")):
-            for o, M, chain in items:
-                if o.getFullName() == object:
-                    if kind is not None and kind != k:
-                        raise FormatError(path, f"{object} holds {k}, expected {kind}")
-                    return o, M, chain, k
-        held = ", ".join(f"{o.getFullName()} ({k})" for items, k in ((meshes, "mesh"), (curves, "curves"))
-                         for o, _, _ in items[:5])
-        raise FormatError(path, f"holds no mesh or curves at {object}; it holds {held or 'no geometry'}")
-    if kind is None:
-        if meshes and curves:
-            if prefer == "curves" and len(curves) == 1:
-                kind = "curves"
-            elif prefer == "mesh" and len(meshes) == 1:
-                kind = "mesh"
-            else:
-                first = (curves if prefer == "curves" else meshes)[0][0].getFullName()
-                raise FormatError(path, f"holds meshes ({names(meshes)}) and curves ({names(curves)}): name one "
-                                        f"as {path}:{first}")
-        else:
-            kind = "mesh" if meshes else ("curves" if curves else None)
-    items = meshes if kind == "mesh" else curves
-    if not items:
-        what = {"mesh": "IPolyMesh", "curves": "ICurves"}.get(kind, "mesh or curves")
-        raise FormatError(path, f"holds no {what} object")
-    if len(items) > 1:
-        raise FormatError(path, f"holds {len(items)} {kind} objects ({names(items)}): name one as "
-                                f"{path}:{items[0][0].getFullName()}")
-    o, M, chain = items[0]
-    return o, M, chain, kind
-
-
 def _read(path, kind, object, prefer):
     meshes, curves = _geometry(path)
-    obj, M, chain, kind = _pick(path, meshes, curves, kind, object, prefer)
+    (obj, M, chain), kind = pick_object(path, meshes, curves, kind, object, prefer, lambda x: x[0].getFullName(),
+                                        "object", {"mesh": "IPolyMesh", "curves": "ICurves"})
     if not np.isfinite(M).all():
         raise FormatError(path, f"object {obj.getFullName()}: its transform is not finite")
     meta = {"abc_object_path": obj.getFullName(), "up_axis": "Y"}
@@ -182,7 +146,7 @@ def _array(values):
         return np.array([[c[i] for i in range(len(c))] if hasattr(c, "__len__") else c for c in values])
 
 
-def _arb(path, obj, schema, n_points, n_curves, skip=()):
+def _arb(path, obj, schema, skip=()):
     """The arbitrary geometry parameters: ({name: (values, scope name)}, {name: type name})."""
     Abc, AbcGeom, _ = _abc()
     out, types = {}, {}
@@ -268,7 +232,7 @@ def _read_curves(path, obj, meta, transform):
             raise FormatError(path, f"object {obj.getFullName()}: {w.size} widths for {P.shape[0]} points and "
                                     f"{counts.size} curves")
         meta["abc_widths_scope"] = scope
-    arbs, types = _arb(path, obj, schema, P.shape[0], counts.size)
+    arbs, types = _arb(path, obj, schema)
     for name, (values, scope) in arbs.items():
         key = "root_uv" if name == ROOT_UV else name
         values = np.asarray(values)
@@ -615,6 +579,21 @@ def _write_curves(AbcGeom, imath, parent, name, curves, lost):
     return shape
 
 
+def _corner_param(AbcGeom, imath, sample_cls, values, index, flip, what, lost):
+    """A mesh's texture coordinates or normals as an Alembic parameter sample: per corner (facevarying, indexed, in
+    the file's clockwise corner order) when ``index`` is given, else per vertex."""
+    _f32_lost(values, what, lost)
+    array_cls = imath.V2fArray if values.shape[1] == 2 else imath.V3fArray
+    vals = _fill(array_cls, values, np.float32)
+    if index is None:
+        return sample_cls(vals, AbcGeom.GeometryScope.kVertexScope)
+    if (index < 0).any():
+        lost.append(f"{what} of the corners that have none (Alembic: every corner or none)")
+    idx = np.empty_like(index)
+    idx[flip] = np.maximum(index, 0)
+    return sample_cls(vals, _fill(imath.UnsignedIntArray, idx, np.uint32), AbcGeom.GeometryScope.kFacevaryingScope)
+
+
 def _write_mesh(AbcGeom, imath, parent, name, mesh, lost):
     shape = AbcGeom.OPolyMesh(parent, name)
     schema = shape.getSchema()
@@ -625,31 +604,11 @@ def _write_mesh(AbcGeom, imath, parent, name, mesh, lost):
     fv[flip] = mesh.face_vertices  # the file's corner flip[c] is dresser's corner c
     sample = AbcGeom.OPolyMeshSchemaSample(P, _fill(imath.IntArray, fv, np.int32),
                                            _fill(imath.IntArray, mesh.face_sizes, np.int32))
-    fvs = AbcGeom.GeometryScope.kFacevaryingScope
-    if mesh.uv is not None:
-        _f32_lost(mesh.uv, "texture coordinates", lost)
-        if mesh.face_uv is not None:
-            if (mesh.face_uv < 0).any():
-                lost.append("texture coordinates of the corners that have none (Alembic: every corner or none)")
-            idx = np.empty_like(mesh.face_uv)
-            idx[flip] = np.maximum(mesh.face_uv, 0)
-            sample.setUVs(AbcGeom.OV2fGeomParamSample(_fill(imath.V2fArray, mesh.uv, np.float32),
-                                                      _fill(imath.UnsignedIntArray, idx, np.uint32), fvs))
-        else:
-            sample.setUVs(AbcGeom.OV2fGeomParamSample(_fill(imath.V2fArray, mesh.uv, np.float32),
-                                                      AbcGeom.GeometryScope.kVertexScope))
-    if mesh.normals is not None:
-        _f32_lost(mesh.normals, "normals", lost)
-        if mesh.face_normals is not None:
-            if (mesh.face_normals < 0).any():
-                lost.append("normals of the corners that have none (Alembic: every corner or none)")
-            idx = np.empty_like(mesh.face_normals)
-            idx[flip] = np.maximum(mesh.face_normals, 0)
-            sample.setNormals(AbcGeom.ON3fGeomParamSample(_fill(imath.V3fArray, mesh.normals, np.float32),
-                                                          _fill(imath.UnsignedIntArray, idx, np.uint32), fvs))
-        else:
-            sample.setNormals(AbcGeom.ON3fGeomParamSample(_fill(imath.V3fArray, mesh.normals, np.float32),
-                                                          AbcGeom.GeometryScope.kVertexScope))
+    for values, index, what, sample_cls, setter in (
+            (mesh.uv, mesh.face_uv, "texture coordinates", AbcGeom.OV2fGeomParamSample, sample.setUVs),
+            (mesh.normals, mesh.face_normals, "normals", AbcGeom.ON3fGeomParamSample, sample.setNormals)):
+        if values is not None:
+            setter(_corner_param(AbcGeom, imath, sample_cls, values, index, flip, what, lost))
     schema.set(sample)
     sets = []
     groups = mesh.face_sets.get("group")

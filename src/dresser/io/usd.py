@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import FormatError, MissingDependencyError, UnsupportedError
 from ..model import Curves, FaceSet, Mesh
-from ._common import read_bytes
+from ._common import pick_object, read_bytes
 
 _FAMILY_OF_SET = {"group": "group", "object": "object", "material": "materialBind", "smoothing": "smoothing"}
 _SET_OF_FAMILY = {v: k for k, v in _FAMILY_OF_SET.items()}
@@ -260,45 +260,14 @@ def _geometry(stage):
     return meshes, curves
 
 
-def _names(prims, limit=5):
-    names = ", ".join(str(p.GetPath()) for p in prims[:limit])
-    return names + (f" and {len(prims) - limit} more" if len(prims) > limit else "")
-
-
 def _pick(path, meshes, curves, kind, object, prefer):
     """The prim to read and its kind: the one named ``object``, else the only one of the kind asked (or preferred)."""
     from pxr import Sdf
 
-    if object is not None:
-        if not Sdf.Path.IsValidPathString(object):
-            raise FormatError(path, f"{object!r} is not a USD prim path (FILE:/Root/Name)")
-        for prims, k in ((meshes, "mesh"), (curves, "curves")):
-            for prim in prims:
-                if str(prim.GetPath()) == object:
-                    if kind is not None and kind != k:
-                        raise FormatError(path, f"{object} holds {k}, expected {kind}")
-                    return prim, k
-        held = ", ".join(f"{p.GetPath()} ({k})" for ps, k in ((meshes, "mesh"), (curves, "curves")) for p in ps[:5])
-        raise FormatError(path, f"holds no mesh or curves at {object}; it holds {held or 'no geometry'}")
-    if kind is None:
-        if meshes and curves:
-            if prefer == "curves" and len(curves) == 1:
-                kind = "curves"
-            elif prefer == "mesh" and len(meshes) == 1:
-                kind = "mesh"
-            else:
-                raise FormatError(path, f"holds meshes ({_names(meshes)}) and curves ({_names(curves)}): name "
-                                        f"one as {path}:{(curves if prefer == 'curves' else meshes)[0].GetPath()}")
-        else:
-            kind = "mesh" if meshes else ("curves" if curves else None)
-    prims = meshes if kind == "mesh" else curves
-    if not prims:
-        what = {"mesh": "UsdGeomMesh", "curves": "BasisCurves or NurbsCurves"}.get(kind, "mesh or curves")
-        raise FormatError(path, f"holds no {what} prim")
-    if len(prims) > 1:
-        raise FormatError(path, f"holds {len(prims)} {kind} prims ({_names(prims)}): name one as "
-                                f"{path}:{prims[0].GetPath()}")
-    return prims[0], kind
+    if object is not None and not Sdf.Path.IsValidPathString(object):
+        raise FormatError(path, f"{object!r} is not a USD prim path (FILE:/Root/Name)")
+    return pick_object(path, meshes, curves, kind, object, prefer, lambda p: str(p.GetPath()), "prim",
+                       {"mesh": "UsdGeomMesh", "curves": "BasisCurves or NurbsCurves"})
 
 
 def list_objects(path):
