@@ -195,53 +195,24 @@ def _cmd_hair(args):
     skin = binding.params["skin"]
     if not args.quiet and skin.get("left_out"):  # a head in several pieces: say what was taken as its skin
         print(f"{args.source_head}: {skin['summary']}")
-    results, registrations = [], []
-    for path, t, is_other, stand_in in zip(args.target_head, targets, other, stand_ins):
-        reg_report = None
-        if is_other and stand_in is None:
-            from .register import register
+    from .pipeline import hair_onto, hair_summary
 
-            with bar(6, f"registering the source head onto {Path(path).name}", show) as step:
-                # the source's skin as the binding chose it (its roots' piece), the target's by itself
-                reg = register(source, t, source_group=args.head_group or binding.skin_mask,
-                               target_group=args.target_group, progress=step)
-            stand_in, reg_report = reg.mesh, reg.report
-        skin = target_skin = None
-        if is_other:
-            from .geometry.skin import find_skin
-            from .geometry.surface import Surface
-
-            if args.target_group is None:
-                choice = find_skin(t)
-                skin = Surface.from_mesh(t, mask=choice.mask)
-                target_skin = {**choice.report(), "summary": choice.summary()}
-                if not args.quiet and target_skin["left_out"]:
-                    print(f"{path}: {target_skin['summary']}")
-            else:
-                skin = Surface.from_mesh(t, group=args.target_group)
-        with bar(args.iterations, f"retargeting onto {Path(path).name}", show) as step:
-            results.append(binding.apply(t if not is_other else stand_in, energy=args.energy,
-                                         iterations=args.iterations, tol=args.tol, repair=not args.no_repair,
-                                         progress=step, target_skin=skin))
-        registrations.append((reg_report, target_skin))
-    reports = {}
-    for path, out, res, (reg_report, target_skin) in zip(args.target_head, outputs, results, registrations):
-        lost = io.write(out, res.hair, inputs=inputs)
-        rep = dict(res.report)
-        if reg_report is not None:
-            rep["registration"] = reg_report
-        if target_skin is not None:
-            rep["target_skin"] = target_skin
+    results, reports = [], {}
+    for path, out, t, stand_in in zip(args.target_head, outputs, targets, stand_ins):
+        res, rep = hair_onto(binding, source, t, head_group=args.head_group, target_group=args.target_group,
+                             stand_in=stand_in, energy=args.energy, iterations=args.iterations, tol=args.tol,
+                             repair=not args.no_repair, bar=lambda n, d: bar(n, d, show),
+                             say=None if args.quiet else (lambda line, p=path: print(f"{p}: {line}")),
+                             name=Path(path).name)
         rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
                                                                            str(args.hair), str(out))
+        results.append(res)
         reports[str(path)] = rep
+    for out, res, rep in zip(outputs, results, reports.values()):  # nothing is written before every target worked
+        lost = io.write(out, res.hair, inputs=inputs)
         if not args.quiet:
             _print_lost(out, lost)
-            pen = rep["penetrating_points"]
-            print(f"{out}: {rep['points']} points; new penetrations {pen['new']} (source had {pen['source']} inside "
-                  f"on purpose); inverted tets {rep['inverted_tets']}; roots on scalp {rep['root_offset']['on_scalp']}, "
-                  f"max offset {rep['root_offset']['max']:.3g}; length ratio {rep['length_ratio']['median']:.3f} "
-                  f"(head scale {rep['head_scale']:.3f})")
+            print(f"{out}: {hair_summary(rep)}")
     from .report import hair_page
 
     _finish(args, reports, args.target_head, targets, results, inputs, t0,
@@ -251,28 +222,12 @@ def _cmd_hair(args):
 
 
 def _hair_qa_status(reports, allow_imperfect=False):
-    """Exit status of a hair run: 1, with one line per broken guarantee on stderr, where the run's own QA found hair
-    inside the target's skin that was outside the source's, segments through the skin, or scalp roots off the target
-    scalp beyond the root tolerance (the outputs are written so the spots can be looked at), else 0. Hair points in
-    inverted cage tets are reported, not a failure: the default ARAP does not promise none (``--energy flipfree``
-    does, and its report says so)."""
-    broken = []
-    for rep in reports.values():
-        what = []
-        if rep["penetrating_points"]["new"]:
-            what.append(f"{rep['penetrating_points']['new']} new hair points inside the skin")
-        crossing = rep.get("crossing_segments") or {}
-        if crossing.get("after_repair"):
-            what.append(f"{crossing['after_repair']} hair segments through the skin")
-        check = (rep.get("registration") or {}).get("check")
-        if check is not None and not check["passed"]:
-            what.append("the registration onto the target failed its check: " + "; ".join(check["failed"]))
-        roots = rep.get("root_offset") or {}
-        if roots.get("off_scalp"):
-            what.append(f"{roots['off_scalp']} of {roots['on_scalp']} scalp roots off the target scalp (more than "
-                        f"{roots['tolerance']:.3g} away)")
-        if what:
-            broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
+    """Exit status of a hair run: 1, with one line per broken guarantee on stderr (see
+    :func:`dresser.pipeline.hair_failures`; the outputs are written so the spots can be looked at), else 0."""
+    from .pipeline import hair_failures
+
+    broken = [f"dresser: QA failed for {rep['output']}: " + ", ".join(what)
+              for rep in reports.values() if (what := hair_failures(rep))]
     return _qa_exit(broken, allow_imperfect)
 
 
@@ -432,6 +387,8 @@ def _cmd_garment(args):
         for path, b, s in zip(args.target_body, bodies, skels):
             results.append(binding.apply(b, s, iterations=args.iterations))
             step(Path(path).parent.name or Path(path).stem)
+    from .pipeline import garment_summary
+
     reports = {}
     for path, out, res in zip(args.target_body, outputs, results):
         lost = io.write(out, res.garment, inputs=inputs)
@@ -440,13 +397,7 @@ def _cmd_garment(args):
         reports[str(path)] = rep
         if not args.quiet:
             _print_lost(out, lost)
-            pen, bg, sx = rep["penetrating_vertices"], rep["body_garment_crossings"], rep["self_intersections"]
-            dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
-            print(f"{out}: {rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
-                  f"{pen['source']}); body/garment crossings {bg['final']} (source: {bg['source']}); "
-                  f"self-intersections {sx['final']} (source: {sx['source']}); normal deviation median / p95 "
-                  f"{dev['median']:.1f} / {dev['p95']:.1f} deg (step 1: {dev1['median']:.1f} / {dev1['p95']:.1f}); "
-                  f"min clearance {rep['min_clearance']:.3g}")
+            print(f"{out}: {garment_summary(rep)}")
     from .report import garment_page
 
     _finish(args, reports, args.target_body, bodies, results, inputs, t0,
@@ -475,21 +426,12 @@ def _check_bodies(args, source, source_skel, garment, bodies, skels):
 
 
 def _garment_qa_status(reports, allow_imperfect=False):
-    """Exit status of a garment run: 1, with one line per broken guarantee on stderr, where the run's own QA found
-    cloth inside the skin, skin through cloth or cloth through cloth beyond the source's (the outputs are written
-    so the spots can be looked at), else 0."""
-    broken = []
-    for target, rep in reports.items():
-        what = []
-        if rep["penetrating_vertices"]["final"]:
-            what.append(f"{rep['penetrating_vertices']['final']} vertices inside the skin")
-        if rep["body_garment_crossings"]["final"]:
-            what.append(f"{rep['body_garment_crossings']['final']} body/garment edge-triangle crossings")
-        sx = rep["self_intersections"]
-        if sx["final"] > sx["source"]:
-            what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
-        if what:
-            broken.append(f"dresser: QA failed for {rep['output']}: " + ", ".join(what))
+    """Exit status of a garment run: 1, with one line per broken guarantee on stderr (see
+    :func:`dresser.pipeline.garment_failures`; the outputs are written so the spots can be looked at), else 0."""
+    from .pipeline import garment_failures
+
+    broken = [f"dresser: QA failed for {rep['output']}: " + ", ".join(what)
+              for rep in reports.values() if (what := garment_failures(rep))]
     return _qa_exit(broken, allow_imperfect)
 
 
@@ -585,6 +527,24 @@ def _cmd_render(args):
             render_page(path, args.output, **kw)
     if not args.quiet:
         print(args.output)
+    return 0
+
+
+def _cmd_blender_addon(args):
+    from .blender.extension import PLATFORMS, build
+
+    platforms = [p.strip() for item in (args.platform or []) for p in item.split(",") if p.strip()] or None
+    if platforms:
+        bad = [p for p in platforms if p not in PLATFORMS]
+        if bad:
+            from .errors import ValidationError
+
+            raise ValidationError(f"--platform {bad[0]}: not a Blender platform dresser can bundle wheels for; "
+                                  f"use one of {', '.join(PLATFORMS)}")
+    wheels = build(args.output, platforms=platforms, wheels_from=args.wheels)
+    if not args.quiet:
+        print(f"{args.output}: Blender extension with {len(wheels)} wheels ({', '.join(wheels)}); install it in "
+              "Blender with Edit > Preferences > Get Extensions > Install from Disk")
     return 0
 
 
@@ -712,6 +672,16 @@ def build_parser():
     reg.add_argument("--allow-imperfect", action="store_true",
                      help="exit 0 even when the registration fails its own check (it is still printed)")
     reg.set_defaults(func=_cmd_register)
+
+    bla = sub.add_parser("blender-addon", parents=[common], help="build the Blender extension (a .zip to install "
+                                                                 "in Blender 4.2+): the add-on and its wheels")
+    bla.add_argument("-o", "--output", required=True, metavar="ZIP", help="the extension file (.zip)")
+    bla.add_argument("--platform", action="append", metavar="P",
+                     help="Blender platform(s) to bundle wheels for (linux-x64, windows-x64, macos-arm64, macos-x64; "
+                          "repeat or separate by commas; default: this machine's)")
+    bla.add_argument("--wheels", metavar="DIR",
+                     help="take the wheels from this folder instead of the package index (offline)")
+    bla.set_defaults(func=_cmd_blender_addon)
 
     ren = sub.add_parser("render", parents=[common], help="a still picture (PNG) of a report page or of result files (headless Chromium)")
     ren.add_argument("inputs", nargs="+", metavar="RESULT",

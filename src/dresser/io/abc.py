@@ -35,6 +35,11 @@ from ._common import pick_object
 from ..model import Curves, FaceSet, Mesh
 
 ROOT_UV = "groom_root_uv"  # Unreal's name for the root UV of a strand (dresser: root_uv)
+#: Unreal's groom schema: its version, int16 constants on the curves (written on every groom, read into the metadata)
+GROOM_VERSION = ("groom_version_major", "groom_version_minor")
+GROOM_VERSION_WRITTEN = (1, 4)
+#: the parameters Unreal's groom schema types as int16 (the other integers are int32)
+INT16 = frozenset(GROOM_VERSION + ("groom_guide",))
 
 
 def _abc():
@@ -233,6 +238,9 @@ def _read_curves(path, obj, meta, transform):
                                     f"{counts.size} curves")
         meta["abc_widths_scope"] = scope
     arbs, types = _arb(path, obj, schema)
+    version = [arbs.pop(v)[0] for v in GROOM_VERSION if v in arbs]
+    if len(version) == 2 and all(np.asarray(v).size == 1 for v in version):
+        meta["abc_groom_version"] = [int(np.asarray(v).reshape(-1)[0]) for v in version]
     for name, (values, scope) in arbs.items():
         key = "root_uv" if name == ROOT_UV else name
         values = np.asarray(values)
@@ -499,6 +507,12 @@ def _write_param(AbcGeom, imath, arb, name, values, where, lost, what):
                  2: ("OV2fGeomParam", "OV2fGeomParamSample", imath.V2fArray),
                  3: ("OV3fGeomParam", "OV3fGeomParamSample", imath.V3fArray)}
         dtype = np.float32
+    elif values.dtype.kind in "iub" and name in INT16 and width == 1:
+        if values.size and (values.min() < -2**15 or values.max() >= 2**15):
+            lost.append(f"{what} {name!r} (integers beyond 16 bits: Unreal's groom schema types it int16)")
+            return None
+        kinds = {1: ("OInt16GeomParam", "OInt16GeomParamSample", imath.ShortArray)}
+        dtype = np.int16
     elif values.dtype.kind in "iub":
         if values.dtype.kind != "b" and values.size and (values.min() < -2**31 or values.max() >= 2**31):
             lost.append(f"{what} {name!r} (integers beyond 32 bits)")
@@ -575,6 +589,11 @@ def _write_curves(AbcGeom, imath, parent, name, curves, lost):
             params.append(_write_param(AbcGeom, imath, arb, name_, values[:1], "constant", lost, "curve attribute"))
         else:
             params.append(_write_param(AbcGeom, imath, arb, name_, values, "curve", lost, "curve attribute"))
+    # the groom schema's version, which Unreal's importer looks for before it reads any groom_ attribute
+    version = curves.metadata.get("abc_groom_version") or GROOM_VERSION_WRITTEN
+    for name_, v in zip(GROOM_VERSION, version):
+        if name_ not in pa and name_ not in ca:
+            params.append(_write_param(AbcGeom, imath, arb, name_, np.array([int(v)]), "constant", lost, "version"))
     del params, arb, schema
     return shape
 

@@ -1,0 +1,319 @@
+"""The Blender tier: the add-on and dresser's files inside the real Blender (the ``bpy`` wheel, extra ``[blender]``).
+
+Every Blender session runs in a child process (a fresh Blender each time, its user folder in the test's temporary
+folder so nothing of the machine's Blender is touched). Without bpy these tests skip and say so; CI installs it and
+sets DRESSER_REQUIRE_BLENDER=1, which turns the skips into failures.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dresser import io
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+HAS_BPY = importlib.util.find_spec("bpy") is not None
+if not HAS_BPY and os.environ.get("DRESSER_REQUIRE_BLENDER") == "1":
+    raise RuntimeError("DRESSER_REQUIRE_BLENDER=1 but bpy is not installed (pip install -e '.[blender]', Python 3.11)")
+needs_bpy = pytest.mark.skipif(not HAS_BPY, reason="bpy (Blender as a Python module) is not installed: "
+                                                   "pip install -e '.[blender]' on Python 3.11")
+
+#: a common non-identity transform of every object in the operator tests: a rotation about z, scale 2, a shift
+T = np.array([[0.0, -2.0, 0.0, 1.0], [2.0, 0.0, 0.0, 2.0], [0.0, 0.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def blender(tmp_path, script, *args, timeout=600):
+    """Run ``script`` (Python text, with ``blender_scene`` as ``bs`` and bpy imported) in a fresh Blender; returns
+    the JSON object it prints on its last line as ``RESULT {...}``."""
+    path = tmp_path / f"blender_{abs(hash(script)) % 10**8}.py"
+    path.write_text("import sys, json\nimport numpy as np\nimport bpy\nimport blender_scene as bs\n"
+                    "def result(**kw):\n    print('RESULT ' + json.dumps(kw))\n" + textwrap.dedent(script))
+    user = tmp_path / "blender_user"
+    user.mkdir(exist_ok=True)
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(user),
+           "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, str(path), *map(str, args)], capture_output=True, text=True, cwd=tmp_path,
+                          env=env, timeout=timeout)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+def dresser_cli(*args):
+    proc = subprocess.run([sys.executable, "-m", "dresser", "-q", *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+    return proc
+
+
+def f32(obj):
+    """The values Blender stores (float32), back as float64: both sides of a comparison start from them."""
+    if hasattr(obj, "counts"):
+        return obj.with_points(np.asarray(obj.P, np.float32).astype(np.float64))
+    if hasattr(obj, "heads"):
+        from dresser import Skeleton
+
+        return Skeleton(obj.names, obj.parents, np.asarray(obj.heads, np.float32).astype(np.float64),
+                        np.asarray(obj.tails, np.float32).astype(np.float64))
+    return obj.with_points(np.asarray(obj.V, np.float32).astype(np.float64))
+
+
+def moved(P, M):
+    return np.asarray(P) @ M[:3, :3].T + M[:3, 3]
+
+
+def test_importing_dresser_and_its_blender_package_does_not_import_bpy():
+    code = ("import sys, dresser, dresser.blender, dresser.blender.convert, dresser.blender.run, "
+            "dresser.blender.extension, dresser.cli; print('bpy' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "False", proc.stderr
+
+
+@needs_bpy
+def test_operators_on_transformed_objects_give_the_command_lines_results_moved(tmp_path, data):
+    """Hair cards (same topology), hair Curves onto a head of another topology (found from the selection and the
+    hair's surface), and a garment with armatures found from the bodies' Armature modifiers, all under one
+    non-identity transform: the result objects hold exactly the command line's numbers in local coordinates, so in
+    the world they are those results moved by the transform; reports, names, surface and attributes as promised."""
+    heads = data / "heads"
+    src, wide = f32(io.read(heads / "mh_head_00_base.obj")), f32(io.read(heads / "mh_head_05_wide_fat.obj"))
+    cards = f32(io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"))
+    max4 = f32(io.read(data / "hair/tressfx_head_max4/head_max4.obj"))
+    front = f32(io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx"))
+    body, heavy = (f32(io.read(data / f"bodies/{b}/body_skin.obj")) for b in ("neutral_default", "male_heavy"))
+    rig, rig_heavy = (f32(io.read(data / f"bodies/{b}/skeleton_default.json")) for b in ("neutral_default",
+                                                                                          "male_heavy"))
+    fedora = f32(io.read(data / "garments/neutral_default/fedora.obj"))
+    files = {}
+    for name, obj, ext in [("head", src, "obj"), ("wide", wide, "obj"), ("cards", cards, "obj"), ("max4", max4, "obj"),
+                           ("front", front, "tfx"), ("body", body, "obj"), ("heavy", heavy, "obj"),
+                           ("rig", rig, "json"), ("rig_heavy", rig_heavy, "json"), ("fedora", fedora, "obj")]:
+        files[name] = tmp_path / f"{name}.{ext}"
+        io.write(files[name], obj)
+    # the same geometry through the command line, untransformed
+    runs = {
+        "cards": ["hair", "--hair", files["cards"], "--source-head", files["head"], "--target-head", files["wide"]],
+        "front": ["hair", "--hair", files["front"], "--source-head", files["max4"], "--target-head", files["head"]],
+        "fedora": ["garment", "--garment", files["fedora"], "--source-body", files["body"], "--source-skeleton",
+                   files["rig"], "--target-body", files["heavy"], "--target-skeleton", files["rig_heavy"]],
+    }
+    expect = {}
+    for key, argv in runs.items():
+        out = tmp_path / f"cli_{key}.{'tfx' if key == 'front' else 'obj'}"
+        rep = tmp_path / f"cli_{key}.json"
+        proc = dresser_cli(*argv, "-o", out, "--report", rep)
+        assert proc.returncode == 0, proc.stderr
+        got = io.read(out)
+        expect[key] = (got.P if hasattr(got, "counts") else got.V, json.loads(rep.read_text()))
+    np.save(tmp_path / "T.npy", T)
+    res = blender(tmp_path, """
+        import dresser.blender
+        from dresser import io
+        T = np.load("T.npy")
+        bs.empty_scene()
+        dresser.blender.register()
+        obj = {n: bs.mesh_object(n, io.read(f"{n}.obj"), T) for n in ("head", "wide", "cards", "max4", "body", "heavy",
+                                                                      "fedora")}
+        obj["front"] = bs.curves_object("front", io.read("front.tfx"), T, surface=obj["max4"])
+        obj["rig"] = bs.armature_object("rig", io.read("rig.json"), T)
+        obj["rig_heavy"] = bs.armature_object("rig_heavy", io.read("rig_heavy.json"), T)
+        for body, arm in (("body", "rig"), ("heavy", "rig_heavy")):
+            obj[body].modifiers.new("Armature", "ARMATURE").object = obj[arm]
+        material = bpy.data.materials.new("hair_mat")
+        obj["cards"].data.materials.append(material)
+        obj["cards"].modifiers.new("Solidify", "SOLIDIFY")
+        obj["cards"].data.uv_layers.new(name="UVMap")
+        out = {}
+        # 1. named arguments
+        assert bpy.ops.dresser.hair_retarget(hair="cards", source_head="head", targets="wide") == {"FINISHED"}
+        # 2. the selection: the active Curves object, its surface as the source head, the other selected mesh
+        for o in bpy.data.objects:
+            o.select_set(o.name in ("front", "head"))
+        bpy.context.view_layer.objects.active = obj["front"]
+        assert bpy.ops.dresser.hair_retarget() == {"FINISHED"}
+        # 3. a garment: the source from the panel's settings, the armatures from the bodies' modifiers
+        bpy.context.scene.dresser.source_body = obj["body"]
+        for o in bpy.data.objects:
+            o.select_set(o.name in ("fedora", "heavy"))
+        bpy.context.view_layer.objects.active = obj["fedora"]
+        assert bpy.ops.dresser.garment_transfer() == {"FINISHED"}
+        for key, name in (("cards", "cards on wide"), ("front", "front on head"), ("fedora", "fedora on heavy")):
+            new = bpy.data.objects[name]
+            rep = json.loads(new["dresser_report"])
+            np.save(f"local_{key}.npy", bs.local_points(new))
+            np.save(f"world_{key}.npy", bs.world_points(new))
+            out[key] = {"qa": rep["qa"], "report_keys": sorted(rep),
+                        "matrix": [list(r) for r in new.matrix_world],
+                        "collections": [c.name for c in new.users_collection],
+                        "materials": [m.name for m in new.data.materials if m is not None],
+                        "modifiers": [m.type for m in new.modifiers],
+                        "attributes": sorted(a.name for a in new.data.attributes),
+                        "surface": new.data.surface.name if key == "front" and new.data.surface else None,
+                        "uv": (new.data.uv_layers.active.name if key != "front" and new.data.uv_layers.active
+                               else None)}
+        # running again replaces the result instead of piling up copies
+        assert bpy.ops.dresser.hair_retarget(hair="cards", source_head="head", targets="wide") == {"FINISHED"}
+        out["names"] = sorted(o.name for o in bpy.data.objects if " on " in o.name)
+        result(**out)
+    """)
+    assert res["names"] == ["cards on wide", "fedora on heavy", "front on head"]
+    for key in ("cards", "front", "fedora"):
+        P, rep = expect[key]
+        local = np.load(tmp_path / f"local_{key}.npy")
+        world = np.load(tmp_path / f"world_{key}.npy")
+        # the command line's numbers, stored as Blender stores them, in the result object's local coordinates ...
+        assert np.array_equal(local, np.asarray(P, np.float32).astype(np.float64)), key
+        # ... and in the world, the command line's result moved by the common transform
+        scale = float(np.abs(moved(P, T)).max())
+        assert np.abs(world - moved(P, T)).max() <= 4e-7 * scale, key
+        assert np.allclose(res[key]["matrix"], T, rtol=0, atol=1e-6)  # Blender keeps matrices in float32
+        assert res[key]["qa"] == {"passed": True, "failed": []}
+        assert res[key]["collections"] == ["Scene Collection"]
+    assert {"penetrating_points", "root_offset", "length_ratio"} <= set(res["cards"]["report_keys"])
+    assert "registration" in res["front"]["report_keys"] and "target_skin" in res["front"]["report_keys"]
+    assert {"penetrating_vertices", "body_garment_crossings"} <= set(res["fedora"]["report_keys"])
+    assert res["cards"]["materials"] == ["hair_mat"] and res["cards"]["modifiers"] == ["SOLIDIFY"]
+    assert res["cards"]["uv"] == "UVMap"
+    assert res["front"]["surface"] == "head" and "dresser_test_id" in res["front"]["attributes"]
+
+
+@needs_bpy
+def test_bad_input_in_blender_is_one_error_line_and_no_new_object(tmp_path, data):
+    """A source head that is not a mesh, a target that does not exist: the operator is cancelled with one line
+    naming the object, and the scene holds nothing new."""
+    cards = f32(io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"))
+    io.write(tmp_path / "cards.obj", cards)
+    res = blender(tmp_path, """
+        import dresser.blender
+        from dresser import io
+        bs.empty_scene()
+        dresser.blender.register()
+        cards = bs.mesh_object("cards", io.read("cards.obj"))
+        empty = bpy.data.objects.new("not_a_head", None)
+        bpy.context.scene.collection.objects.link(empty)
+        errors = []
+        for kwargs in ({"hair": "cards", "source_head": "not_a_head", "targets": "cards"},
+                       {"hair": "cards", "source_head": "cards", "targets": "missing"}):
+            try:
+                bpy.ops.dresser.hair_retarget(**kwargs)
+                errors.append(None)
+            except RuntimeError as e:
+                errors.append(str(e))
+        result(errors=errors, objects=sorted(o.name for o in bpy.data.objects))
+    """)
+    first, second = res["errors"]
+    assert first is not None and "not_a_head" in first and "not a mesh" in first and "\n" not in first.strip()
+    assert second is not None and "'missing'" in second
+    assert res["objects"] == ["cards", "not_a_head"]
+
+
+@needs_bpy
+def test_a_groom_blender_exports_as_alembic_retargets_and_comes_back(tmp_path, data):
+    """Blender writes a head and its groom as Alembic (Y-up); ``dresser hair`` retargets the groom from that file
+    onto a widened head; Blender imports dresser's Alembic output and sees the curves and positions of the OBJ output
+    of the same run (Blender's import turns Y-up back into its Z-up: (x, y, z) -> (x, -z, y))."""
+    from dresser.demo import widened_cranium
+
+    max4 = f32(io.read(data / "hair/tressfx_head_max4/head_max4.obj"))
+    io.write(tmp_path / "max4.obj", max4)
+    io.write(tmp_path / "front.tfx", f32(io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx")))
+    io.write(tmp_path / "wide.obj", f32(widened_cranium(max4)))
+    blender(tmp_path, """
+        from dresser import io
+        bs.empty_scene()
+        head = bs.mesh_object("max4", io.read("max4.obj"))
+        bs.curves_object("front", io.read("front.tfx"), surface=head)
+        for o in bpy.data.objects:
+            o.select_set(True)
+        assert bpy.ops.wm.alembic_export(filepath="scene.abc", selected=True) == {"FINISHED"}
+        bs.empty_scene()
+        bs.mesh_object("wide", io.read("wide.obj"))
+        bpy.data.objects["wide"].select_set(True)
+        assert bpy.ops.wm.alembic_export(filepath="wide.abc", selected=True) == {"FINISHED"}
+        result()
+    """)
+    info = dresser_cli("info", tmp_path / "scene.abc")
+    assert info.returncode == 0 and "/front" in info.stdout and "/max4" in info.stdout, info.stderr
+    outs = {}
+    for ext in ("abc", "obj"):
+        out = tmp_path / f"front_on_wide.{ext}"
+        proc = dresser_cli("hair", "--hair", tmp_path / "scene.abc", "--source-head", tmp_path / "scene.abc:/max4/max4",
+                           "--target-head", tmp_path / "wide.abc", "-o", out)
+        assert proc.returncode == 0, proc.stderr
+        outs[ext] = io.read(out)
+    assert np.array_equal(outs["abc"].counts, outs["obj"].counts)
+    res = blender(tmp_path, """
+        bs.empty_scene()
+        assert bpy.ops.wm.alembic_import(filepath="front_on_wide.abc") == {"FINISHED"}
+        curves = [o for o in bpy.data.objects if o.type == "CURVES"]
+        assert len(curves) == 1, [o.type for o in bpy.data.objects]
+        c = curves[0]
+        np.save("imported.npy", bs.world_points(c))
+        off = np.empty(len(c.data.curves) + 1, np.int32)
+        c.data.curve_offset_data.foreach_get("value", off)
+        result(counts=np.diff(off).tolist(), names=[o.name for o in bpy.data.objects])
+    """)
+    assert res["counts"] == outs["obj"].counts.tolist()
+    P = outs["obj"].P
+    z_up = np.stack([P[:, 0], -P[:, 2], P[:, 1]], axis=1)  # the file's Y-up in Blender's Z-up
+    got = np.load(tmp_path / "imported.npy")
+    assert np.abs(got - z_up).max() <= 1e-6 * float(np.abs(P).max())
+    # and the source groom moved: the retarget did something
+    src = io.read(f"{tmp_path / 'scene.abc'}:/front/front")
+    assert np.abs(outs["obj"].P - src.P).max() > 1e-3 * float(np.ptp(src.P, axis=0).max())
+
+
+@needs_bpy
+def test_the_extension_zip_installs_into_blender_and_its_operators_run(tmp_path, data):
+    """``dresser blender-addon`` builds the extension (manifest, the add-on, the wheels); Blender installs it, enables
+    it, and the operator runs from the extension's own wheels (the test's dresser taken off the path)."""
+    out = tmp_path / "dresser.zip"
+    proc = dresser_cli("blender-addon", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    import zipfile
+
+    with zipfile.ZipFile(out) as z:
+        names = z.namelist()
+        manifest = z.read("blender_manifest.toml").decode()
+    assert "__init__.py" in names and 'id = "dresser"' in manifest and 'type = "add-on"' in manifest
+    wheels = [n for n in names if n.startswith("wheels/")]
+    assert any("/dresser-" in w for w in wheels) and any("/scipy-" in w for w in wheels)
+    assert not any("/numpy-" in w for w in wheels)  # Blender's own numpy
+    cards = f32(io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"))
+    io.write(tmp_path / "cards.obj", cards)
+    io.write(tmp_path / "head.obj", f32(io.read(data / "heads/mh_head_00_base.obj")))
+    io.write(tmp_path / "child.obj", f32(io.read(data / "heads/mh_head_07_child.obj")))
+    res = blender(tmp_path, f"""
+        import importlib, os
+        from dresser import io
+        bs.empty_scene()
+        head, child, cards = (bs.mesh_object(n, io.read(n + ".obj")) for n in ("head", "child", "cards"))
+        # the test's own dresser off the path: what runs now comes from the extension
+        repo_src = {str(ROOT / "src")!r}
+        for name in [m for m in sys.modules if m == "dresser" or m.startswith("dresser.")]:
+            del sys.modules[name]
+        sys.path[:] = [p for p in sys.path if os.path.realpath(p) != os.path.realpath(repo_src)]
+        sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__.lower()
+                            and "editable" not in repr(f).lower()]
+        r = bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default",
+                                                     enable_on_install=True)
+        assert r == {{"FINISHED"}}, r
+        import dresser
+        enabled = [k for k in bpy.context.preferences.addons.keys() if "dresser" in k]
+        assert bpy.ops.dresser.hair_retarget(hair="cards", source_head="head", targets="child") == {{"FINISHED"}}
+        new = bpy.data.objects["cards on child"]
+        result(enabled=enabled, dresser_file=dresser.__file__, qa=json.loads(new["dresser_report"])["qa"],
+               user=bpy.utils.user_resource("EXTENSIONS"))
+    """, out)
+    assert res["enabled"] == ["bl_ext.user_default.dresser"]
+    assert res["dresser_file"].startswith(res["user"]), res  # the bundled wheel, not the repository
+    assert res["qa"]["passed"]
