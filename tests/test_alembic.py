@@ -43,10 +43,10 @@ def test_a_tressfx_groom_round_trips_with_its_root_uvs_as_unreals_attribute(data
 
 
 def test_unreals_groom_attributes_have_the_names_types_and_scopes_of_its_schema(data, tmp_path):
-    """Unreal's "Alembic for Grooms" schema: groom_version_major / _minor (int16 constants, 1 and 4) on the curves,
-    groom_guide int16, groom_id and groom_group_id int32, groom_root_uv float2 per curve, groom_color float3;
-    checked through alembic3d itself, and read back by dresser with the same values (the version into the
-    metadata, not as curve attributes)."""
+    """Unreal's "Alembic for Grooms" schema: groom_version_major / _minor as int16 properties of the topmost node
+    (1 and 5), groom_guide, groom_id, groom_group_id as int32 and groom_root_uv float2 per curve, groom_color float3;
+    checked through alembic3d itself, and read back by dresser with the same values (the version into the metadata,
+    not as curve attributes), and written again the same way."""
     groom = io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx")
     s = groom.n_curves
     rng = np.random.default_rng(5)
@@ -55,37 +55,38 @@ def test_unreals_groom_attributes_have_the_names_types_and_scopes_of_its_schema(
              "groom_color": rng.random((s, 3)).astype(np.float32)}
     path = tmp_path / "unreal.abc"
     io.write(path, Curves(groom.P.astype(np.float32).astype(np.float64), groom.counts, curve_attributes=attrs))
-    archive, objs = _objects(path)
-    schema = AbcGeom.ICurves(objs["/Groom/GroomShape"], Abc.WrapExistingFlag.kWrapExisting).getSchema()
-    arb = schema.getArbGeomParams()
-    got = {}
-    for i in range(arb.getNumProperties()):
-        h = arb.getPropertyHeader(i)
-        v = arb.getProperty(h.getName()).getValue()
-        try:
-            values = np.array(memoryview(v))
-        except TypeError:  # int16 arrays have no buffer in the bindings
-            values = np.array([v[j] for j in range(len(v))])
-        got[h.getName()] = (str(h.getDataType()), h.getMetaData().get("geoScope"), values)
-    assert got["groom_version_major"][:2] == ("int16_t", "con") and got["groom_version_major"][2].tolist() == [1]
-    assert got["groom_version_minor"][:2] == ("int16_t", "con") and got["groom_version_minor"][2].tolist() == [4]
-    assert got["groom_guide"][:2] == ("int16_t", "uni")
-    assert got["groom_id"][:2] == ("int32_t", "uni") and got["groom_group_id"][:2] == ("int32_t", "uni")
+
+    def inspect(p):
+        archive, objs = _objects(p)
+        top = objs["/Groom"]
+        user = AbcGeom.IXform(top, Abc.WrapExistingFlag.kWrapExisting).getSchema().getUserProperties()
+        version = {n: (str(user.getPropertyHeader(n).getDataType()), user.getProperty(n).getValue())
+                   for n in ("groom_version_major", "groom_version_minor")}
+        arb = AbcGeom.ICurves(objs["/Groom/GroomShape"], Abc.WrapExistingFlag.kWrapExisting).getSchema() \
+            .getArbGeomParams()
+        params = {}
+        for i in range(arb.getNumProperties()):
+            h = arb.getPropertyHeader(i)
+            params[h.getName()] = (str(h.getDataType()), h.getMetaData().get("geoScope"),
+                                   np.array(memoryview(arb.getProperty(h.getName()).getValue())))
+        return version, params
+
+    version, got = inspect(path)
+    assert version == {"groom_version_major": ("int16_t", 1), "groom_version_minor": ("int16_t", 5)}
+    assert got["groom_guide"][:2] == ("int32_t", "uni") and got["groom_id"][:2] == ("int32_t", "uni")
+    assert got["groom_group_id"][:2] == ("int32_t", "uni")
     assert got["groom_root_uv"][:2] == ("float32_t[2]", "uni") and got["groom_color"][:2] == ("float32_t[3]", "uni")
     assert np.array_equal(got["groom_guide"][2].reshape(-1), attrs["groom_guide"])
+    assert "groom_version_major" not in got
     back = io.read(path)
-    assert tuple(back.metadata["abc_groom_version"]) == (1, 4) and "groom_version_major" not in back.curve_attributes
+    assert tuple(back.metadata["abc_groom_version"]) == (1, 5) and "groom_version_major" not in back.curve_attributes
     for name in ("groom_guide", "groom_id", "groom_group_id", "groom_color"):
         assert np.array_equal(back.curve_attributes[name], attrs[name]), name
-    # what was read writes the same parameters again (the version once)
+    # what was read writes the same again
     again = tmp_path / "again.abc"
     assert io.write(again, back) == []
-    archive2, objs2 = _objects(again)
-    arb2 = AbcGeom.ICurves(objs2["/Groom/GroomShape"], Abc.WrapExistingFlag.kWrapExisting).getSchema().getArbGeomParams()
-    assert sorted(arb2.getPropertyHeader(i).getName() for i in range(arb2.getNumProperties())) == sorted(got)
-    # an id Unreal types int16 that does not fit is reported, not wrapped
-    big = Curves(groom.P, groom.counts, curve_attributes={"groom_guide": np.full(s, 40000)})
-    assert any("groom_guide" in item and "16 bits" in item for item in io.write(tmp_path / "big.abc", big))
+    version2, got2 = inspect(again)
+    assert version2 == version and sorted(got2) == sorted(got)
 
 
 def test_cubic_and_variable_order_curves_widths_and_point_attributes(tmp_path):

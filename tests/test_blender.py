@@ -78,6 +78,15 @@ def test_importing_dresser_and_its_blender_package_does_not_import_bpy():
     assert proc.returncode == 0 and proc.stdout.strip() == "False", proc.stderr
 
 
+def test_the_extension_command_refuses_bad_arguments_in_one_line(tmp_path):
+    for argv, words in ((["-o", tmp_path / "x.txt"], "a Blender extension is a .zip file"),
+                        (["-o", tmp_path / "x.zip", "--platform", "amiga"], "--platform amiga"),
+                        (["-o", tmp_path / "x.zip", "--wheels", tmp_path / "nowhere"], "not a folder")):
+        proc = dresser_cli("blender-addon", *argv)
+        assert proc.returncode == 2 and words in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, argv
+    assert not list(tmp_path.iterdir())
+
+
 @needs_bpy
 def test_operators_on_transformed_objects_give_the_command_lines_results_moved(tmp_path, data):
     """Hair cards (same topology), hair Curves onto a head of another topology (found from the selection and the
@@ -187,6 +196,46 @@ def test_operators_on_transformed_objects_give_the_command_lines_results_moved(t
 
 
 @needs_bpy
+def test_a_target_head_is_read_as_blender_shows_it(tmp_path, data):
+    """A target head whose shape comes from a shape key (the base head's data, the wide head as a key at 1.0) is
+    read evaluated: the result is the command line's on the evaluated vertices Blender shows, not on the basis."""
+    heads = data / "heads"
+    base, wide = f32(io.read(heads / "mh_head_00_base.obj")), f32(io.read(heads / "mh_head_05_wide_fat.obj"))
+    io.write(tmp_path / "head.obj", base)
+    io.write(tmp_path / "wide.obj", wide)
+    io.write(tmp_path / "cards.obj", f32(io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj")))
+    blender(tmp_path, """
+        import dresser.blender
+        from dresser import io
+        bs.empty_scene()
+        dresser.blender.register()
+        head, cards = bs.mesh_object("head", io.read("head.obj")), bs.mesh_object("cards", io.read("cards.obj"))
+        keyed = bs.mesh_object("keyed", io.read("head.obj"))
+        keyed.shape_key_add(name="Basis")
+        key = keyed.shape_key_add(name="wide")
+        key.data.foreach_set("co", np.asarray(io.read("wide.obj").V, np.float32).ravel())
+        key.value = 1.0
+        assert bpy.ops.dresser.hair_retarget(hair="cards", source_head="head", targets="keyed") == {"FINISHED"}
+        ev = keyed.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        me = ev.to_mesh()
+        co = np.empty(len(me.vertices) * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        ev.to_mesh_clear()
+        np.save("evaluated.npy", co.reshape(-1, 3).astype(np.float64))
+        np.save("result.npy", bs.local_points(bpy.data.objects["cards on keyed"]))
+        result()
+    """)
+    evaluated = np.load(tmp_path / "evaluated.npy")
+    assert np.abs(evaluated - wide.V).max() < 1e-5 and np.abs(evaluated - base.V).max() > 0.1
+    io.write(tmp_path / "shown.obj", base.with_points(evaluated))
+    out = tmp_path / "cli.obj"
+    proc = dresser_cli("hair", "--hair", tmp_path / "cards.obj", "--source-head", tmp_path / "head.obj",
+                       "--target-head", tmp_path / "shown.obj", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert np.array_equal(np.load(tmp_path / "result.npy"), io.read(out).V.astype(np.float32).astype(np.float64))
+
+
+@needs_bpy
 def test_bad_input_in_blender_is_one_error_line_and_no_new_object(tmp_path, data):
     """A source head that is not a mesh, a target that does not exist: the operator is cancelled with one line
     naming the object, and the scene holds nothing new."""
@@ -288,6 +337,20 @@ def test_the_extension_zip_installs_into_blender_and_its_operators_run(tmp_path,
     wheels = [n for n in names if n.startswith("wheels/")]
     assert any("/dresser-" in w for w in wheels) and any("/scipy-" in w for w in wheels)
     assert not any("/numpy-" in w for w in wheels)  # Blender's own numpy
+    # offline from a folder of the same wheels: the same bytes (deterministic), and a folder missing one is refused
+    folder = tmp_path / "wheels"
+    folder.mkdir()
+    with zipfile.ZipFile(out) as z:
+        for w in wheels:
+            if "/dresser-" not in w:
+                (folder / w.split("/")[1]).write_bytes(z.read(w))
+    again = tmp_path / "again.zip"
+    proc = dresser_cli("blender-addon", "-o", again, "--wheels", folder)
+    assert proc.returncode == 0, proc.stderr
+    assert again.read_bytes() == out.read_bytes()
+    next(folder.glob("scipy-*.whl")).unlink()
+    proc = dresser_cli("blender-addon", "-o", tmp_path / "none.zip", "--wheels", folder)
+    assert proc.returncode == 2 and "no wheel of scipy" in proc.stderr and not (tmp_path / "none.zip").exists()
     cards = f32(io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj"))
     io.write(tmp_path / "cards.obj", cards)
     io.write(tmp_path / "head.obj", f32(io.read(data / "heads/mh_head_00_base.obj")))

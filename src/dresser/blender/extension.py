@@ -3,7 +3,8 @@
 The zip holds ``blender_manifest.toml``, an ``__init__.py`` whose ``register()`` / ``unregister()`` are
 :mod:`dresser.blender`'s, and under ``wheels/`` the wheels Blender installs into the extension's own site-packages:
 dresser itself (built here from the installed package's files) and its dependencies for each platform asked for, from
-pip (``pip download``, binary wheels only, for Blender's CPython 3.11; from a folder with ``wheels_from``, offline).
+pip (``pip download``, binary wheels only, for Blender's CPython 3.11), or offline the fitting wheels of a folder
+(``wheels_from``: every dependency must be there, e.g. a folder an earlier ``pip download`` filled).
 numpy is not bundled: Blender brings its own (1.26.4 in Blender 5.0), and the other wheels are resolved against that
 version so they work with it.
 
@@ -77,7 +78,7 @@ def requirements():
     return [r for r in out if re.split(r"[ <>=!~;\[]", r, maxsplit=1)[0].lower() != "numpy"]
 
 
-def _pip_download(dest, platform, wheels_from):
+def _pip_download(dest, platform):
     if platform not in PLATFORMS:
         raise DresserError(f"--platform {platform}: dresser's dependencies have no wheels named for it here; "
                            f"use one of {', '.join(PLATFORMS)}")
@@ -90,12 +91,48 @@ def _pip_download(dest, platform, wheels_from):
                "-c", str(constraints)]
         for tag in PLATFORMS[platform] + ("any",):
             cmd += ["--platform", tag]
-        if wheels_from is not None:
-            cmd += ["--no-index", "--find-links", str(wheels_from)]
         proc = subprocess.run(cmd + requirements(), capture_output=True, text=True)
         if proc.returncode != 0:
             last = (proc.stderr.strip().splitlines() or ["pip failed"])[-1]
             raise DresserError(f"could not get the wheels for {platform}: {last}")
+
+
+def _dist_name(req):
+    return re.split(r"[ <>=!~;\[(]", req, maxsplit=1)[0].lower().replace("-", "_")
+
+
+def _fits(wheel, platform):
+    """Whether a wheel file name fits Blender's CPython 3.11 on ``platform`` (by its tags)."""
+    parts = wheel[:-4].split("-")
+    if len(parts) < 5:
+        return False
+    py, abi, plat = parts[-3].split("."), parts[-2].split("."), parts[-1].split(".")
+    cp = "cp" + BLENDER_PYTHON.replace(".", "")
+    if not (cp in py or "py3" in py or any(a == "abi3" for a in abi)):
+        return False
+    if "any" in plat:
+        return True
+    arch = {"linux-x64": ("manylinux", "_x86_64"), "windows-x64": ("win", "_amd64"),
+            "macos-arm64": ("macosx", "_arm64"), "macos-x64": ("macosx", "_x86_64")}[platform]
+    return any(t.startswith(arch[0]) and (t.endswith(arch[1]) or (platform.startswith("macos")
+                                                                 and t.endswith("_universal2"))) for t in plat)
+
+
+def _from_folder(dest, platform, folder):
+    """The wheels of ``folder`` that fit ``platform`` (numpy left out), copied to ``dest``; every dependency must be
+    there (the folder is what gets bundled: no resolution offline)."""
+    import shutil
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DresserError(f"--wheels {folder}: not a folder")
+    fitting = sorted(w.name for w in folder.glob("*.whl") if _fits(w.name, platform))
+    have = {w.split("-")[0].lower() for w in fitting}
+    missing = [_dist_name(r) for r in requirements() if _dist_name(r) not in have]
+    if missing:
+        raise DresserError(f"--wheels {folder}: no wheel of {missing[0]} for {platform} (CPython {BLENDER_PYTHON})")
+    for name in fitting:
+        shutil.copyfile(folder / name, dest / name)
 
 
 def _record_line(name, data):
@@ -168,7 +205,10 @@ def build(out, platforms=None, wheels_from=None, inputs=()):
         for platform in platforms:
             dest = Path(tmp) / platform
             dest.mkdir()
-            _pip_download(dest, platform, wheels_from)
+            if wheels_from is None:
+                _pip_download(dest, platform)
+            else:
+                _from_folder(dest, platform, wheels_from)
             for w in sorted(dest.glob("*.whl")):
                 if not w.name.lower().startswith("numpy-"):
                     wheels[w.name] = w.read_bytes()

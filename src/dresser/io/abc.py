@@ -35,11 +35,10 @@ from ._common import pick_object
 from ..model import Curves, FaceSet, Mesh
 
 ROOT_UV = "groom_root_uv"  # Unreal's name for the root UV of a strand (dresser: root_uv)
-#: Unreal's groom schema: its version, int16 constants on the curves (written on every groom, read into the metadata)
+#: Unreal's groom schema: its version, int16 properties of the topmost node (written on every groom as user properties
+#: of the top transform; read from there, the curves' own properties or parameters, into the metadata)
 GROOM_VERSION = ("groom_version_major", "groom_version_minor")
-GROOM_VERSION_WRITTEN = (1, 4)
-#: the parameters Unreal's groom schema types as int16 (the other integers are int32)
-INT16 = frozenset(GROOM_VERSION + ("groom_guide",))
+GROOM_VERSION_WRITTEN = (1, 5)
 
 
 def _abc():
@@ -190,6 +189,41 @@ def _arb(path, obj, schema, skip=()):
     return out, types
 
 
+def _groom_version(obj, schema, arbs):
+    """Unreal's groom schema version [major, minor] where a file has it: parameters of the curves (taken out of
+    ``arbs``), or properties (user properties first) of the curves or of a transform above them; else None."""
+    Abc, _, _ = _abc()
+    found = [arbs.pop(v)[0] for v in GROOM_VERSION if v in arbs]
+    if len(found) == 2 and all(np.asarray(v).size == 1 for v in found):
+        return [int(np.asarray(v).reshape(-1)[0]) for v in found]
+    node = obj
+    while node is not None and node.valid():
+        for props in _property_sets(Abc, node):
+            try:
+                if all(props.getPropertyHeader(v) is not None for v in GROOM_VERSION):
+                    return [int(props.getProperty(v).getValue()) for v in GROOM_VERSION]
+            except (RuntimeError, TypeError, ValueError, AttributeError):
+                pass
+        parent = node.getParent()
+        node = parent if parent is not None and parent.getFullName() != node.getFullName() else None
+    return None
+
+
+def _property_sets(Abc, node):
+    out = []
+    props = node.getProperties()
+    for i in range(props.getNumProperties()):
+        header = props.getPropertyHeader(i)
+        if header.isCompound():  # the schema's compound: its user properties, then itself
+            schema = Abc.ICompoundProperty(props, header.getName())
+            for j in range(schema.getNumProperties()):
+                if schema.getPropertyHeader(j).getName() == ".userProperties":
+                    out.append(Abc.ICompoundProperty(schema, ".userProperties"))
+            out.append(schema)
+    out.append(props)
+    return out
+
+
 def _read_curves(path, obj, meta, transform):
     Abc, AbcGeom, _ = _abc()
     schema = AbcGeom.ICurves(obj, Abc.WrapExistingFlag.kWrapExisting).getSchema()
@@ -238,9 +272,9 @@ def _read_curves(path, obj, meta, transform):
                                     f"{counts.size} curves")
         meta["abc_widths_scope"] = scope
     arbs, types = _arb(path, obj, schema)
-    version = [arbs.pop(v)[0] for v in GROOM_VERSION if v in arbs]
-    if len(version) == 2 and all(np.asarray(v).size == 1 for v in version):
-        meta["abc_groom_version"] = [int(np.asarray(v).reshape(-1)[0]) for v in version]
+    version = _groom_version(obj, schema, arbs)
+    if version is not None:
+        meta["abc_groom_version"] = version
     for name, (values, scope) in arbs.items():
         key = "root_uv" if name == ROOT_UV else name
         values = np.asarray(values)
@@ -467,6 +501,13 @@ def _write_archive(path, obj, parts, chain, lost):
         parent = x
     if isinstance(obj, Curves):
         shape = _write_curves(AbcGeom, imath, parent, parts[-1], obj, lost)
+        # Unreal's groom schema: its version as int16 properties of the topmost node
+        top = xforms[0] if xforms else shape
+        props = top.getSchema().getUserProperties()
+        version = obj.metadata.get("abc_groom_version") or GROOM_VERSION_WRITTEN
+        for name, v in zip(GROOM_VERSION, version):
+            Abc.OInt16Property(props, name).setValue(int(v))
+        del props, top
     else:
         shape = _write_mesh(AbcGeom, imath, parent, parts[-1], obj, lost)
     del shape, xforms, parent, archive
@@ -507,12 +548,6 @@ def _write_param(AbcGeom, imath, arb, name, values, where, lost, what):
                  2: ("OV2fGeomParam", "OV2fGeomParamSample", imath.V2fArray),
                  3: ("OV3fGeomParam", "OV3fGeomParamSample", imath.V3fArray)}
         dtype = np.float32
-    elif values.dtype.kind in "iub" and name in INT16 and width == 1:
-        if values.size and (values.min() < -2**15 or values.max() >= 2**15):
-            lost.append(f"{what} {name!r} (integers beyond 16 bits: Unreal's groom schema types it int16)")
-            return None
-        kinds = {1: ("OInt16GeomParam", "OInt16GeomParamSample", imath.ShortArray)}
-        dtype = np.int16
     elif values.dtype.kind in "iub":
         if values.dtype.kind != "b" and values.size and (values.min() < -2**31 or values.max() >= 2**31):
             lost.append(f"{what} {name!r} (integers beyond 32 bits)")
@@ -589,11 +624,6 @@ def _write_curves(AbcGeom, imath, parent, name, curves, lost):
             params.append(_write_param(AbcGeom, imath, arb, name_, values[:1], "constant", lost, "curve attribute"))
         else:
             params.append(_write_param(AbcGeom, imath, arb, name_, values, "curve", lost, "curve attribute"))
-    # the groom schema's version, which Unreal's importer looks for before it reads any groom_ attribute
-    version = curves.metadata.get("abc_groom_version") or GROOM_VERSION_WRITTEN
-    for name_, v in zip(GROOM_VERSION, version):
-        if name_ not in pa and name_ not in ca:
-            params.append(_write_param(AbcGeom, imath, arb, name_, np.array([int(v)]), "constant", lost, "version"))
     del params, arb, schema
     return shape
 
