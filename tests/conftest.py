@@ -27,6 +27,54 @@ def data():
     return DATA
 
 
+#: USD's own validators may say this of a file whose data carries no units: dresser then leaves metersPerUnit out
+#: (and says so) instead of claiming centimetres
+UNITS_UNKNOWN = "MissingMetersPerUnitMetadata"
+
+
+def usd_validation_errors(path):
+    """[(validator, message)] of every USD validator (pxr.UsdValidation) on the file at ``path``."""
+    from pxr import Usd, UsdValidation
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    stage = Usd.Stage.Open(str(path))
+    try:
+        return [(e.GetName(), e.GetMessage()) for e in UsdValidation.ValidationContext(validators).Validate(stage)]
+    finally:
+        del stage
+
+
+@pytest.fixture(autouse=True)
+def every_usd_file_dresser_writes_passes_usds_validators(monkeypatch):
+    """Every USD file written through ``dresser.io.write`` during a test (the library, and the command line run in
+    the test's process) goes through all of USD's validators at the end of the test: none may complain, except that
+    the units are missing where the data had none."""
+    import importlib.util
+
+    if importlib.util.find_spec("pxr") is None:
+        yield
+        return
+    import dresser.io as dio
+
+    written, real = [], dio.write
+
+    def spy(path, obj, **kw):
+        lost = real(path, obj, **kw)
+        if str(path).lower().endswith((".usd", ".usda", ".usdc")):
+            written.append((Path(path), obj))
+        return lost
+
+    monkeypatch.setattr(dio, "write", spy)
+    yield
+    for path, obj in written:
+        if not path.exists():
+            continue
+        errors = usd_validation_errors(path)
+        known = obj.metadata.get("meters_per_unit") is not None
+        bad = [e for e in errors if known or e[0] != UNITS_UNKNOWN]
+        assert not bad, f"{path}: USD's validators: {bad}"
+
+
 def _close(x, y, rtol):
     """Arrays (or Nones) equal: exactly, or to ``rtol`` of their magnitude; strings compared as text."""
     if x is None or y is None:

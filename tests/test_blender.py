@@ -380,3 +380,90 @@ def test_the_extension_zip_installs_into_blender_and_its_operators_run(tmp_path,
     assert res["enabled"] == ["bl_ext.user_default.dresser"]
     assert res["dresser_file"].startswith(res["user"]), res  # the bundled wheel, not the repository
     assert res["qa"]["passed"]
+
+
+@needs_bpy
+def test_blender_imports_dressers_usd_head_at_its_size_and_a_groom_with_its_attributes(tmp_path, data):
+    """Issue 19: the MakeHuman head converted with --units dm arrives in Blender at its real size (17.6 cm wide, not
+    1.8 cm), and a groom written as USD brings its root UVs (Blender's surface_uv_coordinate), widths (Blender's
+    radius, half of them), ids and groups as Blender attributes; USD's validators say nothing of either file."""
+    from conftest import usd_validation_errors
+
+    from dresser.model import Curves
+
+    head = data / "heads/mh_head_00_base.obj"
+    proc = dresser_cli("convert", head, tmp_path / "head.usda", "--units", "dm")
+    assert proc.returncode == 0, proc.stderr
+    tfx = io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx")
+    s, k = tfx.n_curves, tfx.P.shape[0]
+    rng = np.random.default_rng(4)
+    groom = Curves(tfx.P.astype(np.float32).astype(np.float64), tfx.counts,
+                   point_attributes={"width": rng.uniform(0.01, 0.05, k).astype(np.float32)},
+                   curve_attributes={"root_uv": rng.random((s, 2)).astype(np.float32), "id": np.arange(s) * 7,
+                                     "group": np.arange(s) % 3},
+                   metadata={"meters_per_unit": 0.01 * 0.316})  # TressFX's head_max4 units
+    assert io.write(tmp_path / "groom.usda", groom) == []
+    for f in ("head.usda", "groom.usda"):
+        assert usd_validation_errors(tmp_path / f) == [], f
+    res = blender(tmp_path, """
+        out = {}
+        for name in ("head", "groom"):
+            bs.empty_scene()
+            assert bpy.ops.wm.usd_import(filepath=name + ".usda") == {"FINISHED"}
+            (obj,) = [o for o in bpy.data.objects if o.type in ("MESH", "CURVES")]
+            out[name] = {"type": obj.type, "dimensions": list(obj.dimensions)}
+            if obj.type == "CURVES":
+                attrs = obj.data.attributes
+                out[name]["attributes"] = {a.name: [a.data_type, a.domain] for a in attrs}
+                def get(name, field, width, dtype):
+                    buf = np.empty(len(attrs[name].data) * width, dtype)
+                    attrs[name].data.foreach_get(field, buf)
+                    return buf.reshape(-1, width).tolist() if width > 1 else buf.tolist()
+                out[name]["uv"] = get("surface_uv_coordinate", "vector", 2, np.float32)
+                out[name]["radius"] = get("radius", "value", 1, np.float32)
+                out[name]["id"] = get("id", "value", 1, np.int32)
+                out[name]["group"] = get("group", "value", 1, np.int32)
+        result(**out)
+    """)
+    mesh = io.read(head)
+    width_dm = float(np.ptp(mesh.V[:, 0]))
+    assert res["head"]["type"] == "MESH"
+    assert abs(res["head"]["dimensions"][0] - 0.1 * width_dm) < 1e-4  # metres: 0.176 m
+    assert 0.15 < res["head"]["dimensions"][0] < 0.20
+    g = res["groom"]
+    assert g["type"] == "CURVES"
+    assert g["attributes"]["surface_uv_coordinate"] == ["FLOAT2", "CURVE"]
+    assert g["attributes"]["id"] == ["INT", "CURVE"] and g["attributes"]["group"] == ["INT", "CURVE"]
+    assert np.array_equal(np.float32(g["uv"]), groom.curve_attributes["root_uv"])
+    assert np.allclose(g["radius"], groom.point_attributes["width"] / 2, rtol=1e-6)
+    assert g["id"] == (np.arange(s) * 7).tolist() and g["group"] == (np.arange(s) % 3).tolist()
+    size = sorted(g["dimensions"])
+    expect = sorted(np.ptp(groom.P, axis=0) * 0.01 * 0.316)
+    # in metres, whatever axis Blender turned it to (its bounds include the strands' radius)
+    assert np.allclose(size, expect, rtol=1e-5, atol=float(groom.point_attributes["width"].max()) * 0.01 * 0.316)
+
+
+@needs_bpy
+def test_dresser_reads_blenders_own_usd_export_of_a_groom_in_the_default_scene(tmp_path, data):
+    """Blender's USD export of a groom also holds the default scene (cube, camera, light): dresser lists both, takes
+    the curves as the hair, reads Blender's surface_uv_coordinate as the root UVs, its metres and Z-up."""
+    io.write(tmp_path / "front.tfx", f32(io.read(data / "hair/tressfx_head_max4/hair_front_16_guide.tfx")))
+    blender(tmp_path, """
+        from dresser import io
+        bpy.ops.wm.read_factory_settings()  # the default scene
+        g = io.read("front.tfx")
+        o = bs.curves_object("groom", g)
+        a = o.data.attributes.new("surface_uv_coordinate", "FLOAT2", "CURVE")
+        a.data.foreach_set("vector", np.tile([0.25, 0.75], g.n_curves).astype(np.float32))
+        assert bpy.ops.wm.usd_export(filepath="blender.usda") == {"FINISHED"}
+        np.save("world.npy", bs.world_points(o))
+        result(objects=sorted(ob.name for ob in bpy.data.objects))
+    """)
+    info = dresser_cli("info", tmp_path / "blender.usda")
+    assert info.returncode == 0 and "/Cube" in info.stdout and "/groom" in info.stdout
+    hair = io.read(tmp_path / "blender.usda", prefer="curves")
+    src = io.read(tmp_path / "front.tfx")
+    assert np.array_equal(hair.counts, src.counts)
+    assert np.abs(hair.P - np.load(tmp_path / "world.npy")).max() <= 1e-5 * float(np.abs(src.P).max())
+    assert np.array_equal(hair.curve_attributes["root_uv"], np.tile([0.25, 0.75], (src.n_curves, 1)).astype(np.float32))
+    assert hair.metadata["meters_per_unit"] == 1.0 and hair.metadata["up_axis"] == "Z"

@@ -203,11 +203,22 @@ def test_usd_basis_curves_keep_widths_and_primvars(tmp_path):
                curve_attributes={"id": np.array([11, 12]), "group": np.array(["fringe", "back"]),
                                  "guide": np.array([True, False]), "root_uv": rng.random((2, 2))})
     for ext in (".usda", ".usdc"):
-        assert io.write(tmp_path / f"w{ext}", c) == []
+        # the types DCCs read (float32 with their roles): float64 colours and UVs lose precision, and say so
+        assert sorted(io.write(tmp_path / f"w{ext}", c)) == [
+            "float64 precision of curve attribute 'root_uv' (USD texCoord2f[] is float32)",
+            "float64 precision of point attribute 'color' (USD color3f[] is float32)"]
         back = io.read(tmp_path / f"w{ext}")
-        assert curves_differences(c, back) == []
+        assert curves_differences(c, back, rtol=1e-7) == []
+        # float32 data goes through exactly, and writing what was read gives the same
+        c32 = Curves(P, [4, 6], point_attributes={**c.point_attributes,
+                                                  "color": c.point_attributes["color"].astype(np.float32)},
+                     curve_attributes={**c.curve_attributes, "root_uv": c.curve_attributes["root_uv"].astype(np.float32)})
+        assert io.write(tmp_path / f"x{ext}", c32) == []
+        assert curves_differences(c32, io.read(tmp_path / f"x{ext}")) == []
     text = (tmp_path / "w.usda").read_text()
     assert 'uniform token type = "linear"' in text and "widths" in text and 'interpolation = "uniform"' in text
+    assert "texCoord2f[] primvars:surface_uv_coordinate" in text and "color3f[] primvars:color" in text
+    assert "int[] primvars:id" in text and "float[] widths" in text
     lost = io.write(tmp_path / "w.obj", c)
     assert "point attribute 'width'" in lost and "curve attribute 'id'" in lost
     assert io.read(tmp_path / "w.obj").curve_attributes["group"].tolist() == ["fringe", "back"]

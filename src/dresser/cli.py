@@ -88,21 +88,39 @@ def _cmd_convert(args):
             raise UnsupportedError(f"{'--ascii' if args.ascii else '--binary'}: {args.output} is {fmt.name.upper()}, "
                                    "which has no ASCII and binary variants (PLY and TressFX have)")
     obj = io.read(args.input, kind=args.kind)
+    (obj,), _ = _units(args, [(args.input, obj)])
     options = {}
     if args.ascii:
         options["ascii"] = True
     if args.binary:
         options["ascii"] = False
-    lost = io.write(args.output, obj, inputs=[args.input], on_loss="raise" if args.strict else "report", **options)
+    notes = []
+    lost = io.write(args.output, obj, inputs=[args.input], on_loss="raise" if args.strict else "report", notes=notes,
+                    **options)
     if not args.quiet:
-        _print_lost(args.output, lost)
+        _print_lost(args.output, lost, notes)
     return 0
 
 
-def _print_lost(out, lost):
-    """One note per thing the output format could not hold."""
+def _print_lost(out, lost, notes=()):
+    """One note per thing the output format could not hold, and the writer's other remarks."""
     for item in lost:
         print(f"dresser: note: {out} cannot hold {item}: left out", file=sys.stderr)
+    for item in notes:
+        print(f"dresser: note: {out}: {item}", file=sys.stderr)
+
+
+def _units(args, items):
+    """The inputs of a run in one unit and up axis (see :mod:`dresser.units`); ``items`` [(path, object)], the
+    asset first. Returns (objects, the units report); says on stderr what was scaled, turned or assumed."""
+    from .units import harmonize, parse_units
+
+    given = parse_units(args.units) if getattr(args, "units", None) else None
+    objs, info = harmonize([(str(p), o) for p, o in items], given)
+    if not args.quiet:
+        for note in info["notes"]:
+            print(f"dresser: note: {note}", file=sys.stderr)
+    return objs, info
 
 
 def _output_paths(pattern, hair_path, targets):
@@ -181,6 +199,13 @@ def _cmd_hair(args):
 
     other = [same_topology(source, t) is not None for t in targets]
     stand_ins = _correspondences(args, source, targets, other)
+    made = [s_ for s_ in stand_ins if s_ is not None]  # correspondences read from files: the same frame too
+    objs, units = _units(args, [(args.hair, hair), (args.source_head, source), *zip(args.target_head, targets),
+                                *zip([c for c, s_ in zip(args.correspondence or [], stand_ins) if s_ is not None],
+                                     made)])
+    hair, source, targets = objs[0], objs[1], objs[2:2 + len(targets)]
+    moved = iter(objs[2 + len(targets):])
+    stand_ins = [None if s_ is None else next(moved) for s_ in stand_ins]
     _check_heads(args, source, hair, targets, other)
     inputs = [args.source_head, args.hair, *args.target_head, *(args.correspondence or [])]
     outputs = _output_paths(args.output, args.hair, args.target_head)
@@ -206,12 +231,14 @@ def _cmd_hair(args):
                              name=Path(path).name)
         rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
                                                                            str(args.hair), str(out))
+        rep["units"] = units
         results.append(res)
         reports[str(path)] = rep
     for out, res, rep in zip(outputs, results, reports.values()):  # nothing is written before every target worked
-        lost = io.write(out, res.hair, inputs=inputs)
+        notes = []
+        lost = io.write(out, res.hair, inputs=inputs, notes=notes)
         if not args.quiet:
-            _print_lost(out, lost)
+            _print_lost(out, lost, notes)
             print(f"{out}: {hair_summary(rep)}")
     from .report import hair_page
 
@@ -360,6 +387,11 @@ def _cmd_garment(args):
     garment = io.read(args.garment, kind="mesh")
     bodies = [io.read(b, kind="mesh") for b in args.target_body]
     skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
+    objs, units = _units(args, [(args.garment, garment), (args.source_body, source),
+                                (args.source_skeleton, source_skel), *zip(args.target_body, bodies),
+                                *zip(args.target_skeleton, skels)])
+    garment, source, source_skel = objs[:3]
+    bodies, skels = objs[3:3 + len(bodies)], objs[3 + len(bodies):]
     _check_targets(source, args.target_body, bodies, "body")
     _check_groups([args.source_body], [source], args.body_group)
     _check_bodies(args, source, source_skel, garment, bodies, skels)
@@ -391,12 +423,13 @@ def _cmd_garment(args):
 
     reports = {}
     for path, out, res in zip(args.target_body, outputs, results):
-        lost = io.write(out, res.garment, inputs=inputs)
+        notes = []
+        lost = io.write(out, res.garment, inputs=inputs, notes=notes)
         rep = dict(res.report, source_body=str(args.source_body), target_body=str(path), garment=str(args.garment),
-                   output=str(out))
+                   output=str(out), units=units)
         reports[str(path)] = rep
         if not args.quiet:
-            _print_lost(out, lost)
+            _print_lost(out, lost, notes)
             print(f"{out}: {garment_summary(rep)}")
     from .report import garment_page
 
@@ -457,6 +490,7 @@ def _cmd_register(args):
     t0 = time.perf_counter()
     source = io.read(args.source, kind="mesh")
     target = io.read(args.target, kind="mesh")
+    (source, target), units = _units(args, [(args.source, source), (args.target, target)])
     _check_solids([args.source], [source], targets=False)
     _check_solids([args.target], [target])
     _check_groups([args.source], [source], args.source_group)
@@ -478,12 +512,13 @@ def _cmd_register(args):
                            landmarks=landmarks, progress=step)
     except LandmarkError as e:
         raise LandmarkError(f"{args.landmarks}: {e}") from None
-    lost = io.write(args.output, reg.mesh, inputs=inputs)
-    rep = dict(reg.report, source=str(args.source), target=str(args.target), output=str(args.output))
+    notes = []
+    lost = io.write(args.output, reg.mesh, inputs=inputs, notes=notes)
+    rep = dict(reg.report, source=str(args.source), target=str(args.target), output=str(args.output), units=units)
     if args.report:
         write_json(args.report, rep, inputs)
     if not args.quiet:
-        _print_lost(args.output, lost)
+        _print_lost(args.output, lost, notes)
         d = rep["distance"]
         print(f"{args.output}: {rep['source_vertices']} vertices; distance to the target median "
               f"{100 * d['median_relative']:.3f} % / p95 {100 * d['p95_relative']:.3f} % of its diagonal over "
@@ -593,6 +628,9 @@ def build_parser():
     conv = sub.add_parser("convert", parents=[common], help="convert a mesh or curves between formats (by extension)")
     conv.add_argument("input", metavar="IN")
     conv.add_argument("output", metavar="OUT")
+    conv.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
+                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
+                           "or in; written to outputs that hold units (USD)")
     conv.add_argument("--kind", choices=("mesh", "curves"), help="what to read from a mixed file")
     enc = conv.add_mutually_exclusive_group()
     enc.add_argument("--ascii", action="store_true", help="ASCII variant (PLY, TressFX)")
@@ -608,6 +646,9 @@ def build_parser():
     hair.add_argument("--hair", required=True, metavar="H", help="strands (.tfx .hair .obj .usd) or hair cards (mesh)")
     hair.add_argument("-o", "--output", required=True, metavar="OUT",
                       help="output file; with several targets a folder or a pattern with {target}")
+    hair.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
+                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
+                           "or in; written to outputs that hold units (USD)")
     hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     hair.add_argument("--report-html", metavar="R.html",
                       help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -650,6 +691,9 @@ def build_parser():
     gar.add_argument("--margin", type=_number("--margin", low=0), help="minimum distance from the skin, body units "
                                                   "(default 0.3 x the body's mean edge length)")
     gar.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=25, help="local-global iterations of step 2")
+    gar.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
+                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
+                           "or in; written to outputs that hold units (USD)")
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -668,6 +712,9 @@ def build_parser():
                      help="skin group(s) of the source (default: its largest connected piece)")
     reg.add_argument("--target-group", metavar="NAME", action="append",
                      help="skin group(s) of the target (default: its largest connected piece)")
+    reg.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
+                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
+                           "or in; written to outputs that hold units (USD)")
     reg.add_argument("--report", metavar="R.json", help="registration report (distances, flipped triangles, time)")
     reg.add_argument("--allow-imperfect", action="store_true",
                      help="exit 0 even when the registration fails its own check (it is still printed)")

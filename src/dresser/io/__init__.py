@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
 from ..geometry.bounds import box
-from ._common import atomic_path, split_object
+from ._common import Note, atomic_path, split_object
 
 __all__ = ["read", "write", "objects", "register_format", "formats", "format_for", "kind_of"]
 
@@ -159,7 +159,7 @@ def _check_plausible(path, obj):
         raise FormatError(path, f"all {P.shape[0]} points coincide at {P[0].tolist()}: empty geometry")
 
 
-def write(path, obj, *, inputs=(), on_loss="report", **options):
+def write(path, obj, *, inputs=(), on_loss="report", notes=None, **options):
     """Write ``obj`` to ``path`` atomically; the format follows the extension.
 
     Parameters
@@ -170,6 +170,8 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
         Files this output was made from; writing onto one of them is refused.
     on_loss : {'report', 'raise'}
         With ``'raise'``, an output that cannot hold everything is not written (UnsupportedError).
+    notes : list, optional
+        Receives the writer's remarks that are not losses (e.g. that the units are unknown, so none were written).
     **options
         Format options (e.g. ``ascii=True`` for PLY or TressFX).
 
@@ -184,11 +186,14 @@ def write(path, obj, *, inputs=(), on_loss="report", **options):
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")
     with atomic_path(path, inputs) as tmp:
         try:
-            lost = list(fmt.writer(tmp, obj, **options) or [])
+            said = list(fmt.writer(tmp, obj, **options) or [])
         except (UnsupportedError, ValidationError) as e:  # writers name the file they write: the temporary one
             if str(tmp) not in str(e):
                 raise
             raise type(e)(str(e).replace(str(tmp), str(path))) from None
+        lost = [x for x in said if not isinstance(x, Note)]
+        if notes is not None:
+            notes.extend(str(x) for x in said if isinstance(x, Note))
         if lost and on_loss == "raise":
             raise UnsupportedError(f"{path}: {fmt.name} cannot hold {'; '.join(lost)}")
     return lost

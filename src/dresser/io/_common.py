@@ -171,6 +171,11 @@ def resolve(path):
     return Path(os.path.abspath(os.fspath(path)))
 
 
+class Note(str):
+    """A writer's remark that is not a loss (what it could not know, such as the data's units): ``io.write`` hands
+    these to its ``notes`` list instead of returning them with the losses, and ``on_loss='raise'`` ignores them."""
+
+
 def refuse_overwriting_inputs(output, inputs):
     """OutputError if ``output`` is one of ``inputs`` (same path or same file through a link)."""
     out = resolve(output)

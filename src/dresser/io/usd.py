@@ -23,11 +23,15 @@ import numpy as np
 
 from ..errors import FormatError, MissingDependencyError, UnsupportedError
 from ..model import Curves, FaceSet, Mesh
-from ._common import pick_object, read_bytes
+from ._common import Note, pick_object, read_bytes
 
 _FAMILY_OF_SET = {"group": "group", "object": "object", "material": "materialBind", "smoothing": "smoothing"}
 _SET_OF_FAMILY = {v: k for k, v in _FAMILY_OF_SET.items()}
 _SPECIAL_PRIMVARS = {"st", "normals", "widths", "displayColor", "displayOpacity"}
+#: a strand's root UV: written as Blender's hair attribute (``surface_uv_coordinate``, texCoord2f per curve); read
+#: under that name, Unreal's groom name, or dresser's own earlier one
+ROOT_UV = "surface_uv_coordinate"
+ROOT_UV_NAMES = ("surface_uv_coordinate", "groom_root_uv", "root_uv")
 
 
 def _pxr():
@@ -301,8 +305,12 @@ def _read(path, kind, object=None, prefer=None):
     stage = _open(path)
     meshes, curves = _geometry(stage)
     prim, kind = _pick(path, meshes, curves, kind, object, prefer)
-    meta = {"usd_prim_path": str(prim.GetPath()), "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
-            "up_axis": str(UsdGeom.GetStageUpAxis(stage))}
+    meta = {"usd_prim_path": str(prim.GetPath())}
+    # units and up axis only where the file says them (unauthored, USD's fallbacks 0.01 and Y are guesses)
+    if stage.HasAuthoredMetadata(UsdGeom.Tokens.metersPerUnit):
+        meta["meters_per_unit"] = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if stage.HasAuthoredMetadata(UsdGeom.Tokens.upAxis):
+        meta["up_axis"] = str(UsdGeom.GetStageUpAxis(stage))
     xf = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
     M = np.array(xf, dtype=np.float64).T  # Gf matrices are row-vector convention
     if not np.isfinite(M).all():
@@ -585,6 +593,16 @@ def _read_curves(path, prim, meta, transform):
             interps[name] = "constant"
         else:
             other.append({"name": name, "interpolation": interp, "values": arr, "type": tname})
+    if "root_uv" not in cattr:  # a strand's root UV under the names the clients give it
+        for alias in ROOT_UV_NAMES:
+            if alias in cattr and np.asarray(cattr[alias]).ndim == 2 and np.asarray(cattr[alias]).shape[1] == 2:
+                cattr["root_uv"] = cattr.pop(alias)
+                if alias in types:
+                    types["root_uv"] = types.pop(alias)
+                if alias in interps:
+                    interps["root_uv"] = interps.pop(alias)
+                meta["usd_root_uv_name"] = alias
+                break
     if types:
         meta["usd_types"] = types
     if interps:
@@ -599,7 +617,22 @@ def _read_curves(path, prim, meta, transform):
 # writing
 
 
-def _value_type(Sdf, arr, hint=None):
+def _role(name):
+    """The USD role a primvar's name suggests: texture coordinates, colours, normals (or None)."""
+    low = name.lower()
+    if low in ("st", "uv", "uvs", "root_uv", "surface_uv_coordinate", "groom_root_uv") or low.endswith(("_uv", "uv")):
+        return "texcoord"
+    if low in ("cd", "color", "colour", "colors", "displaycolor", "groom_color") or low.endswith(("color", "colour")):
+        return "color"
+    if low in ("n", "normal", "normals"):
+        return "normal"
+    return None
+
+
+def _value_type(Sdf, arr, hint=None, name=""):
+    """The Sdf type of a primvar: the one the file had (``hint``), else the one DCCs read: float32 types with their
+    role (texCoord2f[], color3f[], normal3f[]; Blender drops double primvars), int[] where the values fit 32 bits
+    (else int64[]), bool[], string[]."""
     if hint:
         t = Sdf.ValueTypeNames.Find(hint)
         if t:
@@ -612,14 +645,19 @@ def _value_type(Sdf, arr, hint=None):
     width = 1 if arr.ndim == 1 else arr.shape[1]
     if arr.ndim > 2 or width > 4:
         return None
+    T = Sdf.ValueTypeNames
     if arr.dtype.kind in "iu":
-        return {1: Sdf.ValueTypeNames.IntArray, 2: Sdf.ValueTypeNames.Int2Array, 3: Sdf.ValueTypeNames.Int3Array,
-                4: Sdf.ValueTypeNames.Int4Array}[width]
-    if arr.dtype == np.float32:
-        return {1: Sdf.ValueTypeNames.FloatArray, 2: Sdf.ValueTypeNames.Float2Array,
-                3: Sdf.ValueTypeNames.Float3Array, 4: Sdf.ValueTypeNames.Float4Array}[width]
-    return {1: Sdf.ValueTypeNames.DoubleArray, 2: Sdf.ValueTypeNames.Double2Array,
-            3: Sdf.ValueTypeNames.Double3Array, 4: Sdf.ValueTypeNames.Double4Array}[width]
+        if arr.size and (arr.min() < -2**31 or arr.max() >= 2**31):
+            return {1: T.Int64Array}.get(width)
+        return {1: T.IntArray, 2: T.Int2Array, 3: T.Int3Array, 4: T.Int4Array}[width]
+    role = _role(name)
+    if role == "texcoord" and width == 2:
+        return T.TexCoord2fArray
+    if role == "color" and width in (3, 4):
+        return T.Color3fArray if width == 3 else T.Color4fArray
+    if role == "normal" and width == 3:
+        return T.Normal3fArray
+    return {1: T.FloatArray, 2: T.Float2Array, 3: T.Float3Array, 4: T.Float4Array}[width]
 
 
 def _vt(tname, arr):
@@ -636,11 +674,19 @@ def _vt(tname, arr):
         return cls(arr.tolist())
 
 
-def _stage(obj):
+def _stage(obj, lost):
+    """A stage with the units and up axis the data is known to be in; unknown units are not written (USD readers then
+    assume centimetres) and that is said (a note, not a loss)."""
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     stage = Usd.Stage.CreateInMemory()
     meta = obj.metadata
-    UsdGeom.SetStageMetersPerUnit(stage, float(meta.get("meters_per_unit", 0.01)))
+    mpu = meta.get("meters_per_unit")
+    if mpu is not None and np.isfinite(float(mpu)) and float(mpu) > 0:
+        UsdGeom.SetStageMetersPerUnit(stage, float(mpu))
+    else:
+        lost.append(Note("the units are not known, so metersPerUnit is not written (USD readers then assume "
+                         "centimetres): give --units"))
+    # the up axis as known, else Y (USD's own fallback, and what OBJ, PLY and the hair formats are by convention)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if meta.get("up_axis") == "Z" else UsdGeom.Tokens.y)
     return stage
 
@@ -661,13 +707,21 @@ def _define_parents(stage, path):
             UsdGeom.Xform.Define(stage, anc)
 
 
-def _write_primvar(prim, name, arr, interp, types, lost, what):
+def _write_primvar(prim, name, arr, interp, types, lost, what, key=None):
+    """``key``: the attribute's name in dresser when the primvar is named otherwise (root_uv)."""
     from pxr import Sdf, Tf, UsdGeom
 
-    tname = _value_type(Sdf, arr, types.get(name))
+    key = key or name
+    tname = _value_type(Sdf, arr, types.get(key), key)
     if tname is None or Tf.MakeValidIdentifier(name) != name:
-        lost.append(f"{what} {name!r}")
+        lost.append(f"{what} {key!r}")
         return
+    arr = np.asarray(arr)
+    if arr.dtype.kind == "f" and str(tname.scalarType) in ("float", "half", "float2", "float3", "float4",
+                                                           "color3f", "color4f", "texCoord2f", "normal3f"):
+        if not np.array_equal(arr.astype(np.float32).astype(np.float64), arr.astype(np.float64)):
+            lost.append(f"float64 precision of {what} {key!r} (USD {tname} is float32)")
+        arr = arr.astype(np.float32)
     pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar(name, tname, interp)
     pv.Set(_vt(tname, arr))
 
@@ -687,8 +741,8 @@ def write(path, obj, **options):
 
 
 def _write(path, obj):
-    stage = _stage(obj)
     lost = []
+    stage = _stage(obj, lost)
     # positions were read in world space (any prim transform applied): they are written under an identity
     if isinstance(obj, Mesh):
         prim = _write_mesh(stage, obj, lost)
@@ -770,6 +824,11 @@ def _write_mesh(stage, mesh, lost):
                 lost.append(f"{key} label {label!r} as {label.replace(chr(0), '')!r} (USD strings hold no NUL)")
                 label = label.replace("\x00", "")
             sub.GetPrim().SetCustomDataByKey("dresser:name", label)
+        # every face has at most one label: the family does not overlap (a partition when every face has one),
+        # which USD's validators require of materialBind and clients may rely on for the others
+        if fset.names:
+            ftype = UsdGeom.Tokens.partition if (fset.index >= 0).all() else UsdGeom.Tokens.nonOverlapping
+            UsdGeom.Subset.SetFamilyType(um, family, ftype)
     return um
 
 
@@ -832,14 +891,18 @@ def _write_curves(stage, curves, lost):
         else:
             interp, values = "uniform", width
     if interp is not None:
-        tname = Sdf.ValueTypeNames.Find(types.get("widths", "float[]")) or Sdf.ValueTypeNames.FloatArray
-        uc.CreateWidthsAttr(_vt(tname, np.asarray(values, np.float32)))
+        tname = Sdf.ValueTypeNames.FloatArray  # what every client reads (USD's schema type for widths)
+        values = np.asarray(values, np.float64)
+        if not np.array_equal(values.astype(np.float32).astype(np.float64), values):
+            lost.append("float64 precision of widths (USD widths are float32)")
+        uc.CreateWidthsAttr(_vt(tname, values.astype(np.float32)))
         uc.SetWidthsInterpolation(interp)
     for name, arr in pa.items():
         _write_primvar(prim, name, arr, interps.get(name, "vertex"), types, lost, "point attribute")
     for name, arr in ca.items():
+        primvar = curves.metadata.get("usd_root_uv_name", ROOT_UV) if name == "root_uv" else name
         if interps.get(name) == "constant" and arr.shape[:1] and (arr == arr[:1]).all():
-            _write_primvar(prim, name, arr[:1], "constant", types, lost, "curve attribute")
+            _write_primvar(prim, primvar, arr[:1], "constant", types, lost, "curve attribute", key=name)
         else:
-            _write_primvar(prim, name, arr, "uniform", types, lost, "curve attribute")
+            _write_primvar(prim, primvar, arr, "uniform", types, lost, "curve attribute", key=name)
     return uc
