@@ -565,6 +565,42 @@ def _cmd_render(args):
     return 0
 
 
+def _cmd_batch(args):
+    from . import batch
+    from .errors import ValidationError
+    from .io._common import resolve
+    from .progress import bar, enabled
+
+    shard = None
+    if args.shard:
+        try:
+            k, n = (int(x) for x in args.shard.split("/"))
+        except ValueError:
+            k = n = 0
+        if not (n >= 1 and 1 <= k <= n):
+            raise ValidationError(f"--shard {args.shard}: expected K/N with 1 <= K <= N, e.g. 2/8")
+        shard = (k, n)
+    where = resolve(args.output)
+    if where.exists() and not where.is_dir():
+        from .errors import OutputError
+
+        raise OutputError(f"-o {args.output}: is a file; a batch writes a folder")
+    jobs = batch.read_jobs(args.jobs, args.output)  # the job file is checked before anything is written
+    with bar(len(jobs), "batch", enabled(args.quiet)) as step:
+        summary = batch.run(args.jobs, args.output, workers=args.workers, resume=args.resume, shard=shard,
+                            report_html=args.report_html, progress=step)
+    bad = [r for r in summary["results"] if r["status"] != "ok"]
+    if not args.quiet:
+        c = summary["counts"]
+        print(f"{args.output}/summary.json: {summary['finished']} jobs: {c.get('ok', 0)} ok, {c.get('failed', 0)} "
+              f"failed, {c.get('qa-failed', 0)} with QA failures; {summary['ran']} ran, {summary['skipped']} skipped "
+              f"(resumed); {summary['seconds']:.1f} s")
+    for r in bad:
+        what = "QA failed" if r["status"] == "qa-failed" else "failed"
+        _say(f"dresser: job {r['job'] + 1} {what}: {r['error']}")
+    return 1 if bad else 0
+
+
 def _cmd_blender_addon(args):
     from .blender.extension import PLATFORMS, build
 
@@ -719,6 +755,21 @@ def build_parser():
     reg.add_argument("--allow-imperfect", action="store_true",
                      help="exit 0 even when the registration fails its own check (it is still printed)")
     reg.set_defaults(func=_cmd_register)
+
+    bat = sub.add_parser("batch", parents=[common], help="run many hair and garment jobs from a CSV or JSON Lines file "
+                                                       "(each asset bound once, all cores, resumable)")
+    bat.add_argument("jobs", metavar="JOBS", help="CSV with a header (or .jsonl): kind, the command's options as "
+                                                  "columns (source_head, hair, target_head, output, ...)")
+    bat.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the outputs, summary.json and "
+                                                                         "index.html")
+    bat.add_argument("--workers", type=_number("--workers", low=1, high=1024, integer=True), metavar="N",
+                     help="worker processes (default: every core)")
+    bat.add_argument("--resume", action="store_true",
+                     help="skip the jobs whose output exists and whose inputs and options are unchanged")
+    bat.add_argument("--shard", metavar="K/N", help="run only the K-th of N deterministic shares of the jobs")
+    bat.add_argument("--report-html", action="store_true", help="a report page beside every output, linked from "
+                                                                "index.html")
+    bat.set_defaults(func=_cmd_batch)
 
     bla = sub.add_parser("blender-addon", parents=[common], help="build the Blender extension (a .zip to install "
                                                                  "in Blender 4.2+): the add-on and its wheels")

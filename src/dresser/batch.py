@@ -1,0 +1,525 @@
+"""``dresser batch JOBS.csv -o DIR``: many hair and garment jobs, each asset bound once, on every core, resumable.
+
+Data flow::
+
+    read_jobs      CSV (header) or JSON Lines; every row is the command line of one ``dresser hair`` / ``dresser
+                   garment`` run with one target (columns named after its options), parsed by the command line's own
+                   parser, paths relative to the job file, outputs relative to DIR; a row that does not parse is a
+                   failed job with its one-line error
+    plan           jobs grouped by what their binding depends on (kind, source, asset, binding options); --shard K/N
+                   keeps every N-th job; --resume drops the jobs whose recorded state (DIR/.batch/<job>.json: the
+                   input files' digests, the options, the output's digest) still matches the files
+    run            one task per group (split so that every worker has one when there are fewer groups than workers):
+                   read the source and the asset once, then per job read its target, check it as the command line
+                   does, bring it into the asset's units, bind once per distinct input, apply, write the output
+                   atomically, and record the job's state file atomically; an error fails that job alone (one line)
+    summary        DIR/summary.json (every job: status, error, output, QA headline numbers, time, ran or skipped)
+                   and DIR/index.html, rewritten atomically as jobs finish; exit status 1 when a job failed or its QA
+                   found a guarantee broken
+
+Every output is byte-identical to the single command-line run of the same row: the same readers, checks, units,
+binding and apply (:mod:`dresser.pipeline`), and the same writer.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import DresserError, FormatError
+
+#: the options that name files (relative to the job file) and the output (relative to DIR)
+PATH_OPTIONS = {"hair", "source_head", "target_head", "source_body", "source_skeleton", "garment", "target_body",
+                "target_skeleton", "tight", "correspondence"}
+#: options of one command that decide its binding (jobs that agree on them share one)
+BIND_OPTIONS = {"hair": ("source_head", "hair", "head_group", "edge_length", "levels", "units"),
+                "garment": ("source_body", "source_skeleton", "garment", "tight", "tight_group", "margin",
+                            "body_group", "units")}
+STATE = ".batch"
+VERSION = 1
+
+
+@dataclass
+class Job:
+    index: int
+    row: dict
+    kind: str = ""
+    args: object = None  # the parsed command line (argparse.Namespace)
+    error: str = ""
+    key: tuple = ()
+    inputs: list = field(default_factory=list)
+
+
+def _one_line(text):
+    return " ".join(str(text).split())
+
+
+def read_jobs(path, out_dir):
+    """The jobs of a CSV (with a header) or JSON Lines file. A row that cannot be a command is a job with an error."""
+    from .io._common import read_bytes
+
+    path = Path(path)
+    raw = read_bytes(path)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise FormatError(path, f"not UTF-8 text (byte {e.start})") from None
+    rows = []
+    if path.suffix.lower() in (".jsonl", ".ndjson", ".json"):
+        for n, line in enumerate(text.splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise FormatError(path, f"line {n}: not JSON ({e.msg})") from None
+            if not isinstance(row, dict):
+                raise FormatError(path, f"line {n}: expected an object of option: value")
+            rows.append(row)
+    else:
+        reader = csv.DictReader(text.splitlines())
+        if not reader.fieldnames or "kind" not in [f.strip() for f in reader.fieldnames]:
+            raise FormatError(path, "expected a header row with a 'kind' column (hair or garment)")
+        for row in reader:
+            clean = {str(k).strip(): (v.strip() if isinstance(v, str) else v) for k, v in row.items() if k}
+            if any(v not in ("", None) for v in clean.values()):
+                rows.append(clean)
+    if not rows:
+        raise FormatError(path, "holds no jobs")
+    base = path.resolve().parent
+    return [_job(i, row, base, Path(out_dir)) for i, row in enumerate(rows)]
+
+
+def _argv(row, base, out_dir):
+    """The command line of a row: ``kind`` is the command, every other non-empty column an option."""
+    kind = str(row.get("kind", "")).strip()
+    if kind not in ("hair", "garment"):
+        raise DresserError(f"kind {kind!r}: expected hair or garment")
+    argv = [kind]
+    for key, value in row.items():
+        if key == "kind" or value in ("", None):
+            continue
+        name = str(key).strip().replace("-", "_")
+        opt = "--" + name.replace("_", "-")
+        if name == "output":
+            out = Path(str(value))
+            argv += ["-o", str(out if out.is_absolute() else out_dir / out)]
+            continue
+        if isinstance(value, bool) or str(value).strip().lower() in ("true", "false", "yes", "no"):
+            if isinstance(value, bool) and value or str(value).strip().lower() in ("true", "yes"):
+                argv.append(opt)
+            continue
+        values = value if isinstance(value, list) else [value]
+        for v in values:
+            v = str(v)
+            if name in PATH_OPTIONS:
+                from .io._common import split_object
+
+                file, obj = split_object(v)
+                p = Path(file)
+                v = os.path.normpath(p if p.is_absolute() else base / p) + (f":{obj}" if obj else "")
+            argv += [opt, v]
+    if "-o" not in argv:
+        raise DresserError("no output column")
+    return kind, argv
+
+
+def _job(index, row, base, out_dir):
+    from .cli import build_parser, _UsageError
+
+    job = Job(index, dict(row))
+    try:
+        job.kind, argv = _argv(row, base, out_dir)
+        parser = build_parser()
+        job.args = parser.parse_args(argv)
+        job.args.quiet = True
+        targets = job.args.target_head if job.kind == "hair" else job.args.target_body
+        if len(targets) != 1:
+            raise DresserError(f"{len(targets)} targets in one row: a batch row has one target")
+        job.key = (job.kind,) + tuple(str(getattr(job.args, k, None)) for k in BIND_OPTIONS[job.kind])
+        job.inputs = _inputs(job)
+    except _UsageError as e:
+        job.error = f"row {index + 1}: {_one_line(e)}"
+    except SystemExit:
+        job.error = f"row {index + 1}: not a valid command line"
+    except DresserError as e:
+        job.error = f"row {index + 1}: {_one_line(e)}"
+    return job
+
+
+def _inputs(job):
+    a = job.args
+    names = (["source_head", "hair", "target_head", "correspondence"] if job.kind == "hair" else
+             ["source_body", "source_skeleton", "garment", "target_body", "target_skeleton", "tight"])
+    out = []
+    for n in names:
+        v = getattr(a, n, None)
+        for item in (v if isinstance(v, list) else [v] if v else []):
+            out.append(str(item))
+    return out
+
+
+def _file_of(spec):
+    from .io._common import split_object
+
+    return split_object(spec)[0]
+
+
+def digest(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _options(job):
+    """The job's options as recorded (everything but the paths, which are digested)."""
+    return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v))
+            for k, v in sorted(vars(job.args).items()) if k not in PATH_OPTIONS and k not in ("func", "quiet")}
+
+
+def _state_path(out_dir, job):
+    return Path(out_dir) / STATE / f"job-{job.index:06d}.json"
+
+
+def _fresh(out_dir, job):
+    """The recorded state of a finished job whose inputs, options and output are unchanged, else None."""
+    path = _state_path(out_dir, job)
+    try:
+        state = json.loads(path.read_text())
+        out = Path(job.args.output)
+        if state.get("version") != VERSION or state.get("status") not in ("ok", "qa-failed") or not out.exists():
+            return None
+        if state.get("options") != _options(job) or state.get("output") != str(out):
+            return None
+        if state.get("inputs") != {p: digest(_file_of(p)) for p in job.inputs}:
+            return None
+        if state.get("output_digest") != digest(out):
+            return None
+        return state
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# running one group (in a worker process)
+
+def run_group(jobs, out_dir):
+    """Run the jobs of one binding group in order; returns their records (and writes each one's state file)."""
+    records = []
+    shared = {}
+    for job in jobs:
+        t0 = time.perf_counter()
+        try:
+            rep, failures = (_hair_job if job.kind == "hair" else _garment_job)(job, shared)
+            status = "qa-failed" if failures else "ok"
+            rec = {"status": status, "error": "; ".join(failures) if failures else "", "qa": _headline(job.kind, rep)}
+        except DresserError as e:
+            rec = {"status": "failed", "error": _one_line(e), "qa": None}
+        except OSError as e:
+            rec = {"status": "failed", "error": _one_line(f"{e.filename or ''}: {e.strerror or e}"), "qa": None}
+        except Exception as e:  # a bug must not stop the other jobs; it is named as one
+            rec = {"status": "failed", "error": _one_line(f"internal error: {type(e).__name__}: {e}"), "qa": None}
+        rec.update(job=job.index, kind=job.kind, output=str(job.args.output), seconds=round(time.perf_counter() - t0, 3))
+        if rec["status"] != "failed" and getattr(job.args, "batch_page", False):
+            rec["page"] = os.path.relpath(page_path(job.args.output), out_dir)
+        if rec["status"] != "failed":
+            _record_state(out_dir, job, rec)
+        records.append(rec)
+    return records
+
+
+def _record_state(out_dir, job, rec):
+    from .io._common import write_json
+
+    state = dict(rec, version=VERSION, options=_options(job),
+                 inputs={p: digest(_file_of(p)) for p in job.inputs}, output_digest=digest(job.args.output))
+    path = _state_path(out_dir, job)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, state)
+
+
+def _cached(shared, key, make):
+    if key not in shared:
+        try:
+            shared[key] = (make(), None)
+        except DresserError as e:
+            shared[key] = (None, e)
+    value, err = shared[key]
+    if err is not None:
+        raise err
+    return value
+
+
+def _hair_job(job, shared):
+    from . import cli, io
+    from .geometry import same_topology
+    from .hair import bind_hair
+    from .pipeline import hair_failures, hair_onto
+
+    a = job.args
+    source = _cached(shared, ("source", a.source_head), lambda: io.read(a.source_head, kind="mesh"))
+    hair = _cached(shared, ("hair", a.hair), lambda: io.read(a.hair, prefer="curves"))
+    target = io.read(a.target_head[0], kind="mesh")
+    other = [same_topology(source, target) is not None]
+    stand_ins = cli._correspondences(a, source, [target], other)
+    made = [s for s in stand_ins if s is not None]
+    objs, units = cli._units(a, [(a.hair, hair), (a.source_head, source), (a.target_head[0], target),
+                                 *zip([c for c, s in zip(a.correspondence or [], stand_ins) if s is not None], made)])
+    hair_j, source_j, target_j = objs[:3]
+    stand_in = objs[3] if len(objs) > 3 else None
+    cli._check_heads(a, source_j, hair_j, [target_j], other)
+    inputs = [a.source_head, a.hair, *a.target_head, *(a.correspondence or [])]
+    out = Path(a.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cli._check_outputs([out], inputs, hair_j, a.hair)
+    bkey = ("binding", id(source), id(hair), _geometry_key(source_j), _geometry_key(hair_j))
+    binding = _cached(shared, bkey, lambda: bind_hair(source_j, hair_j, edge_length=a.edge_length,
+                                                      head_group=a.head_group, levels=a.levels))
+    res, rep = hair_onto(binding, source_j, target_j, head_group=a.head_group, target_group=a.target_group,
+                         stand_in=stand_in, energy=a.energy, iterations=a.iterations, tol=a.tol,
+                         repair=not a.no_repair, name=Path(a.target_head[0]).name)
+    result = res.hair
+    if dict(result.metadata) != dict(hair_j.metadata):  # a shared binding made from an input with other units noted
+        import dataclasses
+
+        result = dataclasses.replace(result, metadata=hair_j.metadata)
+    rep.update(source_head=str(a.source_head), target_head=str(a.target_head[0]), hair=str(a.hair), output=str(out),
+               units=units)
+    io.write(out, result, inputs=inputs)
+    _reports(a, rep, inputs, lambda: _hair_page(binding, a, target_j, res))
+    return rep, hair_failures(rep)
+
+
+def _hair_page(binding, a, target, res):
+    from .report import hair_page
+
+    return hair_page(binding, [(Path(a.target_head[0]).stem, target, res)],
+                     title=f"{Path(a.hair).name}: hair retarget", target_group=a.target_group)
+
+
+def _reports(a, rep, inputs, page):
+    """The job's JSON report (a ``report`` column) and, with ``--report-html``, its page beside the output."""
+    if a.report:
+        from .io._common import write_json
+
+        write_json(a.report, rep, inputs)
+    if getattr(a, "batch_page", False):
+        from .report import write_page
+
+        write_page(page_path(a.output), page(), inputs)
+
+
+def page_path(output):
+    out = Path(output)
+    return out.with_name(out.name + ".html")
+
+
+def _garment_job(job, shared):
+    from . import cli, io
+    from .garment import bind_garment, read_tight
+    from .pipeline import garment_failures
+
+    a = job.args
+    source = _cached(shared, ("source", a.source_body), lambda: io.read(a.source_body, kind="mesh"))
+    skel = _cached(shared, ("skel", a.source_skeleton), lambda: io.read(a.source_skeleton, kind="skeleton"))
+    garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
+    body = io.read(a.target_body[0], kind="mesh")
+    tskel = io.read(a.target_skeleton[0], kind="skeleton")
+    if len(a.target_skeleton) != 1:
+        raise DresserError(f"{len(a.target_skeleton)} target skeletons for one target body")
+    objs, units = cli._units(a, [(a.garment, garment), (a.source_body, source), (a.source_skeleton, skel),
+                                 (a.target_body[0], body), (a.target_skeleton[0], tskel)])
+    garment_j, source_j, skel_j, body_j, tskel_j = objs
+    cli._check_targets(source_j, a.target_body, [body_j], "body")
+    cli._check_groups([a.source_body], [source_j], a.body_group)
+    cli._check_bodies(a, source_j, skel_j, garment_j, [body_j], [tskel_j])
+    inputs = [a.source_body, a.source_skeleton, a.garment, *a.target_body, *a.target_skeleton]
+    if a.tight:
+        inputs.append(a.tight)
+    out = Path(a.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cli._check_outputs([out], inputs, garment_j, a.garment)
+    tight = read_tight(a.tight) if a.tight else None
+    if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment_j.n_vertices):
+        bad = next(v for v in tight if v < 0 or v >= garment_j.n_vertices)
+        raise FormatError(a.tight, f"tight vertex {bad} is not a vertex of the garment {a.garment} "
+                                   f"(0 to {garment_j.n_vertices - 1})")
+    bkey = ("binding", id(source), id(garment), _geometry_key(source_j), _geometry_key(garment_j), _geometry_key(skel_j))
+    binding = _cached(shared, bkey, lambda: bind_garment(source_j, skel_j, garment_j, tight=tight,
+                                                         tight_group=a.tight_group, margin=a.margin,
+                                                         body_group=a.body_group))
+    res = binding.apply(body_j, tskel_j, iterations=a.iterations)
+    result = res.garment
+    if dict(result.metadata) != dict(garment_j.metadata):
+        import dataclasses
+
+        result = dataclasses.replace(result, metadata=garment_j.metadata)
+    io.write(out, result, inputs=inputs)
+    rep = dict(res.report, source_body=str(a.source_body), target_body=str(a.target_body[0]), garment=str(a.garment),
+               output=str(out), units=units)
+    _reports(a, rep, inputs, lambda: _garment_page(binding, a, body_j, res))
+    return rep, garment_failures(rep)
+
+
+def _garment_page(binding, a, body, res):
+    from .report import garment_page
+
+    label = Path(a.target_body[0]).parent.name or Path(a.target_body[0]).stem
+    return garment_page(binding, [(label, body, res)], title=f"{Path(a.garment).name}: garment transfer")
+
+
+def _geometry_key(obj):
+    """A digest of the geometry an input brings into a binding (positions after units, and the metadata's units)."""
+    import numpy as np
+
+    h = hashlib.sha256()
+    for name in ("V", "P", "heads", "tails"):
+        arr = getattr(obj, name, None)
+        if arr is not None:
+            h.update(np.ascontiguousarray(arr, np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _headline(kind, rep):
+    if kind == "hair":
+        pen, roots = rep["penetrating_points"], rep["root_offset"]
+        return {"points": rep["points"], "new_penetrations": pen["new"],
+                "crossing_segments": (rep.get("crossing_segments") or {}).get("after_repair"),
+                "roots_on_scalp": roots["on_scalp"], "roots_off_scalp": roots.get("off_scalp"),
+                "length_ratio_median": rep["length_ratio"]["median"]}
+    return {"vertices": rep["vertices"], "inside_skin": rep["penetrating_vertices"]["final"],
+            "body_garment_crossings": rep["body_garment_crossings"]["final"],
+            "self_intersections": rep["self_intersections"]["final"],
+            "normal_deviation_p95_deg": rep["normal_deviation_deg"]["p95"], "min_clearance": rep["min_clearance"]}
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the whole batch (in the parent process)
+
+def plan(jobs, workers, shard=None):
+    """Tasks: lists of jobs sharing a binding, in job order; split so that each worker has one when there are fewer
+    groups than workers. ``shard`` (k, n): the jobs whose index is k - 1 modulo n."""
+    if shard is not None:
+        k, n = shard
+        jobs = [j for j in jobs if j.index % n == k - 1]
+    groups = {}
+    for job in jobs:
+        groups.setdefault(job.key, []).append(job)
+    tasks = list(groups.values())
+    while len(tasks) < workers:
+        big = max(range(len(tasks)), key=lambda i: len(tasks[i]), default=None)
+        if big is None or len(tasks[big]) < 2:
+            break
+        g = tasks.pop(big)
+        half = (len(g) + 1) // 2
+        tasks[big:big] = [g[:half], g[half:]]
+    return jobs, tasks
+
+
+def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_html=False, progress=None):
+    """Run a batch; returns the summary (also written to DIR/summary.json and DIR/index.html)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    import multiprocessing
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    jobs = read_jobs(job_file, out_dir)
+    workers = max(1, int(workers or os.cpu_count() or 1))
+    chosen, _ = plan(jobs, workers, shard)
+    records = {}
+    todo = []
+    for job in chosen:
+        if job.error:
+            records[job.index] = {"job": job.index, "kind": job.kind or str(job.row.get("kind", "")), "status": "failed",
+                                  "error": job.error, "output": str(getattr(job.args, "output", "") or ""),
+                                  "qa": None, "seconds": 0.0, "ran": False}
+            continue
+        job.args.batch_page = bool(report_html)
+        state = _fresh(out_dir, job) if resume else None
+        if state is not None:
+            records[job.index] = {k: state[k] for k in ("job", "kind", "status", "error", "output", "qa", "seconds")
+                                  if k in state}
+            if state.get("page"):
+                records[job.index]["page"] = state["page"]
+            records[job.index]["ran"] = False
+            records[job.index]["skipped"] = "resumed: output and inputs unchanged"
+        else:
+            todo.append(job)
+    _, tasks = plan(todo, workers)
+    summary_path = out_dir / "summary.json"
+
+    def publish():
+        summary = _summary(jobs, chosen, records, shard, time.perf_counter() - t0)
+        from .io._common import write_json, write_text
+
+        write_json(summary_path, summary)
+        write_text(out_dir / "index.html", _page(summary))
+        return summary
+
+    publish()
+    done = {"n": 0}
+
+    def collect(recs):
+        for rec in recs:
+            rec["ran"] = True
+            records[rec["job"]] = rec
+            done["n"] += 1
+            if progress:
+                progress(f"job {rec['job'] + 1}: {rec['status']}")
+        publish()
+
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            collect(run_group(task, out_dir))
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+            futures = [pool.submit(run_group, task, out_dir) for task in tasks]
+            for f in as_completed(futures):
+                collect(f.result())
+    return publish()
+
+
+def _summary(jobs, chosen, records, shard, seconds):
+    rows = [records[j.index] for j in chosen if j.index in records]
+    counts = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    return {"jobs": len(jobs), "chosen": len(chosen), "shard": None if shard is None else f"{shard[0]}/{shard[1]}",
+            "finished": len(rows), "counts": counts, "ran": sum(1 for r in rows if r.get("ran")),
+            "skipped": sum(1 for r in rows if r.get("skipped")), "seconds": round(seconds, 3),
+            "results": sorted(rows, key=lambda r: r["job"])}
+
+
+def _page(summary):
+    import html
+
+    def cell(v):
+        return html.escape("" if v is None else str(v))
+
+    lines = ["<!doctype html><meta charset='utf-8'><title>dresser batch</title>",
+             "<style>body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
+             "padding:3px 8px;text-align:left}.failed,.qa-failed{background:#fde2e2}.ok{background:#e6f4e6}</style>",
+             f"<h1>dresser batch</h1><p>{cell(summary['finished'])} of {cell(summary['chosen'])} jobs finished "
+             f"({cell(summary['counts'])}); {cell(summary['ran'])} ran, {cell(summary['skipped'])} skipped; "
+             f"{cell(summary['seconds'])} s</p>",
+             "<table><tr><th>job</th><th>kind</th><th>status</th><th>output</th><th>QA</th><th>error</th>"
+             "<th>s</th></tr>"]
+    for r in summary["results"]:
+        qa = ", ".join(f"{k} {v}" for k, v in (r.get("qa") or {}).items())
+        out = cell(r["output"])
+        if r.get("page"):
+            out = f"<a href='{html.escape(r['page'], quote=True)}'>{out}</a>"
+        lines.append(f"<tr class='{cell(r['status'])}'><td>{r['job'] + 1}</td><td>{cell(r['kind'])}</td>"
+                     f"<td>{cell(r['status'])}{' (skipped)' if r.get('skipped') else ''}</td><td>{out}"
+                     f"</td><td>{cell(qa)}</td><td>{cell(r['error'])}</td><td>{cell(r['seconds'])}</td></tr>")
+    lines.append("</table>")
+    return "\n".join(lines) + "\n"
