@@ -173,3 +173,98 @@ def test_a_bad_job_file_is_one_line_and_writes_nothing(tmp_path, capsys):
     s = _summary(tmp_path / "out2")
     errors = [r["error"] for r in s["results"]]
     assert "row 1:" in errors[0] and "--source-head" in errors[0] and "row 2: kind 'shoes'" in errors[1]
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the Ray engine, against a Ray head this test starts on 127.0.0.1 and stops by its own process group
+
+HAS_RAY = __import__("importlib").util.find_spec("ray") is not None
+if not HAS_RAY and os.environ.get("DRESSER_REQUIRE_RAY") == "1":
+    raise RuntimeError("DRESSER_REQUIRE_RAY=1 but Ray is not installed (pip install -e '.[ray]')")
+needs_ray = pytest.mark.skipif(not HAS_RAY, reason="Ray is not installed: pip install -e '.[ray]'")
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_head(tmp_path_factory):
+    """A Ray head on 127.0.0.1 with its own token (Ray 2.61 has token authentication on by default); yields (address,
+    environment for clients); stopped by killing its process group."""
+    if not HAS_RAY:
+        pytest.skip("Ray is not installed: pip install -e '.[ray]'")
+    home = tmp_path_factory.mktemp("ray")
+    ray_bin = Path(sys.executable).parent / "ray"
+    base = {k: v for k, v in os.environ.items() if k != "RAY_AUTH_TOKEN_PATH"}
+    gen = subprocess.run([str(ray_bin), "get-auth-token", "--generate"], env={**base, "HOME": str(home)},
+                         capture_output=True, text=True, timeout=120)  # writes HOME/.ray/auth_token
+    assert gen.returncode == 0, gen.stderr[-2000:]
+    env = {**base, "RAY_AUTH_TOKEN_PATH": str(home / ".ray" / "auth_token"), "RAY_USAGE_STATS_ENABLED": "0"}
+    port = _free_port()
+    head = subprocess.Popen([str(ray_bin), "start", "--head", "--block", "--node-ip-address", "127.0.0.1", "--port",
+                             str(port), "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
+                             "--temp-dir", str(home / "tmp")], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    address = f"127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:  # ready when a client can join
+            probe = subprocess.run([sys.executable, "-c", f"import ray; ray.init(address='{address}', "
+                                    "logging_level='ERROR'); print(ray.cluster_resources().get('CPU'))"],
+                                   env=env, capture_output=True, text=True, timeout=120)
+            if probe.returncode == 0:
+                break
+            assert time.time() < deadline and head.poll() is None, probe.stderr[-2000:]
+            time.sleep(1)
+        yield address, env
+    finally:
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait()
+
+
+@needs_ray
+def test_the_ray_engine_gives_the_same_bytes_and_resumes_after_sigkill(cast, ray_head, tmp_path):
+    address, env = ray_head
+    out = tmp_path / "ray_out"
+    cmd = [sys.executable, "-m", "dresser", "-q", "batch", str(cast["jobs"]), "-o", str(out), "--engine", "ray",
+           "--address", address]
+    # killed part-way: every output there is whole
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    state = out / ".batch"
+    deadline = time.time() + 300
+    while time.time() < deadline and (len(list(state.glob("job-*.json"))) if state.exists() else 0) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(2)  # tasks already on the cluster may still finish and record themselves
+    finished = {p.name for p in state.glob("job-*.json")}
+    assert finished and len(finished) < 14
+    for name in cast["singles"]:
+        if (out / name).exists():
+            assert (out / name).read_bytes() == cast["singles"][name], name
+    # resumed through Ray: the rest runs, the finished jobs are not redone, the bytes are the single runs'
+    done = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 1, done.stderr[-3000:]  # the two broken jobs
+    s = _summary(out)
+    assert s["counts"] == {"ok": 14, "failed": 2}
+    skipped = {f"job-{r['job']:06d}.json" for r in s["results"] if r.get("skipped")}
+    assert finished <= skipped
+    for name, data in cast["singles"].items():
+        assert (out / name).read_bytes() == data, name
+
+
+def test_the_ray_engine_says_what_is_missing_in_one_line(cast, tmp_path, capsys):
+    assert main(["batch", str(cast["jobs"]), "-o", str(tmp_path / "o"), "--engine", "ray"]) == 2
+    assert "--engine ray needs --address" in capsys.readouterr().err
+    if HAS_RAY:
+        port = _free_port()  # nothing listens there
+        status = main(["batch", str(cast["jobs"]), "-o", str(tmp_path / "o2"), "--engine", "ray", "--address",
+                       f"127.0.0.1:{port}"])
+        err = capsys.readouterr().err
+        assert status == 2 and "cannot join the Ray cluster" in err and len(err.strip().splitlines()) == 1

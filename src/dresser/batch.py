@@ -18,7 +18,8 @@ Data flow::
                    found a guarantee broken
 
 Every output is byte-identical to the single command-line run of the same row: the same readers, checks, units,
-binding and apply (:mod:`dresser.pipeline`), and the same writer.
+binding and apply (:mod:`dresser.pipeline`), and the same writer. ``engine='ray'`` sends the same tasks (one per
+binding group) to a Ray cluster; Ray is imported by that engine only.
 """
 
 from __future__ import annotations
@@ -423,12 +424,16 @@ def plan(jobs, workers, shard=None):
     return jobs, tasks
 
 
-def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_html=False, progress=None):
-    """Run a batch; returns the summary (also written to DIR/summary.json and DIR/index.html)."""
+def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_html=False, progress=None,
+        engine="local", address=None):
+    """Run a batch; returns the summary (also written to DIR/summary.json and DIR/index.html).
+
+    ``engine``: 'local' (a process pool of ``workers``) or 'ray' (the tasks on the Ray cluster at ``address``, one
+    task per binding group: every node needs dresser installed and the job's files at the same paths)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     jobs = read_jobs(job_file, out_dir)
@@ -476,7 +481,9 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
                 progress(f"job {rec['job'] + 1}: {rec['status']}")
         publish()
 
-    if workers == 1 or len(tasks) <= 1:
+    if engine == "ray":
+        _run_ray(_groups(todo), out_dir, address, collect)
+    elif workers == 1 or len(tasks) <= 1:
         for task in tasks:
             collect(run_group(task, out_dir))
     else:
@@ -486,6 +493,38 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             for f in as_completed(futures):
                 collect(f.result())
     return publish()
+
+
+def _groups(jobs):
+    groups = {}
+    for job in jobs:
+        groups.setdefault(job.key, []).append(job)
+    return list(groups.values())
+
+
+def _run_ray(tasks, out_dir, address, collect):
+    """The tasks on a Ray cluster (Ray imported here only): one remote task per binding group, collected as they
+    finish. The state files make a resumed run skip what any node finished."""
+    from .errors import MissingDependencyError
+
+    try:
+        import ray
+    except ImportError:
+        raise MissingDependencyError("--engine ray needs Ray: pip install 'dresser[ray]'") from None
+    if not address:
+        raise DresserError("--engine ray needs --address HOST:PORT of a running Ray cluster")
+    try:
+        ray.init(address=address, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+    except Exception as e:  # Ray's own errors (ConnectionError, RuntimeError, ...) say why in their text
+        raise DresserError(f"--address {address}: cannot join the Ray cluster: {_one_line(e)}") from None
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_group)
+        pending = [remote.remote(task, out_dir) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            collect(ray.get(done[0]))
+    finally:
+        ray.shutdown()
 
 
 def _summary(jobs, chosen, records, shard, seconds):

@@ -585,10 +585,14 @@ def _cmd_batch(args):
         from .errors import OutputError
 
         raise OutputError(f"-o {args.output}: is a file; a batch writes a folder")
+    if args.engine == "ray" and not args.address:
+        raise ValidationError("--engine ray needs --address HOST:PORT of a running Ray cluster")
+    if args.engine != "ray" and args.address:
+        raise ValidationError("--address is for --engine ray")
     jobs = batch.read_jobs(args.jobs, args.output)  # the job file is checked before anything is written
     with bar(len(jobs), "batch", enabled(args.quiet)) as step:
         summary = batch.run(args.jobs, args.output, workers=args.workers, resume=args.resume, shard=shard,
-                            report_html=args.report_html, progress=step)
+                            report_html=args.report_html, progress=step, engine=args.engine, address=args.address)
     bad = [r for r in summary["results"] if r["status"] != "ok"]
     if not args.quiet:
         c = summary["counts"]
@@ -769,6 +773,9 @@ def build_parser():
     bat.add_argument("--shard", metavar="K/N", help="run only the K-th of N deterministic shares of the jobs")
     bat.add_argument("--report-html", action="store_true", help="a report page beside every output, linked from "
                                                                 "index.html")
+    bat.add_argument("--engine", choices=("local", "ray"), default="local",
+                     help="local worker processes (default) or an existing Ray cluster (extra [ray])")
+    bat.add_argument("--address", metavar="HOST:PORT", help="the Ray cluster's head (with --engine ray)")
     bat.set_defaults(func=_cmd_batch)
 
     bla = sub.add_parser("blender-addon", parents=[common], help="build the Blender extension (a .zip to install "
