@@ -268,3 +268,25 @@ def test_the_ray_engine_says_what_is_missing_in_one_line(cast, tmp_path, capsys)
                        f"127.0.0.1:{port}"])
         err = capsys.readouterr().err
         assert status == 2 and "cannot join the Ray cluster" in err and len(err.strip().splitlines()) == 1
+
+
+@needs_ray
+def test_on_ray_a_group_is_bound_once_and_its_parts_share_it_through_the_object_store(cast, ray_head, tmp_path):
+    """One asset onto three heads on a 2-CPU cluster: a bind task, then two apply tasks reading its binding from the
+    object store; the bytes are the single runs'."""
+    address, env = ray_head
+    rows = [r for r in cast["rows"] if r["kind"] == "hair" and "mh_head_05_wide_fat.obj" in r["source_head"]]
+    assert len(rows) == 3
+    jobs = cast["root"] / "one_group.csv"
+    with open(jobs, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    out = tmp_path / "o"
+    done = subprocess.run([sys.executable, "-m", "dresser", "-q", "batch", str(jobs), "-o", str(out), "--engine", "ray",
+                           "--address", address], env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for row in rows:
+        assert (out / row["output"]).read_bytes() == cast["singles"][row["output"]], row["output"]
+    s = _summary(out)
+    assert s["counts"] == {"ok": 3} and [r["binding"] for r in s["results"]] == ["shared"] * 3

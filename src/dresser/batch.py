@@ -36,11 +36,11 @@ from .errors import DresserError, FormatError
 
 #: the options that name files (relative to the job file) and the output (relative to DIR)
 PATH_OPTIONS = {"hair", "source_head", "target_head", "source_body", "source_skeleton", "garment", "target_body",
-                "target_skeleton", "tight", "correspondence"}
+                "target_skeleton", "tight", "correspondence", "binding"}
 #: options of one command that decide its binding (jobs that agree on them share one)
-BIND_OPTIONS = {"hair": ("source_head", "hair", "head_group", "edge_length", "levels", "units"),
+BIND_OPTIONS = {"hair": ("source_head", "hair", "head_group", "edge_length", "levels", "units", "binding"),
                 "garment": ("source_body", "source_skeleton", "garment", "tight", "tight_group", "margin",
-                            "body_group", "units")}
+                            "body_group", "units", "binding")}
 STATE = ".batch"
 VERSION = 1
 
@@ -107,9 +107,9 @@ def _argv(row, base, out_dir):
             continue
         name = str(key).strip().replace("-", "_")
         opt = "--" + name.replace("_", "-")
-        if name == "output":
+        if name in ("output", "save_binding"):  # what a job writes goes under DIR
             out = Path(str(value))
-            argv += ["-o", str(out if out.is_absolute() else out_dir / out)]
+            argv += ["-o" if name == "output" else opt, str(out if out.is_absolute() else out_dir / out)]
             continue
         if isinstance(value, bool) or str(value).strip().lower() in ("true", "false", "yes", "no"):
             if isinstance(value, bool) and value or str(value).strip().lower() in ("true", "yes"):
@@ -155,8 +155,8 @@ def _job(index, row, base, out_dir):
 
 def _inputs(job):
     a = job.args
-    names = (["source_head", "hair", "target_head", "correspondence"] if job.kind == "hair" else
-             ["source_body", "source_skeleton", "garment", "target_body", "target_skeleton", "tight"])
+    names = (["source_head", "hair", "target_head", "correspondence", "binding"] if job.kind == "hair" else
+             ["source_body", "source_skeleton", "garment", "target_body", "target_skeleton", "tight", "binding"])
     out = []
     for n in names:
         v = getattr(a, n, None)
@@ -211,10 +211,21 @@ def _fresh(out_dir, job):
 # ---------------------------------------------------------------------------------------------------------------------
 # running one group (in a worker process)
 
-def run_group(jobs, out_dir):
-    """Run the jobs of one binding group in order; returns their records (and writes each one's state file)."""
+def bind_group(job, out_dir):
+    """The saved-binding bytes of a job's binding (for the Ray engine to share through its object store), or None
+    when that job cannot bind (the tasks then bind themselves and report the error job by job)."""
+    try:
+        data, _ = (_hair_job if job.kind == "hair" else _garment_job)(job, {"only_bind": True})
+        return data
+    except Exception:  # the apply tasks meet the same error and record it per job
+        return None
+
+
+def run_group(jobs, out_dir, shared_binding=None):
+    """Run the jobs of one binding group in order; returns their records (and writes each one's state file).
+    ``shared_binding``: the group's binding as saved-binding bytes (checked against the inputs like a file)."""
     records = []
-    shared = {}
+    shared = {"shared_binding": shared_binding} if shared_binding else {}
     for job in jobs:
         t0 = time.perf_counter()
         try:
@@ -227,7 +238,8 @@ def run_group(jobs, out_dir):
             rec = {"status": "failed", "error": _one_line(f"{e.filename or ''}: {e.strerror or e}"), "qa": None}
         except Exception as e:  # a bug must not stop the other jobs; it is named as one
             rec = {"status": "failed", "error": _one_line(f"internal error: {type(e).__name__}: {e}"), "qa": None}
-        rec.update(job=job.index, kind=job.kind, output=str(job.args.output), seconds=round(time.perf_counter() - t0, 3))
+        rec.update(job=job.index, kind=job.kind, output=str(job.args.output), seconds=round(time.perf_counter() - t0, 3),
+                   binding="shared" if shared_binding else ("file" if job.args.binding else "bound"))
         if rec["status"] != "failed" and getattr(job.args, "batch_page", False):
             rec["page"] = os.path.relpath(page_path(job.args.output), out_dir)
         if rec["status"] != "failed":
@@ -260,6 +272,7 @@ def _cached(shared, key, make):
 
 def _hair_job(job, shared):
     from . import cli, io
+    from .binding_file import obtain
     from .geometry import same_topology
     from .hair import bind_hair
     from .pipeline import hair_failures, hair_onto
@@ -281,8 +294,15 @@ def _hair_job(job, shared):
     out.parent.mkdir(parents=True, exist_ok=True)
     cli._check_outputs([out], inputs, hair_j, a.hair)
     bkey = ("binding", id(source), id(hair), _geometry_key(source_j), _geometry_key(hair_j))
-    binding = _cached(shared, bkey, lambda: bind_hair(source_j, hair_j, edge_length=a.edge_length,
-                                                      head_group=a.head_group, levels=a.levels))
+    binding = _cached(shared, bkey, lambda: obtain(
+        "hair", {"source_head": (a.source_head, source_j), "hair": (a.hair, hair_j)}, cli._binding_options(a, "hair"),
+        lambda: bind_hair(source_j, hair_j, edge_length=a.edge_length, head_group=a.head_group, levels=a.levels),
+        load_from=a.binding or shared.get("shared_binding"), save_to=a.save_binding, protect=inputs))
+    if shared.get("only_bind"):
+        from .binding_file import dumps
+
+        return dumps(binding, "hair", {"source_head": (a.source_head, source_j), "hair": (a.hair, hair_j)},
+                     options=cli._binding_options(a, "hair")), None
     res, rep = hair_onto(binding, source_j, target_j, head_group=a.head_group, target_group=a.target_group,
                          stand_in=stand_in, energy=a.energy, iterations=a.iterations, tol=a.tol,
                          repair=not a.no_repair, name=Path(a.target_head[0]).name)
@@ -324,6 +344,7 @@ def page_path(output):
 
 def _garment_job(job, shared):
     from . import cli, io
+    from .binding_file import obtain
     from .garment import bind_garment, read_tight
     from .pipeline import garment_failures
 
@@ -353,9 +374,21 @@ def _garment_job(job, shared):
         raise FormatError(a.tight, f"tight vertex {bad} is not a vertex of the garment {a.garment} "
                                    f"(0 to {garment_j.n_vertices - 1})")
     bkey = ("binding", id(source), id(garment), _geometry_key(source_j), _geometry_key(garment_j), _geometry_key(skel_j))
-    binding = _cached(shared, bkey, lambda: bind_garment(source_j, skel_j, garment_j, tight=tight,
-                                                         tight_group=a.tight_group, margin=a.margin,
-                                                         body_group=a.body_group))
+    binding = _cached(shared, bkey, lambda: obtain(
+        "garment", {"source_body": (a.source_body, source_j), "source_skeleton": (a.source_skeleton, skel_j),
+                    "garment": (a.garment, garment_j), **({"tight": (a.tight, None)} if a.tight else {})},
+        cli._binding_options(a, "garment"),
+        lambda: bind_garment(source_j, skel_j, garment_j, tight=tight, tight_group=a.tight_group, margin=a.margin,
+                             body_group=a.body_group),
+        load_from=a.binding or shared.get("shared_binding"), save_to=a.save_binding, protect=inputs))
+    if shared.get("only_bind"):
+        from .binding_file import dumps
+
+        return dumps(binding, "garment", {"source_body": (a.source_body, source_j),
+                                          "source_skeleton": (a.source_skeleton, skel_j),
+                                          "garment": (a.garment, garment_j),
+                                          **({"tight": (a.tight, None)} if a.tight else {})},
+                     options=cli._binding_options(a, "garment")), None
     res = binding.apply(body_j, tskel_j, iterations=a.iterations)
     result = res.garment
     if dict(result.metadata) != dict(garment_j.metadata):
@@ -446,6 +479,8 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             records[job.index] = {"job": job.index, "kind": job.kind or str(job.row.get("kind", "")), "status": "failed",
                                   "error": job.error, "output": str(getattr(job.args, "output", "") or ""),
                                   "qa": None, "seconds": 0.0, "ran": False}
+            if progress:
+                progress(f"job {job.index + 1}: failed")
             continue
         job.args.batch_page = bool(report_html)
         state = _fresh(out_dir, job) if resume else None
@@ -456,6 +491,8 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
                 records[job.index]["page"] = state["page"]
             records[job.index]["ran"] = False
             records[job.index]["skipped"] = "resumed: output and inputs unchanged"
+            if progress:
+                progress(f"job {job.index + 1}: skipped")
         else:
             todo.append(job)
     _, tasks = plan(todo, workers)
@@ -503,8 +540,10 @@ def _groups(jobs):
 
 
 def _run_ray(tasks, out_dir, address, collect):
-    """The tasks on a Ray cluster (Ray imported here only): one remote task per binding group, collected as they
-    finish. The state files make a resumed run skip what any node finished."""
+    """The tasks on a Ray cluster (Ray imported here only), collected as they finish: one remote task per binding
+    group; when the cluster has more CPUs than groups, a group is bound once by a task of its own and its parts apply
+    that binding from the object store (saved-binding bytes, checked against the inputs like a file). The state
+    files make a resumed run skip what any node finished."""
     from .errors import MissingDependencyError
 
     try:
@@ -518,8 +557,19 @@ def _run_ray(tasks, out_dir, address, collect):
     except Exception as e:  # Ray's own errors (ConnectionError, RuntimeError, ...) say why in their text
         raise DresserError(f"--address {address}: cannot join the Ray cluster: {_one_line(e)}") from None
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_group)
-        pending = [remote.remote(task, out_dir) for task in tasks]
+        apply_task = ray.remote(num_cpus=1, max_retries=0)(run_group)
+        bind_task = ray.remote(num_cpus=1, max_retries=0)(bind_group)
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        pending = []
+        for group in tasks:
+            parts = min(len(group), max(1, cpus // max(1, len(tasks))))
+            if parts < 2:
+                pending.append(apply_task.remote(group, out_dir))
+                continue
+            # bound once, shared through the object store by every part of the group
+            shared = bind_task.remote(group[0], out_dir)
+            size = -(-len(group) // parts)
+            pending += [apply_task.remote(group[i:i + size], out_dir, shared) for i in range(0, len(group), size)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             collect(ray.get(done[0]))

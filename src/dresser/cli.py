@@ -211,12 +211,18 @@ def _cmd_hair(args):
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
     _check_reports((args.report, args.report_html), args.target_head, inputs)
+    _check_binding_paths(args, inputs)
     from .progress import bar, enabled
 
     show = enabled(args.quiet)
+    from .binding_file import obtain
+
     with bar(5, "binding the hair", show) as step:
-        binding = bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
-                            levels=args.levels, progress=step)
+        binding = obtain("hair", {"source_head": (args.source_head, source), "hair": (args.hair, hair)},
+                         _binding_options(args, "hair"),
+                         lambda: bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
+                                           levels=args.levels, progress=step),
+                         load_from=args.binding, save_to=args.save_binding, protect=inputs)
     skin = binding.params["skin"]
     if not args.quiet and skin.get("left_out"):  # a head in several pieces: say what was taken as its skin
         print(f"{args.source_head}: {skin['summary']}")
@@ -246,6 +252,23 @@ def _cmd_hair(args):
             lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
                                     target_group=args.target_group))
     return _hair_qa_status(reports, args.allow_imperfect)
+
+
+#: the options a binding depends on (recorded in a saved binding, checked when it is used)
+BINDING_OPTIONS = {"hair": ("edge_length", "head_group", "levels", "units"),
+                   "garment": ("tight_group", "margin", "body_group", "units")}
+
+
+def _check_binding_paths(args, inputs):
+    """Before any work: a binding to save can be written, and is not an input; one to use is read only."""
+    from .io._common import check_output
+
+    if args.save_binding:
+        check_output(args.save_binding, [*inputs, *([args.binding] if args.binding else [])])
+
+
+def _binding_options(args, kind):
+    return {k: getattr(args, k, None) for k in BINDING_OPTIONS[kind]}
 
 
 def _hair_qa_status(reports, allow_imperfect=False):
@@ -401,6 +424,7 @@ def _cmd_garment(args):
     outputs = _output_paths(args.output, args.garment, args.target_body)
     _check_outputs(outputs, inputs, garment, args.garment)
     _check_reports((args.report, args.report_html), args.target_body, inputs)
+    _check_binding_paths(args, inputs)
     tight = read_tight(args.tight) if args.tight else None
     if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
         from .errors import FormatError
@@ -408,8 +432,16 @@ def _cmd_garment(args):
         bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
         raise FormatError(args.tight, f"tight vertex {bad} is not a vertex of the garment {args.garment} "
                                       f"(0 to {garment.n_vertices - 1})")
-    binding = bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group, margin=args.margin,
-                           body_group=args.body_group)
+    from .binding_file import obtain
+
+    binding = obtain("garment", {"source_body": (args.source_body, source),
+                                 "source_skeleton": (args.source_skeleton, source_skel),
+                                 "garment": (args.garment, garment), **({"tight": (args.tight, None)} if args.tight
+                                                                        else {})},
+                     _binding_options(args, "garment"),
+                     lambda: bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group,
+                                          margin=args.margin, body_group=args.body_group),
+                     load_from=args.binding, save_to=args.save_binding, protect=inputs)
     if not args.quiet and binding.body_skin.get("left_out"):
         print(f"{args.source_body}: {binding.body_skin['summary']}")
     from .progress import bar, enabled
@@ -590,7 +622,8 @@ def _cmd_batch(args):
     if args.engine != "ray" and args.address:
         raise ValidationError("--address is for --engine ray")
     jobs = batch.read_jobs(args.jobs, args.output)  # the job file is checked before anything is written
-    with bar(len(jobs), "batch", enabled(args.quiet)) as step:
+    chosen, _ = batch.plan(jobs, 1, shard)
+    with bar(len(chosen), "batch", enabled(args.quiet)) as step:
         summary = batch.run(args.jobs, args.output, workers=args.workers, resume=args.resume, shard=shard,
                             report_html=args.report_html, progress=step, engine=args.engine, address=args.address)
     bad = [r for r in summary["results"] if r["status"] != "ok"]
@@ -689,6 +722,10 @@ def build_parser():
     hair.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
                       help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
                            "or in; written to outputs that hold units (USD)")
+    hair.add_argument("--save-binding", metavar="B.npz",
+                     help="save the binding (arrays and JSON, no code) for --binding in another run")
+    hair.add_argument("--binding", metavar="B.npz",
+                     help="use a saved binding instead of binding again (its inputs and options must match)")
     hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     hair.add_argument("--report-html", metavar="R.html",
                       help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -734,6 +771,10 @@ def build_parser():
     gar.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
                       help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
                            "or in; written to outputs that hold units (USD)")
+    gar.add_argument("--save-binding", metavar="B.npz",
+                     help="save the binding (arrays and JSON, no code) for --binding in another run")
+    gar.add_argument("--binding", metavar="B.npz",
+                     help="use a saved binding instead of binding again (its inputs and options must match)")
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")

@@ -17,6 +17,7 @@ class Cholesky:
 
     def __init__(self, A):
         A = sp.csc_matrix(A)
+        self._matrix = A  # kept: a saved binding stores it and factors it again on loading
         self.n = A.shape[0]
         self.backend = None
         try:

@@ -1,0 +1,293 @@
+"""Saved bindings: ``dresser hair ... --save-binding B`` / ``--binding B`` (garments the same).
+
+A binding file is a zip (``.npz``) that cannot run code: ``binding.json`` (the format's version, the kind, the
+SHA-256 digests of the input files it was made from, and the binding as a tree of plain JSON) and one ``.npy``
+entry per array (read with ``allow_pickle=False``: numbers only, never Python objects). Never pickle: binding files
+travel between machines.
+
+The tree encodes the binding's objects field by field: numpy arrays and scipy sparse matrices by reference to their
+entries, numbers with their numpy type, tuples, lists and dicts (keys encoded the same way), dresser's own data
+classes by module and name (only classes defined in ``dresser`` are rebuilt, and only by setting their fields: no
+constructor, no code of the file's choosing runs). What cannot be stored, or is cheaper to rebuild than to store, is
+rebuilt on loading: the cage's ARAP solver (its operators and factorization, from the cage), the other sparse
+Cholesky factorizations (from their stored matrices), the skin surfaces' search trees (lazily, as after a fresh
+bind); the cage's Delaunay tetrahedralization is used only while binding and is not stored. The source head and asset are not stored
+either: they are read again from the files the binding names, after checking their digests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import io as _io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import FormatError, ValidationError
+
+VERSION = 1
+KINDS = ("hair", "garment")
+#: numpy scalar and type objects a tree may name
+_NP_TYPES = {t.__name__: t for t in (np.float64, np.float32, np.int64, np.int32, np.int16, np.int8, np.uint8,
+                                      np.uint32, np.uint64, np.bool_)}
+#: fields not stored (rebuilt on use or only needed while binding)
+_SKIP = {("dresser.geometry.surface", "Surface"): {"_trees"},
+         ("dresser.cage.build_cage", "Cage"): {"tri"}}
+
+
+def file_digest(path):
+    """SHA-256 of a file (of the file part of ``FILE:PATH``)."""
+    from .io._common import split_object
+
+    h = hashlib.sha256()
+    with open(split_object(path)[0], "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class _Encoder:
+    def __init__(self, refs):
+        self.refs = refs  # id(object) -> input name
+        self.arrays = {}
+        self._seen = {}  # id(array) -> key: an array referenced twice is stored once
+        self._keep = []  # the arrays seen, alive while encoding (their ids stay theirs)
+
+    def array(self, a):
+        if id(a) in self._seen:
+            return self._seen[id(a)]
+        key = f"a{len(self.arrays)}"
+        arr = np.asarray(a)
+        if arr.dtype == object:
+            raise ValidationError("a binding holds an array of Python objects: it cannot be saved")
+        self.arrays[key] = np.ascontiguousarray(arr)
+        self._seen[id(a)] = key
+        self._keep.append(a)
+        return key
+
+    def __call__(self, o):
+        from .deform.sparse_cholesky import Cholesky
+
+        if id(o) in self.refs:
+            return {"$input": self.refs[id(o)]}
+        if o is None or isinstance(o, (bool, str)):
+            return o
+        if isinstance(o, (int, float)) and not isinstance(o, np.generic):
+            return {"$float": repr(o)} if isinstance(o, float) else o
+        if isinstance(o, np.generic):
+            return {"$np": type(o).__name__, "v": repr(o.item()) if isinstance(o, np.floating) else o.item()}
+        if isinstance(o, np.ndarray):
+            return {"$a": self.array(o)}
+        if sp.issparse(o):
+            c = o.tocsr() if o.format not in ("csr", "csc") else o
+            return {"$sparse": c.format, "shape": list(c.shape), "data": self.array(c.data),
+                    "indices": self.array(c.indices), "indptr": self.array(c.indptr)}
+        if isinstance(o, type):
+            if o.__name__ in _NP_TYPES and _NP_TYPES[o.__name__] is o:
+                return {"$type": o.__name__}
+            raise ValidationError(f"a binding holds the type {o!r}: it cannot be saved")
+        from .deform.arap import ArapSolver
+
+        if isinstance(o, ArapSolver):  # rebuilt from the cage on loading: its operators are 4x the cage's size
+            return {"$arap": {"X0": self(o.X0), "T": self(o.T), "fixed": self(o.fixed)}}
+        if isinstance(o, Cholesky):
+            if getattr(o, "_matrix", None) is None:
+                raise ValidationError("a binding's factorization has no matrix kept: it cannot be saved")
+            return {"$cholesky": self(o._matrix)}
+        if isinstance(o, tuple):
+            return {"$tuple": [self(x) for x in o]}
+        if isinstance(o, list):
+            return [self(x) for x in o]
+        if isinstance(o, dict):
+            out = {"$dict": [[self(k), self(v)] for k, v in o.items()]}
+            if type(o) is not dict:
+                out["$class"] = self._class(type(o))
+            return out
+        cls = type(o)
+        name = self._class(cls)
+        fields = getattr(o, "__dict__", None)
+        if fields is None:
+            raise ValidationError(f"a binding holds a {cls.__module__}.{cls.__qualname__}: it cannot be saved")
+        skip = _SKIP.get((cls.__module__, cls.__qualname__), set())
+        return {"$obj": name, "fields": {k: self(v) for k, v in fields.items() if k not in skip},
+                "skipped": sorted(skip & set(fields))}
+
+    @staticmethod
+    def _class(cls):
+        if not cls.__module__.split(".")[0] == "dresser":
+            raise ValidationError(f"a binding holds a {cls.__module__}.{cls.__qualname__}: it cannot be saved")
+        return f"{cls.__module__}:{cls.__qualname__}"
+
+
+class _Decoder:
+    def __init__(self, path, arrays, inputs):
+        self.path, self.arrays, self.inputs = path, arrays, inputs
+
+    def fail(self, what):
+        raise FormatError(self.path, f"not a dresser binding: {what}")
+
+    def cls(self, name):
+        mod, _, qual = str(name).partition(":")
+        if mod.split(".")[0] != "dresser" or not qual or "." in qual:
+            self.fail(f"names the class {name!r}")
+        try:
+            c = getattr(importlib.import_module(mod), qual)
+        except (ImportError, AttributeError):
+            self.fail(f"names the class {name!r}, which this dresser does not have")
+        if not isinstance(c, type):
+            self.fail(f"{name!r} is not a class")
+        return c
+
+    def __call__(self, t):
+        if t is None or isinstance(t, (bool, int, str)):
+            return t
+        if isinstance(t, list):
+            return [self(x) for x in t]
+        if not isinstance(t, dict):
+            self.fail(f"a {type(t).__name__} in its tree")
+        if "$input" in t:
+            if t["$input"] not in self.inputs:
+                self.fail(f"refers to the input {t['$input']!r}")
+            return self.inputs[t["$input"]]
+        if "$float" in t:
+            return float(t["$float"])
+        if "$np" in t:
+            typ = _NP_TYPES.get(t["$np"]) or self.fail(f"numpy type {t['$np']!r}")
+            return typ(float(t["v"]) if np.issubdtype(typ, np.floating) else t["v"])
+        if "$a" in t:
+            if t["$a"] not in self.arrays:
+                self.fail(f"array {t['$a']!r} is missing")
+            return self.arrays[t["$a"]]
+        if "$sparse" in t:
+            ctor = {"csr": sp.csr_matrix, "csc": sp.csc_matrix}.get(t["$sparse"]) or self.fail("a sparse format")
+            try:
+                return ctor((self.arrays[t["data"]], self.arrays[t["indices"]], self.arrays[t["indptr"]]),
+                            shape=tuple(t["shape"]))
+            except (KeyError, ValueError, TypeError):
+                self.fail("a damaged sparse matrix")
+        if "$type" in t:
+            return _NP_TYPES.get(t["$type"]) or self.fail(f"type {t['$type']!r}")
+        if "$arap" in t:
+            from .deform.arap import ArapSolver
+
+            a = t["$arap"]
+            try:
+                return ArapSolver.build(self(a["X0"]), self(a["T"]), self(a["fixed"]))
+            except (KeyError, TypeError, ValueError, ValidationError) as e:
+                self.fail(f"its cage cannot be factored again ({e})")
+        if "$cholesky" in t:
+            from .deform.sparse_cholesky import Cholesky
+
+            return Cholesky(self(t["$cholesky"]))
+        if "$tuple" in t:
+            return tuple(self(x) for x in t["$tuple"])
+        if "$dict" in t:
+            items = [(self(k), self(v)) for k, v in t["$dict"]]
+            items = [(tuple(k) if isinstance(k, list) else k, v) for k, v in items]
+            return self.cls(t["$class"])(items) if "$class" in t else dict(items)
+        if "$obj" in t:
+            c = self.cls(t["$obj"])
+            obj = object.__new__(c)
+            for k, v in t.get("fields", {}).items():
+                object.__setattr__(obj, k, self(v))
+            for k in t.get("skipped", []):
+                object.__setattr__(obj, k, {} if k == "_trees" else None)
+            return obj
+        self.fail("an unknown node in its tree")
+
+
+def dumps(binding, kind, inputs, *, options=None):
+    """The binding file's bytes (see :func:`save`)."""
+    if kind not in KINDS:
+        raise ValidationError(f"binding kind {kind!r}")
+    enc = _Encoder({id(obj): name for name, (_, obj) in inputs.items() if obj is not None})
+    tree = enc(binding)
+    meta = {"format": "dresser-binding", "version": VERSION, "kind": kind,
+            "inputs": {name: {"file": str(p), "sha256": file_digest(p)} for name, (p, _) in inputs.items()},
+            "options": options or {}, "tree": tree}
+    buf = _io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        info = zipfile.ZipInfo("binding.json", (1980, 1, 1, 0, 0, 0))
+        info.compress_type = zipfile.ZIP_DEFLATED
+        z.writestr(info, json.dumps(meta, sort_keys=True, indent=None))
+        for key in sorted(enc.arrays, key=lambda k: int(k[1:])):
+            b = _io.BytesIO()
+            np.save(b, enc.arrays[key], allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", (1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, b.getvalue())
+    return buf.getvalue()
+
+
+def save(path, binding, kind, inputs, *, options=None, protect=()):
+    """Write ``binding`` (of ``kind``) to ``path`` atomically. ``inputs``: {name: (file path, the object read from
+    it, or None for a file only digested)}: those objects are referenced, not stored, and the files' digests are
+    recorded."""
+    from .io._common import atomic_path
+
+    data = dumps(binding, kind, inputs, options=options)
+    with atomic_path(path, protect) as tmp:
+        Path(tmp).write_bytes(data)
+
+
+def read_meta(path):
+    """The binding file's header (version, kind, inputs, options) without its arrays; ``path`` may be the bytes."""
+    from .io._common import read_bytes
+
+    data = path if isinstance(path, (bytes, bytearray)) else read_bytes(path)
+    if isinstance(path, (bytes, bytearray)):
+        path = "<shared binding>"
+    try:
+        with zipfile.ZipFile(_io.BytesIO(data)) as z:
+            meta = json.loads(z.read("binding.json").decode("utf-8"))
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError):
+        raise FormatError(path, "not a dresser binding (a zip with binding.json)") from None
+    if not isinstance(meta, dict) or meta.get("format") != "dresser-binding":
+        raise FormatError(path, "not a dresser binding")
+    if meta.get("version") != VERSION:
+        raise FormatError(path, f"binding format version {meta.get('version')!r}; this dresser reads {VERSION}")
+    return meta, data
+
+
+def load(path, kind, inputs, *, options=None):
+    """The binding saved at ``path``, checked against the files it was made from: ``inputs`` {name: (file path,
+    the object read from it)} must have the digests it recorded, and ``options`` the options it was made with."""
+    meta, data = read_meta(path)
+    if isinstance(path, (bytes, bytearray)):
+        path = "<shared binding>"
+    if meta.get("kind") != kind:
+        raise ValidationError(f"{path}: a {meta.get('kind')} binding, not a {kind} binding")
+    recorded = meta.get("inputs", {})
+    for name, (p, _) in inputs.items():
+        if name not in recorded:
+            raise ValidationError(f"{path}: was not made with a {name.replace('_', ' ')}")
+        if file_digest(p) != recorded[name]["sha256"]:
+            raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it was made from "
+                                  f"{recorded[name]['file']}, whose digest differs): bind again")
+    if options is not None:
+        for k, v in (meta.get("options") or {}).items():
+            if options.get(k) != v:
+                raise ValidationError(f"{path}: was made with {k.replace('_', '-')} {v!r}, this run asks for "
+                                      f"{options.get(k)!r}: bind again")
+    arrays = {}
+    with zipfile.ZipFile(_io.BytesIO(data)) as z:
+        for name in z.namelist():
+            if name.endswith(".npy"):
+                try:
+                    arrays[name[:-4]] = np.load(_io.BytesIO(z.read(name)), allow_pickle=False)
+                except ValueError as e:
+                    raise FormatError(path, f"array {name}: {e}") from None
+    return _Decoder(path, arrays, {n: obj for n, (_, obj) in inputs.items() if obj is not None})(meta["tree"])
+
+
+def obtain(kind, inputs, options, bind, *, load_from=None, save_to=None, protect=()):
+    """The binding of a run: loaded from ``load_from`` (checked against ``inputs`` and ``options``) or made by
+    ``bind()``; saved to ``save_to`` when given."""
+    binding = load(load_from, kind, inputs, options=options) if load_from else bind()
+    if save_to:
+        save(save_to, binding, kind, inputs, options=options, protect=protect)
+    return binding

@@ -1,0 +1,125 @@
+"""Saved bindings (issue 17.2): ``--save-binding`` / ``--binding`` for hair and garments; a file of arrays and JSON
+that cannot run code, with a version and the digests of its inputs, checked on use."""
+
+from __future__ import annotations
+
+import io as _io
+import json
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from dresser import binding_file
+from dresser.cli import main
+
+
+def _cli(*argv):
+    return subprocess.run([sys.executable, "-m", "dresser", "-q", *map(str, argv)], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def hair_binding(data, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("hb")
+    argv = ["hair", "--source-head", data / "heads/mh_head_00_base.obj", "--hair",
+            data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj", "--target-head",
+            data / "heads/mh_head_07_child.obj"]
+    assert main([str(a) for a in ["-q", *argv, "-o", tmp / "fresh.obj", "--save-binding", tmp / "b.npz"]]) == 0
+    return tmp, argv
+
+
+def test_a_saved_hair_binding_gives_the_same_bytes_in_another_process(hair_binding):
+    tmp, argv = hair_binding
+    proc = _cli(*argv, "-o", tmp / "loaded.obj", "--binding", tmp / "b.npz")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp / "loaded.obj").read_bytes() == (tmp / "fresh.obj").read_bytes()
+
+
+def test_the_file_is_numbers_and_json_and_names_what_it_was_made_from(hair_binding, data):
+    tmp, _ = hair_binding
+    with zipfile.ZipFile(tmp / "b.npz") as z:
+        names = z.namelist()
+        meta = json.loads(z.read("binding.json"))
+        for name in names:
+            if name.endswith(".npy"):  # every array loads without pickle
+                arr = np.load(_io.BytesIO(z.read(name)), allow_pickle=False)
+                assert arr.dtype != object
+    assert meta["format"] == "dresser-binding" and meta["version"] == binding_file.VERSION and meta["kind"] == "hair"
+    assert set(meta["inputs"]) == {"source_head", "hair"} and all(len(v["sha256"]) == 64
+                                                                   for v in meta["inputs"].values())
+    assert meta["options"]["levels"] == 5
+    text = json.dumps(meta["tree"])
+    assert all(c.split(":")[0].startswith("dresser.") for c in _classes(meta["tree"]))
+    assert "pickle" not in text
+
+
+def _classes(t):
+    if isinstance(t, dict):
+        for k, v in t.items():
+            if k in ("$obj", "$class"):
+                yield v
+            yield from _classes(v)
+    elif isinstance(t, list):
+        for x in t:
+            yield from _classes(x)
+
+
+def test_a_binding_used_with_other_inputs_or_options_or_damaged_is_refused_in_one_line(hair_binding, data, tmp_path):
+    tmp, argv = hair_binding
+    other = list(argv)
+    other[2] = data / "heads/mh_head_01_cauc_male.obj"  # another source head (same topology, other shape)
+    proc = _cli(*other, "-o", tmp_path / "x.obj", "--binding", tmp / "b.npz")
+    assert proc.returncode == 2 and "was made from another source head" in proc.stderr
+    proc = _cli(*argv, "-o", tmp_path / "y.obj", "--binding", tmp / "b.npz", "--levels", "3")
+    assert proc.returncode == 2 and "was made with levels 5" in proc.stderr
+    damaged = tmp_path / "damaged.npz"
+    damaged.write_bytes((tmp / "b.npz").read_bytes()[:5000])
+    proc = _cli(*argv, "-o", tmp_path / "z.obj", "--binding", damaged)
+    assert proc.returncode == 2 and "not a dresser binding" in proc.stderr
+    # a file that names a class outside dresser is refused before anything is built
+    with zipfile.ZipFile(tmp / "b.npz") as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    meta = json.loads(entries["binding.json"])
+    meta["tree"]["$obj"] = "os:system"
+    entries["binding.json"] = json.dumps(meta).encode()
+    evil = tmp_path / "evil.npz"
+    with zipfile.ZipFile(evil, "w") as z:
+        for n, b in entries.items():
+            z.writestr(n, b)
+    proc = _cli(*argv, "-o", tmp_path / "w.obj", "--binding", evil)
+    assert proc.returncode == 2 and "names the class 'os:system'" in proc.stderr
+    for p in ("x.obj", "y.obj", "z.obj", "w.obj"):
+        assert not (tmp_path / p).exists()
+    assert all(len(line) for line in proc.stderr.strip().splitlines()) and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_saved_garment_binding_gives_the_same_bytes(data, tmp_path):
+    argv = ["garment", "--source-body", data / "bodies/neutral_default/body_skin.obj", "--source-skeleton",
+            data / "bodies/neutral_default/skeleton_default.json", "--garment",
+            data / "garments/neutral_default/male_casualsuit02.obj", "--target-body",
+            data / "bodies/female_avg/body_skin.obj", "--target-skeleton",
+            data / "bodies/female_avg/skeleton_default.json"]
+    assert main([str(a) for a in ["-q", *argv, "-o", tmp_path / "fresh.obj", "--save-binding",
+                                  tmp_path / "g.npz"]]) == 0
+    proc = _cli(*argv, "-o", tmp_path / "loaded.obj", "--binding", tmp_path / "g.npz")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "loaded.obj").read_bytes() == (tmp_path / "fresh.obj").read_bytes()
+    proc = _cli("hair", "--source-head", data / "heads/mh_head_00_base.obj", "--hair",
+                data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj", "--target-head",
+                data / "heads/mh_head_07_child.obj", "-o", tmp_path / "h.obj", "--binding", tmp_path / "g.npz")
+    assert proc.returncode == 2 and "a garment binding, not a hair binding" in proc.stderr
+
+
+def test_batch_rows_save_and_use_bindings(hair_binding, tmp_path):
+    tmp, argv = hair_binding
+    row = {"kind": "hair", "source_head": str(argv[2]), "hair": str(argv[4]), "target_head": str(argv[6])}
+    jobs = tmp_path / "jobs.jsonl"
+    jobs.write_text(json.dumps({**row, "output": "used.obj", "binding": str(tmp / "b.npz")}) + "\n"
+                    + json.dumps({**row, "output": "saved.obj", "save_binding": "saved.npz"}) + "\n")
+    assert main(["-q", "batch", str(jobs), "-o", str(tmp_path / "out"), "--workers", "1"]) == 0
+    fresh = (tmp / "fresh.obj").read_bytes()
+    assert (tmp_path / "out/used.obj").read_bytes() == fresh and (tmp_path / "out/saved.obj").read_bytes() == fresh
+    assert binding_file.read_meta(tmp_path / "out/saved.npz")[0]["kind"] == "hair"
