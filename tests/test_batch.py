@@ -168,11 +168,14 @@ def test_a_bad_job_file_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert main(["batch", str(bad), "-o", str(tmp_path / "out")]) == 2
     assert "'kind' column" in capsys.readouterr().err and not (tmp_path / "out").exists()
     rows = tmp_path / "jobs.jsonl"
-    rows.write_text('{"kind": "hair", "hair": "h.obj", "output": "o.obj"}\n{"kind": "shoes", "output": "p.obj"}\n')
+    hair = '{"kind": "hair", "source_head": "a.obj", "hair": "h.obj", "target_head": "t.obj", "output": "same.obj"}'
+    rows.write_text('{"kind": "hair", "hair": "h.obj", "output": "o.obj"}\n{"kind": "shoes", "output": "p.obj"}\n'
+                    + hair + "\n" + hair + "\n")
     assert main(["-q", "batch", str(rows), "-o", str(tmp_path / "out2")]) == 1
     s = _summary(tmp_path / "out2")
     errors = [r["error"] for r in s["results"]]
     assert "row 1:" in errors[0] and "--source-head" in errors[0] and "row 2: kind 'shoes'" in errors[1]
+    assert "a.obj" in errors[2] and errors[3] == f"row 4: writes {tmp_path / 'out2' / 'same.obj'}, as row 3 does"
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -93,7 +93,17 @@ def read_jobs(path, out_dir):
     if not rows:
         raise FormatError(path, "holds no jobs")
     base = path.resolve().parent
-    return [_job(i, row, base, Path(out_dir)) for i, row in enumerate(rows)]
+    jobs = [_job(i, row, base, Path(out_dir)) for i, row in enumerate(rows)]
+    first = {}
+    for job in jobs:  # two jobs writing one file: the later ones fail (the first keeps it)
+        if job.error:
+            continue
+        out = os.path.normpath(os.path.abspath(job.args.output))
+        if out in first:
+            job.error = f"row {job.index + 1}: writes {job.args.output}, as row {first[out] + 1} does"
+        else:
+            first[out] = job.index
+    return jobs
 
 
 def _argv(row, base, out_dir):
@@ -171,12 +181,21 @@ def _file_of(spec):
     return split_object(spec)[0]
 
 
+_DIGESTS = {}
+
+
 def digest(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    """SHA-256 of a file, remembered per (path, size, modification time) within a process: a cast's jobs share
+    their sources and assets."""
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        _DIGESTS[key] = h.hexdigest()
+    return _DIGESTS[key]
 
 
 def _options(job):

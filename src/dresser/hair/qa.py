@@ -1,0 +1,98 @@
+"""The QA report of a retargeted groom: penetrating points and crossing segments (before and after the repair),
+roots on the scalp, length ratios, inverted cage tets, timings."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .repair import segments_inside
+
+
+def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before, seg_before, counts, state):
+    s = binding.structure
+    cand = binding.candidates
+    inside_after = np.zeros(P.shape[0], bool)
+    if state is None:
+        inside_after[cand] = balls.inside(P[cand], binding.tets[cand])
+        seg_after = segments_inside(binding, P, balls, h, np.arange(binding.segments_to_check.size))
+    else:
+        # the repair kept these exact for the points it checks; the rest (tucked points, pinned roots) here
+        inside_after = state["point_in"].copy()
+        retest = np.zeros(P.shape[0], bool)
+        retest[binding.inside_src] = True
+        # tucked points tested where they ended (and not moved since)
+        known = ~np.isnan(state["tucked_dist"])
+        inside_after[known] = state["tucked_in"][known]
+        retest[known] = False
+        if state["root_in"] is not None:
+            # pinned roots do not move after they were placed: their tests then stay final (tucked or not)
+            roots = binding.root_points
+            inside_after[roots] = state["root_in"]
+            retest[roots[state["root_known"]]] = False
+            retest[roots[~state["root_known"]]] = True
+        rest = cand[retest[cand]]
+        inside_after[rest] = balls.inside(P[rest], binding.tets[rest])
+        not_cand = np.ones(P.shape[0], bool)
+        not_cand[cand] = False
+        inside_after[not_cand] = False
+        seg_after = state["seg_in"]
+    new = inside_after & ~binding.inside_src
+    seg_check = binding.segments_to_check
+    tucked = np.flatnonzero(binding.inside_src)
+    deeper = 0
+    if tucked.size:
+        dist = np.full(tucked.size, np.nan) if state is None else state["tucked_dist"][tucked]
+        miss = np.flatnonzero(np.isnan(dist))
+        if miss.size:
+            dist[miss] = skin_t.closest(P[tucked[miss]])[0]
+        ins = inside_after[tucked]
+        deeper = int((ins & (dist > binding.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
+    diag = skin_t.diagonal
+    if binding.root_points.size:
+        root_d = skin_t.closest(P[binding.root_points])[0]
+        tol = binding.params["root_tolerance"] * diag
+        roots = {"on_scalp": int(binding.root_points.size), "median": float(np.median(root_d)),
+                 "max": float(root_d.max()), "max_relative_to_diagonal": float(root_d.max() / diag),
+                 "tolerance": float(tol), "off_scalp": int((root_d > tol * (1 + 1e-6)).sum())}
+    else:
+        roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0,
+                 "tolerance": float(binding.params["root_tolerance"] * diag), "off_scalp": 0}
+    lengths = s.lengths(P)
+    ok = binding.source_lengths > 0
+    ratio = lengths[ok] / binding.source_lengths[ok]
+    q = binding.cage.stats
+    return {
+        "points": int(P.shape[0]),
+        "strands": int(s.roots.size) if s.is_strands else int(s.piece.max() + 1),
+        "hair_kind": "strands" if s.is_strands else "cards",
+        "cage": {"vertices": q["vertices"], "tets": q["tets"], "min_quality": q["min_quality"],
+                 "p01_quality": q["p01_quality"], "removed_slivers": q["removed_slivers"],
+                 "removed_head_only_tets": q["removed_head_only_tets"], "edge_length": q["edge_length"],
+                 "near_head_edge_median": q["near_head_edge_median"]},
+        "constraint_residual": {"median": float(np.median(residual)), "max": float(residual.max())},
+        "energy": info.get("energy", "arap"),
+        "iterations": info["iterations"],
+        "energies": info["energies"],
+        "final_energy": info["final_energy"],
+        "inverted_tets": info["inverted_tets"],
+        "inverted_tets_near_hair": {"before_untangle": info["inverted_tets_near_hair"],
+                                    "after_untangle": info["inverted_tets_near_hair_after"]},
+        "hair_points_in_inverted_tets": info["hair_points_in_inverted_tets"],
+        "untangle": info.get("untangle"),
+        "head_scale": float(scale),
+        "penetrating_points": {"source": int(binding.inside_src.sum()), "before_repair": int(inside_before.sum()),
+                               "after_repair": int(inside_after.sum()), "new": int(new.sum())},
+        "crossing_segments": {"checked": int(seg_check.size), "before_repair": int(seg_before.sum()),
+                              "after_repair": int(seg_after.sum())},
+        "deeper_than_proportional": deeper,
+        "root_offset": roots,
+        "length_ratio": {"p05": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
+                         "p95": float(np.percentile(ratio, 95)),
+                         "median_over_head_scale": float(np.median(ratio) / scale)},
+        "repair": counts,
+        "head_bbox_diagonal": diag,
+        "source_skin": binding.params.get("skin"),
+    }
+
+
+

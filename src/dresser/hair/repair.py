@@ -1,0 +1,186 @@
+"""Repairs after the read-back: roots back onto the scalp, tucked points at their depth, then the points and the
+segments that entered the skin pushed out with a smooth falloff along their strand or card, retested until clean."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..geometry.pushout import Spreader, push_out, segment_samples
+
+
+def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame, timings):
+    """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
+    the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
+    s = binding.structure
+    P_read = P
+    pinned = np.zeros(P.shape[0], bool)
+    pinned[binding.root_points] = True
+    coords = binding.source_arc * scale if s.is_strands else P.copy()
+    radius = binding.params["falloff"] * h
+    clearance = binding.params["clearance"] * h
+    root_in = root_known = None
+    t = time.perf_counter()
+    # (a) roots back onto the target scalp at the same surface location and proportional offset
+    if binding.root_points.size:
+        frame = skin_frame.frames(binding.root_tri)
+        base = skin_frame.at(binding.root_tri, binding.root_bary)
+        if skin_t is not skin_frame:  # the stand-in's scalp point, onto the real scalp
+            base = skin_t.closest(base)[2]
+        off = scale * np.einsum("qk,qkd->qd", binding.root_offset, frame)
+        # a root counted on the source scalp (within root_tolerance of its diagonal) stays within it on the
+        # target: the scaled offset is capped there (a head that grows more than its bounding box would else
+        # carry a root just past it)
+        lim = binding.params["root_tolerance"] * skin_t.diagonal
+        n_off = np.linalg.norm(off, axis=1)
+        far = n_off > lim
+        off[far] *= (lim / n_off[far])[:, None]
+        target = base + off
+        # a root that was outside the source skin and lands inside a concave bit of the target: onto it
+        was_out = ~binding.inside_src[binding.root_points]
+        root_in = balls.inside(target, binding.tets[binding.root_points])
+        ins = was_out & root_in
+        # roots stay pinned from here on: their status is final, except for those pushed out just below
+        root_known = ~ins
+        if ins.any():
+            target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
+            # near a filled hole the closest skin point may not lead out: leave through the filled surface
+            again = np.flatnonzero(ins)[skin_t.inside(target[ins])]
+            if again.size:
+                target[again] += push_out(skin_t, target[again], 1e-4 * skin_t.diagonal, filled=True)
+        delta = target - P[binding.root_points]
+        free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
+        P = free_roots.apply(P, binding.root_points, delta)
+        counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
+    spread = Spreader(s, coords, radius, pinned=pinned)
+    timings["repair_roots"] = time.perf_counter() - t
+    t = time.perf_counter()
+    # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
+    tucked = np.flatnonzero(binding.inside_src & ~pinned)
+    # inside state and skin distance of tucked points where measured at their final position (NaN: not), for the QA
+    tucked_in = np.zeros(P.shape[0], bool)
+    tucked_dist = np.full(P.shape[0], np.nan)
+
+    def clamp_depth(P, idx):
+        if idx.size == 0:
+            return 0
+        inside_t = balls.inside(P[idx], binding.tets[idx])
+        tucked_in[idx] = inside_t
+        dist, tri, C, _ = skin_t.closest(P[idx])
+        tucked_dist[idx] = dist
+        allowed = binding.depth_src[idx] * scale
+        deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
+        if deep.any():
+            i = idx[deep]
+            direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
+            P[i] = C[deep] - direction * allowed[deep, None]
+            tucked_dist[i] = np.nan
+        return int(deep.sum())
+
+    counts["depth_clamped"] = clamp_depth(P, tucked)
+    P_tucked = P[tucked].copy()
+    timings["repair_depth"] = time.perf_counter() - t
+    t = time.perf_counter()
+    # (c) points and (d) segments that were outside the source skin must be outside the target skin.
+    # The target skin does not move, so only points that moved (and segments with a moved end) can change
+    # state: starting from the read-back's tests, every step re-tests just those, and the state stays exact.
+    outside_src = ~binding.inside_src
+    check = binding.candidates[outside_src[binding.candidates] & ~pinned[binding.candidates]]
+    seg = s.segments
+    point_in = inside_before.copy()
+    seg_in = seg_before.copy()
+    retest(binding, P, P_read, balls, h, check, point_in, seg_in)
+    for k in range(rounds):
+        before = P.copy()
+        bad = check[point_in[check]]
+        if k == rounds - 1 and bad.size:
+            # last round: move what is still inside on its own, with a larger gap
+            P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+            counts["points_pushed"] += int(bad.size)
+        elif bad.size:
+            P = spread.apply(P, bad, push_out(skin_t, P[bad], clearance))
+            counts["points_pushed"] += int(bad.size)
+        pushes = segment_pushes(binding, P, skin_t, np.flatnonzero(seg_in), h, clearance)
+        if pushes is not None:
+            uniq, d = pushes
+            ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
+            P = spread.apply(P, ends, np.concatenate([d, d]))
+            counts["segments_pushed"] += int(uniq.size)
+        if not retest(binding, P, before, balls, h, check, point_in, seg_in):
+            break
+    # what the rounds left (a segment's spread push of the last round can carry a point back in): each point
+    # and each crossing segment's ends out on their own, without spreading, until nothing is left
+    for _ in range(8):
+        bad = check[point_in[check]]
+        crossing = np.flatnonzero(seg_in)
+        if not bad.size and not crossing.size:
+            break
+        before = P.copy()
+        if bad.size:
+            P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+            counts["points_pushed"] += int(bad.size)
+        pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance)
+        if pushes is not None:
+            uniq, d = pushes
+            for end in (0, 1):
+                free = ~pinned[seg[uniq, end]]
+                P[seg[uniq[free], end]] += d[free]
+            counts["segments_pushed"] += int(uniq.size)
+        if not retest(binding, P, before, balls, h, check, point_in, seg_in):
+            break
+    # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
+    # end no segment that is checked, and outside points do not move here, so the states above stay exact)
+    moved = tucked[_rows_differ(P[tucked], P_tucked)]
+    counts["depth_clamped"] += clamp_depth(P, moved)
+    timings["repair_push"] = time.perf_counter() - t
+    state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
+             "tucked_in": tucked_in, "tucked_dist": tucked_dist}
+    return P, counts, state
+
+def segment_pushes(binding, P, skin_t, crossing, h, gap):
+    """The segments ``segments_to_check[crossing]`` whose samples lie inside the skin (segment indices, (u,)) and,
+    per segment, the largest push of its inside samples to ``gap`` outside ((u, 3)), the push both of its ends
+    take; None when no sample is inside."""
+    if crossing.size == 0:
+        return None
+    seg, seg_check = binding.structure.segments, binding.segments_to_check
+    Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
+    ins = skin_t.inside(Q)
+    if not ins.any():
+        return None
+    push = push_out(skin_t, Q[ins], gap)
+    segs = seg_check[crossing[which[ins]]]
+    order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
+    uniq, first = np.unique(segs[order], return_index=True)
+    return uniq, push[order][first]
+
+def retest(binding, P, P_old, balls, h, check, point_in, seg_in):
+    """Update, in place, the inside state of checked points and segments that moved since ``P_old``.
+
+    Returns whether anything moved.
+    """
+    dirty = _rows_differ(P, P_old)
+    if not dirty.any():
+        return False
+    balls.forget(np.flatnonzero(dirty))
+    recheck = check[dirty[check]]
+    point_in[recheck] = balls.inside(P[recheck], binding.tets[recheck], points=recheck)
+    seg = binding.structure.segments[binding.segments_to_check]
+    sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
+    seg_in[sd] = segments_inside(binding, P, balls, h, sd)
+    return True
+
+def segments_inside(binding, P, balls, h, which_checked):
+    """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
+    seg = binding.structure.segments[binding.segments_to_check[which_checked]]
+    return balls.segments_inside(P, seg, binding.tets, 0.5 * h)
+
+# ------------------------------------------------------------------------------------------------
+
+def _rows_differ(A, B):
+    """(k,) bool: rows of ``A`` and ``B (k, 3)`` that differ (three column compares: several times faster than
+    ``(A != B).any(axis=1)`` on millions of rows)."""
+    return (A[:, 0] != B[:, 0]) | (A[:, 1] != B[:, 1]) | (A[:, 2] != B[:, 2])
+
+
