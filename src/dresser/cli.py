@@ -677,6 +677,19 @@ def _cmd_demo(args):
     return 0
 
 
+def _add_units(parser):
+    parser.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
+                        help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
+                             "or in; written to outputs that hold units (USD)")
+
+
+def _add_binding(parser):
+    parser.add_argument("--save-binding", metavar="B.npz",
+                        help="save the binding (arrays and JSON, no code) for --binding in another run")
+    parser.add_argument("--binding", metavar="B.npz",
+                        help="use a saved binding instead of binding again (its inputs and options must match)")
+
+
 def build_parser():
     p = _Parser(
         prog="dresser",
@@ -701,9 +714,7 @@ def build_parser():
     conv = sub.add_parser("convert", parents=[common], help="convert a mesh or curves between formats (by extension)")
     conv.add_argument("input", metavar="IN")
     conv.add_argument("output", metavar="OUT")
-    conv.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
-                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
-                           "or in; written to outputs that hold units (USD)")
+    _add_units(conv)
     conv.add_argument("--kind", choices=("mesh", "curves"), help="what to read from a mixed file")
     enc = conv.add_mutually_exclusive_group()
     enc.add_argument("--ascii", action="store_true", help="ASCII variant (PLY, TressFX)")
@@ -719,13 +730,8 @@ def build_parser():
     hair.add_argument("--hair", required=True, metavar="H", help="strands (.tfx .hair .obj .usd) or hair cards (mesh)")
     hair.add_argument("-o", "--output", required=True, metavar="OUT",
                       help="output file; with several targets a folder or a pattern with {target}")
-    hair.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
-                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
-                           "or in; written to outputs that hold units (USD)")
-    hair.add_argument("--save-binding", metavar="B.npz",
-                     help="save the binding (arrays and JSON, no code) for --binding in another run")
-    hair.add_argument("--binding", metavar="B.npz",
-                     help="use a saved binding instead of binding again (its inputs and options must match)")
+    _add_units(hair)
+    _add_binding(hair)
     hair.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     hair.add_argument("--report-html", metavar="R.html",
                       help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -768,13 +774,8 @@ def build_parser():
     gar.add_argument("--margin", type=_number("--margin", low=0), help="minimum distance from the skin, body units "
                                                   "(default 0.3 x the body's mean edge length)")
     gar.add_argument("--iterations", type=_number("--iterations", low=1, high=100000, integer=True), default=25, help="local-global iterations of step 2")
-    gar.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
-                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
-                           "or in; written to outputs that hold units (USD)")
-    gar.add_argument("--save-binding", metavar="B.npz",
-                     help="save the binding (arrays and JSON, no code) for --binding in another run")
-    gar.add_argument("--binding", metavar="B.npz",
-                     help="use a saved binding instead of binding again (its inputs and options must match)")
+    _add_units(gar)
+    _add_binding(gar)
     gar.add_argument("--report", metavar="R.json", help="QA report (a pattern with {target} for one per target)")
     gar.add_argument("--report-html", metavar="R.html",
                      help="self-contained HTML report with a 3D view (one page for all targets, or a {target} pattern)")
@@ -793,9 +794,7 @@ def build_parser():
                      help="skin group(s) of the source (default: its largest connected piece)")
     reg.add_argument("--target-group", metavar="NAME", action="append",
                      help="skin group(s) of the target (default: its largest connected piece)")
-    reg.add_argument("--units", choices=("m", "dm", "cm", "mm", "in"), metavar="U",
-                      help="the units of inputs that declare none (OBJ, PLY, TressFX, .hair, JSON): m, dm, cm, mm "
-                           "or in; written to outputs that hold units (USD)")
+    _add_units(reg)
     reg.add_argument("--report", metavar="R.json", help="registration report (distances, flipped triangles, time)")
     reg.add_argument("--allow-imperfect", action="store_true",
                      help="exit 0 even when the registration fails its own check (it is still printed)")
