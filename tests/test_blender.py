@@ -467,3 +467,13 @@ def test_dresser_reads_blenders_own_usd_export_of_a_groom_in_the_default_scene(t
     assert np.abs(hair.P - np.load(tmp_path / "world.npy")).max() <= 1e-5 * float(np.abs(src.P).max())
     assert np.array_equal(hair.curve_attributes["root_uv"], np.tile([0.25, 0.75], (src.n_curves, 1)).astype(np.float32))
     assert hair.metadata["meters_per_unit"] == 1.0 and hair.metadata["up_axis"] == "Z"
+
+
+def test_an_unsupported_machine_is_told_to_name_a_platform(tmp_path, monkeypatch):
+    from dresser.blender import extension
+    from dresser.errors import ValidationError
+
+    monkeypatch.setattr(extension, "current_platform", lambda: "linux-arm64")
+    with pytest.raises(ValidationError, match="this machine's platform, linux-arm64, is not .* use --platform"):
+        extension.build(tmp_path / "x.zip", wheels_from=tmp_path)
+    assert not (tmp_path / "x.zip").exists()

@@ -6,9 +6,9 @@ Data flow::
                    garment`` run with one target (columns named after its options), parsed by the command line's own
                    parser, paths relative to the job file, outputs relative to DIR; a row that does not parse is a
                    failed job with its one-line error
-    plan           jobs grouped by what their binding depends on (kind, source, asset, binding options); --shard K/N
-                   keeps every N-th job; --resume drops the jobs whose recorded state (DIR/.batch/<job>.json: the
-                   input files' digests, the options, the output's digest) still matches the files
+    select, plan   --shard K/N keeps every N-th job; --resume drops the jobs whose recorded state
+                   (DIR/.batch/<job>.json: the input files' digests, the options, the output's digest) still matches
+                   the files; the rest is grouped by what its binding depends on (kind, source, asset, options)
     run            one task per group (split so that every worker has one when there are fewer groups than workers):
                    read the source and the asset once, then per job read its target, check it as the command line
                    does, bring it into the asset's units, bind once per distinct input, apply, write the output
@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import DresserError, FormatError
+from .io._common import file_digest
 
 #: the options that name files (relative to the job file) and the output (relative to DIR)
 PATH_OPTIONS = {"hair", "source_head", "target_head", "source_body", "source_skeleton", "garment", "target_body",
@@ -175,29 +176,6 @@ def _inputs(job):
     return out
 
 
-def _file_of(spec):
-    from .io._common import split_object
-
-    return split_object(spec)[0]
-
-
-_DIGESTS = {}
-
-
-def digest(path):
-    """SHA-256 of a file, remembered per (path, size, modification time) within a process: a cast's jobs share
-    their sources and assets."""
-    st = os.stat(path)
-    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
-    if key not in _DIGESTS:
-        h = hashlib.sha256()
-        with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                h.update(chunk)
-        _DIGESTS[key] = h.hexdigest()
-    return _DIGESTS[key]
-
-
 def _options(job):
     """The job's options as recorded (everything but the paths, which are digested)."""
     return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v))
@@ -218,9 +196,9 @@ def _fresh(out_dir, job):
             return None
         if state.get("options") != _options(job) or state.get("output") != str(out):
             return None
-        if state.get("inputs") != {p: digest(_file_of(p)) for p in job.inputs}:
+        if state.get("inputs") != {p: file_digest(p) for p in job.inputs}:
             return None
-        if state.get("output_digest") != digest(out):
+        if state.get("output_digest") != file_digest(out):
             return None
         return state
     except (OSError, ValueError, TypeError, AttributeError):
@@ -271,7 +249,7 @@ def _record_state(out_dir, job, rec):
     from .io._common import write_json
 
     state = dict(rec, version=VERSION, options=_options(job),
-                 inputs={p: digest(_file_of(p)) for p in job.inputs}, output_digest=digest(job.args.output))
+                 inputs={p: file_digest(p) for p in job.inputs}, output_digest=file_digest(job.args.output))
     path = _state_path(out_dir, job)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path, state)
@@ -291,36 +269,23 @@ def _cached(shared, key, make):
 
 def _hair_job(job, shared):
     from . import cli, io
-    from .binding_file import obtain
-    from .geometry import same_topology
-    from .hair import bind_hair
     from .pipeline import hair_failures, hair_onto
 
     a = job.args
     source = _cached(shared, ("source", a.source_head), lambda: io.read(a.source_head, kind="mesh"))
     hair = _cached(shared, ("hair", a.hair), lambda: io.read(a.hair, prefer="curves"))
     target = io.read(a.target_head[0], kind="mesh")
-    other = [same_topology(source, target) is not None]
-    stand_ins = cli._correspondences(a, source, [target], other)
-    made = [s for s in stand_ins if s is not None]
-    objs, units = cli._units(a, [(a.hair, hair), (a.source_head, source), (a.target_head[0], target),
-                                 *zip([c for c, s in zip(a.correspondence or [], stand_ins) if s is not None], made)])
-    hair_j, source_j, target_j = objs[:3]
-    stand_in = objs[3] if len(objs) > 3 else None
-    cli._check_heads(a, source_j, hair_j, [target_j], other)
-    inputs = [a.source_head, a.hair, *a.target_head, *(a.correspondence or [])]
+    hair_j, source_j, (target_j,), (stand_in,), units, inputs = cli._hair_inputs(a, source, hair, [target])
     out = Path(a.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     cli._check_outputs([out], inputs, hair_j, a.hair)
     bkey = ("binding", id(source), id(hair), _geometry_key(source_j), _geometry_key(hair_j))
-    binding = _cached(shared, bkey, lambda: obtain(
-        "hair", {"source_head": (a.source_head, source_j), "hair": (a.hair, hair_j)}, cli._binding_options(a, "hair"),
-        lambda: bind_hair(source_j, hair_j, edge_length=a.edge_length, head_group=a.head_group, levels=a.levels),
-        load_from=a.binding or shared.get("shared_binding"), save_to=a.save_binding, protect=inputs))
+    binding = _cached(shared, bkey, lambda: cli._hair_binding(a, source_j, hair_j, inputs,
+                                                              load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
         from .binding_file import dumps
 
-        return dumps(binding, "hair", {"source_head": (a.source_head, source_j), "hair": (a.hair, hair_j)},
+        return dumps(binding, "hair", cli._hair_binding_inputs(a, source_j, hair_j),
                      options=cli._binding_options(a, "hair")), None
     res, rep = hair_onto(binding, source_j, target_j, head_group=a.head_group, target_group=a.target_group,
                          stand_in=stand_in, energy=a.energy, iterations=a.iterations, tol=a.tol,
@@ -363,8 +328,6 @@ def page_path(output):
 
 def _garment_job(job, shared):
     from . import cli, io
-    from .binding_file import obtain
-    from .garment import bind_garment, read_tight
     from .pipeline import garment_failures
 
     a = job.args
@@ -373,40 +336,19 @@ def _garment_job(job, shared):
     garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
     body = io.read(a.target_body[0], kind="mesh")
     tskel = io.read(a.target_skeleton[0], kind="skeleton")
-    if len(a.target_skeleton) != 1:
-        raise DresserError(f"{len(a.target_skeleton)} target skeletons for one target body")
-    objs, units = cli._units(a, [(a.garment, garment), (a.source_body, source), (a.source_skeleton, skel),
-                                 (a.target_body[0], body), (a.target_skeleton[0], tskel)])
-    garment_j, source_j, skel_j, body_j, tskel_j = objs
-    cli._check_targets(source_j, a.target_body, [body_j], "body")
-    cli._check_groups([a.source_body], [source_j], a.body_group)
-    cli._check_bodies(a, source_j, skel_j, garment_j, [body_j], [tskel_j])
-    inputs = [a.source_body, a.source_skeleton, a.garment, *a.target_body, *a.target_skeleton]
-    if a.tight:
-        inputs.append(a.tight)
+    garment_j, source_j, skel_j, (body_j,), (tskel_j,), units, inputs = cli._garment_inputs(
+        a, garment, source, skel, [body], [tskel])
     out = Path(a.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     cli._check_outputs([out], inputs, garment_j, a.garment)
-    tight = read_tight(a.tight) if a.tight else None
-    if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment_j.n_vertices):
-        bad = next(v for v in tight if v < 0 or v >= garment_j.n_vertices)
-        raise FormatError(a.tight, f"tight vertex {bad} is not a vertex of the garment {a.garment} "
-                                   f"(0 to {garment_j.n_vertices - 1})")
+    tight = cli._read_tight(a, garment_j)
     bkey = ("binding", id(source), id(garment), _geometry_key(source_j), _geometry_key(garment_j), _geometry_key(skel_j))
-    binding = _cached(shared, bkey, lambda: obtain(
-        "garment", {"source_body": (a.source_body, source_j), "source_skeleton": (a.source_skeleton, skel_j),
-                    "garment": (a.garment, garment_j), **({"tight": (a.tight, None)} if a.tight else {})},
-        cli._binding_options(a, "garment"),
-        lambda: bind_garment(source_j, skel_j, garment_j, tight=tight, tight_group=a.tight_group, margin=a.margin,
-                             body_group=a.body_group),
-        load_from=a.binding or shared.get("shared_binding"), save_to=a.save_binding, protect=inputs))
+    binding = _cached(shared, bkey, lambda: cli._garment_binding(a, source_j, skel_j, garment_j, tight, inputs,
+                                                                 load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
         from .binding_file import dumps
 
-        return dumps(binding, "garment", {"source_body": (a.source_body, source_j),
-                                          "source_skeleton": (a.source_skeleton, skel_j),
-                                          "garment": (a.garment, garment_j),
-                                          **({"tight": (a.tight, None)} if a.tight else {})},
+        return dumps(binding, "garment", cli._garment_binding_inputs(a, source_j, skel_j, garment_j),
                      options=cli._binding_options(a, "garment")), None
     res = binding.apply(body_j, tskel_j, iterations=a.iterations)
     result = res.garment
@@ -415,8 +357,7 @@ def _garment_job(job, shared):
 
         result = dataclasses.replace(result, metadata=garment_j.metadata)
     io.write(out, result, inputs=inputs)
-    rep = dict(res.report, source_body=str(a.source_body), target_body=str(a.target_body[0]), garment=str(a.garment),
-               output=str(out), units=units)
+    rep = cli._garment_report(res, a, a.target_body[0], out, units)
     _reports(a, rep, inputs, lambda: _garment_page(binding, a, body_j, res))
     return rep, garment_failures(rep)
 
@@ -456,16 +397,18 @@ def _headline(kind, rep):
 # ---------------------------------------------------------------------------------------------------------------------
 # the whole batch (in the parent process)
 
-def plan(jobs, workers, shard=None):
+def select(jobs, shard=None):
+    """The jobs a run takes: all, or with ``shard`` (k, n) those whose index is k - 1 modulo n."""
+    if shard is None:
+        return list(jobs)
+    k, n = shard
+    return [j for j in jobs if j.index % n == k - 1]
+
+
+def plan(jobs, workers):
     """Tasks: lists of jobs sharing a binding, in job order; split so that each worker has one when there are fewer
-    groups than workers. ``shard`` (k, n): the jobs whose index is k - 1 modulo n."""
-    if shard is not None:
-        k, n = shard
-        jobs = [j for j in jobs if j.index % n == k - 1]
-    groups = {}
-    for job in jobs:
-        groups.setdefault(job.key, []).append(job)
-    tasks = list(groups.values())
+    groups than workers."""
+    tasks = _groups(jobs)
     while len(tasks) < workers:
         big = max(range(len(tasks)), key=lambda i: len(tasks[i]), default=None)
         if big is None or len(tasks[big]) < 2:
@@ -473,7 +416,7 @@ def plan(jobs, workers, shard=None):
         g = tasks.pop(big)
         half = (len(g) + 1) // 2
         tasks[big:big] = [g[:half], g[half:]]
-    return jobs, tasks
+    return tasks
 
 
 def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_html=False, progress=None,
@@ -490,7 +433,7 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
     t0 = time.perf_counter()
     jobs = read_jobs(job_file, out_dir)
     workers = max(1, int(workers or os.cpu_count() or 1))
-    chosen, _ = plan(jobs, workers, shard)
+    chosen = select(jobs, shard)
     records = {}
     todo = []
     for job in chosen:
@@ -514,7 +457,7 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
                 progress(f"job {job.index + 1}: skipped")
         else:
             todo.append(job)
-    _, tasks = plan(todo, workers)
+    tasks = plan(todo, workers)
     summary_path = out_dir / "summary.json"
 
     def publish():
@@ -552,6 +495,7 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
 
 
 def _groups(jobs):
+    """Jobs sharing a binding (the same key), in job order."""
     groups = {}
     for job in jobs:
         groups.setdefault(job.key, []).append(job)

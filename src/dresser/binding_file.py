@@ -17,7 +17,6 @@ either: they are read again from the files the binding names, after checking the
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import io as _io
 import json
@@ -28,6 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import FormatError, ValidationError
+from .io._common import file_digest
 
 VERSION = 1
 KINDS = ("hair", "garment")
@@ -37,17 +37,6 @@ _NP_TYPES = {t.__name__: t for t in (np.float64, np.float32, np.int64, np.int32,
 #: fields not stored (rebuilt on use or only needed while binding)
 _SKIP = {("dresser.geometry.surface", "Surface"): {"_trees"},
          ("dresser.cage.build_cage", "Cage"): {"tri"}}
-
-
-def file_digest(path):
-    """SHA-256 of a file (of the file part of ``FILE:PATH``)."""
-    from .io._common import split_object
-
-    h = hashlib.sha256()
-    with open(split_object(path)[0], "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 class _Encoder:

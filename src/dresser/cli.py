@@ -189,25 +189,12 @@ def _cmd_hair(args):
     from pathlib import Path
 
     from . import io
-    from .hair import bind_hair
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")
     hair = io.read(args.hair, prefer="curves")  # a scene with the head and the groom: the groom
     targets = [io.read(t, kind="mesh") for t in args.target_head]
-    from .geometry import same_topology
-
-    other = [same_topology(source, t) is not None for t in targets]
-    stand_ins = _correspondences(args, source, targets, other)
-    made = [s_ for s_ in stand_ins if s_ is not None]  # correspondences read from files: the same frame too
-    objs, units = _units(args, [(args.hair, hair), (args.source_head, source), *zip(args.target_head, targets),
-                                *zip([c for c, s_ in zip(args.correspondence or [], stand_ins) if s_ is not None],
-                                     made)])
-    hair, source, targets = objs[0], objs[1], objs[2:2 + len(targets)]
-    moved = iter(objs[2 + len(targets):])
-    stand_ins = [None if s_ is None else next(moved) for s_ in stand_ins]
-    _check_heads(args, source, hair, targets, other)
-    inputs = [args.source_head, args.hair, *args.target_head, *(args.correspondence or [])]
+    hair, source, targets, stand_ins, units, inputs = _hair_inputs(args, source, hair, targets)
     outputs = _output_paths(args.output, args.hair, args.target_head)
     _check_outputs(outputs, inputs, hair, args.hair)
     _check_reports((args.report, args.report_html), args.target_head, inputs)
@@ -215,14 +202,8 @@ def _cmd_hair(args):
     from .progress import bar, enabled
 
     show = enabled(args.quiet)
-    from .binding_file import obtain
-
     with bar(5, "binding the hair", show) as step:
-        binding = obtain("hair", {"source_head": (args.source_head, source), "hair": (args.hair, hair)},
-                         _binding_options(args, "hair"),
-                         lambda: bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
-                                           levels=args.levels, progress=step),
-                         load_from=args.binding, save_to=args.save_binding, protect=inputs)
+        binding = _hair_binding(args, source, hair, inputs, progress=step)
     skin = binding.params["skin"]
     if not args.quiet and skin.get("left_out"):  # a head in several pieces: say what was taken as its skin
         print(f"{args.source_head}: {skin['summary']}")
@@ -235,9 +216,8 @@ def _cmd_hair(args):
                              repair=not args.no_repair, bar=lambda n, d: bar(n, d, show),
                              say=None if args.quiet else (lambda line, p=path: print(f"{p}: {line}")),
                              name=Path(path).name)
-        rep["source_head"], rep["target_head"], rep["hair"], rep["output"] = (str(args.source_head), str(path),
-                                                                           str(args.hair), str(out))
-        rep["units"] = units
+        rep.update(source_head=str(args.source_head), target_head=str(path), hair=str(args.hair), output=str(out),
+                   units=units)
         results.append(res)
         reports[str(path)] = rep
     for out, res, rep in zip(outputs, results, reports.values()):  # nothing is written before every target worked
@@ -252,6 +232,41 @@ def _cmd_hair(args):
             lambda items: hair_page(binding, items, title=f"{Path(args.hair).name}: hair retarget",
                                     target_group=args.target_group))
     return _hair_qa_status(reports, args.allow_imperfect)
+
+
+def _hair_inputs(args, source, hair, targets):
+    """A hair run's inputs brought into one frame and checked, as ``dresser hair`` and ``dresser batch`` both run
+    them: (hair, source, targets, stand-ins per target, units report, input paths)."""
+    from .geometry import same_topology
+
+    other = [same_topology(source, t) is not None for t in targets]
+    stand_ins = _correspondences(args, source, targets, other)
+    made = [s_ for s_ in stand_ins if s_ is not None]  # correspondences read from files: the same frame too
+    objs, units = _units(args, [(args.hair, hair), (args.source_head, source), *zip(args.target_head, targets),
+                                *zip([c for c, s_ in zip(args.correspondence or [], stand_ins) if s_ is not None],
+                                     made)])
+    hair, source, targets = objs[0], objs[1], objs[2:2 + len(targets)]
+    moved = iter(objs[2 + len(targets):])
+    stand_ins = [None if s_ is None else next(moved) for s_ in stand_ins]
+    _check_heads(args, source, hair, targets, other)
+    inputs = [args.source_head, args.hair, *args.target_head, *(args.correspondence or [])]
+    return hair, source, targets, stand_ins, units, inputs
+
+
+def _hair_binding_inputs(args, source, hair):
+    """The files a hair binding is made from, with what was read from them (see :mod:`dresser.binding_file`)."""
+    return {"source_head": (args.source_head, source), "hair": (args.hair, hair)}
+
+
+def _hair_binding(args, source, hair, inputs, progress=None, load_from=None):
+    """The run's hair binding: made, or loaded from ``--binding`` (or ``load_from``), saved to ``--save-binding``."""
+    from .binding_file import obtain
+    from .hair import bind_hair
+
+    return obtain("hair", _hair_binding_inputs(args, source, hair), _binding_options(args, "hair"),
+                  lambda: bind_hair(source, hair, edge_length=args.edge_length, head_group=args.head_group,
+                                    levels=args.levels, progress=progress),
+                  load_from=args.binding or load_from, save_to=args.save_binding, protect=inputs)
 
 
 #: the options a binding depends on (recorded in a saved binding, checked when it is used)
@@ -397,7 +412,6 @@ def _cmd_garment(args):
     from pathlib import Path
 
     from . import io
-    from .garment import bind_garment, read_tight
 
     t0 = time.perf_counter()
     if len(args.target_body) != len(args.target_skeleton):
@@ -410,38 +424,13 @@ def _cmd_garment(args):
     garment = io.read(args.garment, kind="mesh")
     bodies = [io.read(b, kind="mesh") for b in args.target_body]
     skels = [io.read(s, kind="skeleton") for s in args.target_skeleton]
-    objs, units = _units(args, [(args.garment, garment), (args.source_body, source),
-                                (args.source_skeleton, source_skel), *zip(args.target_body, bodies),
-                                *zip(args.target_skeleton, skels)])
-    garment, source, source_skel = objs[:3]
-    bodies, skels = objs[3:3 + len(bodies)], objs[3 + len(bodies):]
-    _check_targets(source, args.target_body, bodies, "body")
-    _check_groups([args.source_body], [source], args.body_group)
-    _check_bodies(args, source, source_skel, garment, bodies, skels)
-    inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
-    if args.tight:
-        inputs.append(args.tight)
+    garment, source, source_skel, bodies, skels, units, inputs = _garment_inputs(args, garment, source, source_skel,
+                                                                                 bodies, skels)
     outputs = _output_paths(args.output, args.garment, args.target_body)
     _check_outputs(outputs, inputs, garment, args.garment)
     _check_reports((args.report, args.report_html), args.target_body, inputs)
     _check_binding_paths(args, inputs)
-    tight = read_tight(args.tight) if args.tight else None
-    if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
-        from .errors import FormatError
-
-        bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
-        raise FormatError(args.tight, f"tight vertex {bad} is not a vertex of the garment {args.garment} "
-                                      f"(0 to {garment.n_vertices - 1})")
-    from .binding_file import obtain
-
-    binding = obtain("garment", {"source_body": (args.source_body, source),
-                                 "source_skeleton": (args.source_skeleton, source_skel),
-                                 "garment": (args.garment, garment), **({"tight": (args.tight, None)} if args.tight
-                                                                        else {})},
-                     _binding_options(args, "garment"),
-                     lambda: bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group,
-                                          margin=args.margin, body_group=args.body_group),
-                     load_from=args.binding, save_to=args.save_binding, protect=inputs)
+    binding = _garment_binding(args, source, source_skel, garment, _read_tight(args, garment), inputs)
     if not args.quiet and binding.body_skin.get("left_out"):
         print(f"{args.source_body}: {binding.body_skin['summary']}")
     from .progress import bar, enabled
@@ -457,8 +446,7 @@ def _cmd_garment(args):
     for path, out, res in zip(args.target_body, outputs, results):
         notes = []
         lost = io.write(out, res.garment, inputs=inputs, notes=notes)
-        rep = dict(res.report, source_body=str(args.source_body), target_body=str(path), garment=str(args.garment),
-                   output=str(out), units=units)
+        rep = _garment_report(res, args, path, out, units)
         reports[str(path)] = rep
         if not args.quiet:
             _print_lost(out, lost, notes)
@@ -468,6 +456,62 @@ def _cmd_garment(args):
     _finish(args, reports, args.target_body, bodies, results, inputs, t0,
             lambda items: garment_page(binding, items, title=f"{Path(args.garment).name}: garment transfer"))
     return _garment_qa_status(reports, args.allow_imperfect)
+
+
+def _garment_inputs(args, garment, source, source_skel, bodies, skels):
+    """A garment run's inputs brought into one frame and checked, as ``dresser garment`` and ``dresser batch`` both
+    run them: (garment, source, source skeleton, bodies, skeletons, units report, input paths)."""
+    objs, units = _units(args, [(args.garment, garment), (args.source_body, source),
+                                (args.source_skeleton, source_skel), *zip(args.target_body, bodies),
+                                *zip(args.target_skeleton, skels)])
+    garment, source, source_skel = objs[:3]
+    bodies, skels = objs[3:3 + len(bodies)], objs[3 + len(bodies):]
+    _check_targets(source, args.target_body, bodies, "body")
+    _check_groups([args.source_body], [source], args.body_group)
+    _check_bodies(args, source, source_skel, garment, bodies, skels)
+    inputs = [args.source_body, args.source_skeleton, args.garment, *args.target_body, *args.target_skeleton]
+    if args.tight:
+        inputs.append(args.tight)
+    return garment, source, source_skel, bodies, skels, units, inputs
+
+
+def _read_tight(args, garment):
+    """The ``--tight`` vertices (None without the option), each checked to be a vertex of the garment."""
+    from .garment import read_tight
+
+    tight = read_tight(args.tight) if args.tight else None
+    if tight is not None and tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
+        from .errors import FormatError
+
+        bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
+        raise FormatError(args.tight, f"tight vertex {bad} is not a vertex of the garment {args.garment} "
+                                      f"(0 to {garment.n_vertices - 1})")
+    return tight
+
+
+def _garment_binding_inputs(args, source, source_skel, garment):
+    """The files a garment binding is made from, with what was read from them (the tight file: digested only)."""
+    return {"source_body": (args.source_body, source), "source_skeleton": (args.source_skeleton, source_skel),
+            "garment": (args.garment, garment), **({"tight": (args.tight, None)} if args.tight else {})}
+
+
+def _garment_binding(args, source, source_skel, garment, tight, inputs, load_from=None):
+    """The run's garment binding: made, or loaded from ``--binding`` (or ``load_from``), saved to
+    ``--save-binding``."""
+    from .binding_file import obtain
+    from .garment import bind_garment
+
+    return obtain("garment", _garment_binding_inputs(args, source, source_skel, garment),
+                  _binding_options(args, "garment"),
+                  lambda: bind_garment(source, source_skel, garment, tight=tight, tight_group=args.tight_group,
+                                       margin=args.margin, body_group=args.body_group),
+                  load_from=args.binding or load_from, save_to=args.save_binding, protect=inputs)
+
+
+def _garment_report(res, args, path, out, units):
+    """A garment result's report with the run's files and units, as the command line and a batch write it."""
+    return dict(res.report, source_body=str(args.source_body), target_body=str(path), garment=str(args.garment),
+                output=str(out), units=units)
 
 
 def _check_bodies(args, source, source_skel, garment, bodies, skels):
@@ -622,8 +666,7 @@ def _cmd_batch(args):
     if args.engine != "ray" and args.address:
         raise ValidationError("--address is for --engine ray")
     jobs = batch.read_jobs(args.jobs, args.output)  # the job file is checked before anything is written
-    chosen, _ = batch.plan(jobs, 1, shard)
-    with bar(len(chosen), "batch", enabled(args.quiet)) as step:
+    with bar(len(batch.select(jobs, shard)), "batch", enabled(args.quiet)) as step:
         summary = batch.run(args.jobs, args.output, workers=args.workers, resume=args.resume, shard=shard,
                             report_html=args.report_html, progress=step, engine=args.engine, address=args.address)
     bad = [r for r in summary["results"] if r["status"] != "ok"]
@@ -639,16 +682,9 @@ def _cmd_batch(args):
 
 
 def _cmd_blender_addon(args):
-    from .blender.extension import PLATFORMS, build
+    from .blender.extension import build
 
     platforms = [p.strip() for item in (args.platform or []) for p in item.split(",") if p.strip()] or None
-    if platforms:
-        bad = [p for p in platforms if p not in PLATFORMS]
-        if bad:
-            from .errors import ValidationError
-
-            raise ValidationError(f"--platform {bad[0]}: not a Blender platform dresser can bundle wheels for; "
-                                  f"use one of {', '.join(PLATFORMS)}")
     wheels = build(args.output, platforms=platforms, wheels_from=args.wheels)
     if not args.quiet:
         print(f"{args.output}: Blender extension with {len(wheels)} wheels ({', '.join(wheels)}); install it in "

@@ -24,7 +24,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from ..errors import DresserError, OutputError
+from ..errors import DresserError, OutputError, ValidationError
 
 #: Blender's Python and numpy: Blender 5.0 bundles CPython 3.11 and numpy 1.26.4 (the bpy 5.0.1 wheel pins the same)
 BLENDER_PYTHON = "3.11"
@@ -75,13 +75,10 @@ def requirements():
     """dresser's own dependencies (no extras), numpy left out (Blender has it)."""
     reqs = importlib.metadata.requires("dresser") or []
     out = [r for r in reqs if "extra ==" not in r]
-    return [r for r in out if re.split(r"[ <>=!~;\[]", r, maxsplit=1)[0].lower() != "numpy"]
+    return [r for r in out if _dist_name(r) != "numpy"]
 
 
 def _pip_download(dest, platform):
-    if platform not in PLATFORMS:
-        raise DresserError(f"--platform {platform}: dresser's dependencies have no wheels named for it here; "
-                           f"use one of {', '.join(PLATFORMS)}")
     with tempfile.TemporaryDirectory() as tmp:
         constraints = Path(tmp) / "constraints.txt"
         constraints.write_text(f"numpy=={BLENDER_NUMPY}\n")
@@ -199,7 +196,13 @@ def build(out, platforms=None, wheels_from=None, inputs=()):
     if out.suffix.lower() != ".zip":
         raise OutputError(f"{out}: a Blender extension is a .zip file")
     check_output(out, inputs)
+    given = bool(platforms)
     platforms = list(platforms or [current_platform()])
+    bad = [p for p in platforms if p not in PLATFORMS]
+    if bad:
+        what = f"--platform {bad[0]}: not" if given else f"this machine's platform, {bad[0]}, is not"
+        raise ValidationError(f"{what} a Blender platform dresser can bundle wheels for; use "
+                              f"{'one of ' if given else '--platform with one of '}{', '.join(PLATFORMS)}")
     wheels = {}
     with tempfile.TemporaryDirectory() as tmp:
         for platform in platforms:

@@ -171,6 +171,26 @@ def resolve(path):
     return Path(os.path.abspath(os.fspath(path)))
 
 
+_DIGESTS = {}
+
+
+def file_digest(path):
+    """SHA-256 (hex) of a file, or of the file part of ``FILE:PATH``; remembered per (path, size, modification
+    time) within a process, as a batch's jobs and a saved binding's checks share their sources and assets."""
+    import hashlib
+
+    file = split_object(path)[0]
+    st = os.stat(file)
+    key = (os.path.abspath(file), st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        h = hashlib.sha256()
+        with open(file, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        _DIGESTS[key] = h.hexdigest()
+    return _DIGESTS[key]
+
+
 class Note(str):
     """A writer's remark that is not a loss (what it could not know, such as the data's units): ``io.write`` hands
     these to its ``notes`` list instead of returning them with the losses, and ``on_loss='raise'`` ignores them."""

@@ -617,12 +617,16 @@ def _read_curves(path, prim, meta, transform):
 # writing
 
 
+#: the array types of float32 values, whatever their role (texCoord2f[] and float2[] are both VtArray<GfVec2f>)
+_FLOAT32_ARRAYS = {"VtArray<float>", "VtArray<GfVec2f>", "VtArray<GfVec3f>", "VtArray<GfVec4f>"}
+
+
 def _role(name):
     """The USD role a primvar's name suggests: texture coordinates, colours, normals (or None)."""
     low = name.lower()
-    if low in ("st", "uv", "uvs", "root_uv", "surface_uv_coordinate", "groom_root_uv") or low.endswith(("_uv", "uv")):
+    if low in ("st", "uvs", "surface_uv_coordinate") or low.endswith("uv"):
         return "texcoord"
-    if low in ("cd", "color", "colour", "colors", "displaycolor", "groom_color") or low.endswith(("color", "colour")):
+    if low in ("cd", "colors") or low.endswith(("color", "colour")):
         return "color"
     if low in ("n", "normal", "normals"):
         return "normal"
@@ -717,8 +721,7 @@ def _write_primvar(prim, name, arr, interp, types, lost, what, key=None):
         lost.append(f"{what} {key!r}")
         return
     arr = np.asarray(arr)
-    if arr.dtype.kind == "f" and str(tname.scalarType) in ("float", "half", "float2", "float3", "float4",
-                                                           "color3f", "color4f", "texCoord2f", "normal3f"):
+    if arr.dtype.kind == "f" and tname.cppTypeName in _FLOAT32_ARRAYS:
         if not np.array_equal(arr.astype(np.float32).astype(np.float64), arr.astype(np.float64)):
             lost.append(f"float64 precision of {what} {key!r} (USD {tname} is float32)")
         arr = arr.astype(np.float32)
