@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from .deform.arap import ArapSolver
+from .deform.sparse_cholesky import Cholesky
 from .errors import FormatError, ValidationError
 from .io._common import file_digest
 
@@ -59,8 +61,6 @@ class _Encoder:
         return key
 
     def __call__(self, o):
-        from .deform.sparse_cholesky import Cholesky
-
         if id(o) in self.refs:
             return {"$input": self.refs[id(o)]}
         if o is None or isinstance(o, (bool, str)):
@@ -79,8 +79,6 @@ class _Encoder:
             if o.__name__ in _NP_TYPES and _NP_TYPES[o.__name__] is o:
                 return {"$type": o.__name__}
             raise ValidationError(f"a binding holds the type {o!r}: it cannot be saved")
-        from .deform.arap import ArapSolver
-
         if isinstance(o, ArapSolver):  # rebuilt from the cage on loading: its operators are 4x the cage's size
             return {"$arap": {"X0": self(o.X0), "T": self(o.T), "fixed": self(o.fixed)}}
         if isinstance(o, Cholesky):
@@ -161,16 +159,12 @@ class _Decoder:
         if "$type" in t:
             return _NP_TYPES.get(t["$type"]) or self.fail(f"type {t['$type']!r}")
         if "$arap" in t:
-            from .deform.arap import ArapSolver
-
             a = t["$arap"]
             try:
                 return ArapSolver.build(self(a["X0"]), self(a["T"]), self(a["fixed"]))
             except (KeyError, TypeError, ValueError, ValidationError) as e:
                 self.fail(f"its cage cannot be factored again ({e})")
         if "$cholesky" in t:
-            from .deform.sparse_cholesky import Cholesky
-
             return Cholesky(self(t["$cholesky"]))
         if "$tuple" in t:
             return tuple(self(x) for x in t["$tuple"])
