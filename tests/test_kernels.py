@@ -270,3 +270,111 @@ print(res.report["body_garment_crossings"]["final"], res.report["penetrating_ver
     a, b = np.load(tmp_path / "V_numba.npy"), np.load(tmp_path / "V_numpy.npy")
     body = io.read(DATA / "bodies/male_heavy/body_skin.obj")
     assert np.abs(a - b).max() < 1e-9 * float(np.ptp(body.V))
+
+
+def test_the_strand_spread_kernel_keeps_what_the_numpy_passes_keep():
+    """Offenders listed twice with equal pushes, pinned points, strands of one point and a radius that reaches
+    across many points: the compiled spread moves every point exactly as the numpy passes do."""
+    from dresser.geometry.pieces import PieceStructure
+    from dresser.geometry.pushout import Spreader
+    from dresser.kernels import available
+    from dresser.model import Curves
+
+    if not available():
+        pytest.skip("numba is not importable here (or DRESSER_KERNELS=0): only the numpy passes exist")
+    rng = np.random.default_rng(3)
+    counts = rng.integers(1, 12, 300)
+    P = rng.random((int(counts.sum()), 3))
+    s = PieceStructure.of(Curves(P, counts))
+    coords = s.arc_length(P)
+    pinned = rng.random(P.shape[0]) < 0.1
+    for radius in (0.05, 0.4, 5.0):
+        idx = rng.choice(P.shape[0], 400)
+        delta = rng.standard_normal((idx.size, 3)) * 1e-2
+        # ties: some offenders repeated with the same push, some neighbours with the same strength
+        idx = np.concatenate([idx, idx[:50]])
+        delta = np.concatenate([delta, delta[:50]])
+        sp_ = Spreader(s, coords, radius, pinned=pinned)
+        compiled = sp_.apply(P, idx, delta)
+        reference = P + sp_._strand_moves(P.shape[0], idx, delta)
+        assert np.array_equal(compiled, reference)
+        assert not np.shares_memory(compiled, P)
+
+
+def test_ball_kernels_are_their_numpy_twins():
+    """Bounds through centre and vertex balls, marking of unknown cells and segment cover: kernels and numpy twins
+    give the same numbers."""
+    from dresser.kernels import balls
+
+    rng = np.random.default_rng(5)
+    n_cells, n_v, k = 40, 30, 500
+    T = rng.integers(0, n_v, (n_cells, 4))
+    C, V = rng.random((n_cells, 3)), rng.random((n_v, 3))
+    d, dv = rng.random(n_cells) * 0.3, rng.random(n_v) * 0.3
+    ins, insv = rng.random(n_cells) < 0.5, rng.random(n_v) < 0.5
+    P = rng.random((k, 3))
+    cells = rng.integers(0, n_cells, k)
+    idx = rng.choice(k, 300, replace=False)
+    out = []
+    for fn in (balls.ball_bounds, balls._np_ball_bounds):
+        for TT in (T, np.zeros((0, 4), np.int64)):
+            lb, st = np.empty(idx.size), np.empty(idx.size, bool)
+            fn(P, idx, cells, C, d, ins, TT, V, dv, insv, lb, st)
+            out.append((lb, st))
+    for a, b in zip(out[:2], out[2:]):
+        assert np.allclose(a[0], b[0], atol=1e-15) and np.array_equal(a[1][a[0] > 0], b[1][b[0] > 0])
+    dn = d.copy()
+    dn[::3] = np.nan
+    dvn = dv.copy()
+    dvn[::4] = np.nan
+    marks = []
+    for fn, fv in ((balls.mark_unknown, balls.mark_unknown_vertices),
+                   (balls._np_mark_unknown, balls._np_mark_unknown_vertices)):
+        m, mv = np.zeros(n_cells, bool), np.zeros(n_v, bool)
+        fn(cells, idx, dn, m)
+        fv(cells, idx, out[0][0], T, dvn, mv)
+        marks.append((m, mv))
+    assert all(np.array_equal(a, b) for a, b in zip(*marks))
+    seg = rng.integers(0, k, (200, 2))
+    lbp = rng.random(k) * 0.6 - 0.1
+    stp = rng.random(k) < 0.5
+    covers = []
+    for fn, fm in ((balls.segment_cover, balls.mark_missing_ends), (balls._np_segment_cover, balls._np_mark_missing_ends)):
+        cov, st, length, mk = np.empty(200, bool), np.empty(200, bool), np.empty(200), np.zeros(k, bool)
+        fn(P, seg, lbp, stp, cov, st, length)
+        lbn = lbp.copy()
+        lbn[::5] = np.nan
+        fm(seg, lbn, mk)
+        covers.append((cov, st, length, mk))
+    for a, b in zip(*covers):
+        assert np.allclose(a, b, atol=1e-15) if a.dtype != bool else np.array_equal(a, b)
+
+
+def test_the_arap_local_step_kernel_is_the_numpy_local_step():
+    """Rotations (including inverted and degenerate tets), energy and right-hand side of the compiled local step
+    against the numpy polar iteration and sparse products."""
+    from dresser.deform import ArapSolver
+    from dresser.deform.polar import polar_rotations9
+    from dresser.kernels import arap as ka
+
+    if ka.local_step is None:
+        pytest.skip("numba is not importable here (or DRESSER_KERNELS=0): only the numpy local step exists")
+    rng = np.random.default_rng(11)
+    from scipy.spatial import Delaunay
+
+    X0 = rng.random((60, 3))
+    tri = Delaunay(X0)
+    T = tri.simplices.astype(np.int64)
+    P = X0[T]
+    vol = np.einsum("ij,ij->i", np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), P[:, 3] - P[:, 0])
+    T[vol < 0] = T[vol < 0][:, [0, 2, 1, 3]]
+    solver = ArapSolver.build(X0, T, np.arange(10))
+    X = X0 + 0.2 * rng.standard_normal(X0.shape)  # some tets inverted
+    X[T[0, 3]] = X[T[0, 0]]  # one flat tet (rank 2: its closest rotation is still unique)
+    F = solver.gradients9(X)
+    R_ref = polar_rotations9(F)
+    R, e = ka.local_step(solver, X, 1.3)
+    assert (np.linalg.det(R.T.reshape(-1, 3, 3)) > 0.999).all()
+    assert np.allclose(R, R_ref, atol=1e-9)
+    assert np.isclose(e, solver._energy9(F, R_ref, 1.3), rtol=1e-12)
+    assert np.allclose(ka.rhs(solver, R, 1.3), solver._rhs(R_ref, 1.3), atol=1e-9)

@@ -487,7 +487,10 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             collect(run_group(task, out_dir))
     else:
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+        from .runtime import tune_allocator
+
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
+                                 initializer=tune_allocator) as pool:
             futures = [pool.submit(run_group, task, out_dir) for task in tasks]
             for f in as_completed(futures):
                 collect(f.result())

@@ -905,7 +905,9 @@ def main(argv=None):
         parser.print_help()
         return EXIT_USAGE
     from .errors import DresserError
+    from .runtime import tune_allocator
 
+    tune_allocator()
     debug = bool(getattr(args, "debug", False))
     if debug:
         import logging

@@ -184,17 +184,22 @@ class ArapSolver:
         energies = []
         done = 0
         if energy == "arap":
+            from ..kernels import arap as kernels
+
             prev = None
             for it in range(iterations):
-                F = self.gradients9(X)
-                R = polar_rotations9(F)
-                e = self._energy9(F, R, s)
+                if kernels.local_step is not None:  # compiled: one pass per tet (dresser.kernels.arap)
+                    R, e = kernels.local_step(self, X, s)
+                else:
+                    F = self.gradients9(X)
+                    R = polar_rotations9(F)
+                    e = self._energy9(F, R, s)
                 energies.append(e)
                 # converged: relative change below tol, or an energy at rounding level (similarity targets)
                 if e <= 1e-24 * s * s * self.vol.sum() or (prev is not None and abs(prev - e) <= tol * prev):
                     break
                 prev = e
-                rhs = self._rhs(R, s)
+                rhs = kernels.rhs(self, R, s) if kernels.local_step is not None else self._rhs(R, s)
                 X[self.free] = self._solve_free(rhs[self.free], Xc)
                 done = it + 1
                 if callback is not None:
@@ -202,7 +207,10 @@ class ArapSolver:
         elif energy != "laplacian":
             raise ValidationError(f"unknown energy {energy!r}; use 'arap' or 'laplacian'")
         F = self.gradients9(X)
-        final = self._energy9(F, polar_rotations9(F), s)
+        if energy == "arap" and kernels.local_step is not None:
+            final = kernels.local_step(self, X, s)[1]
+        else:
+            final = self._energy9(F, polar_rotations9(F), s)
         det = det9(F)
         info = {"iterations": done, "energies": energies, "final_energy": final, "scale": s,
                 "inverted_tets": int((det <= 0).sum())}

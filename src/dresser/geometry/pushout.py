@@ -19,12 +19,14 @@ def falloff(d, radius):
 class Spreader:
     """Spreads displacements of chosen points to their neighbours (same piece, within ``radius``)."""
 
-    def __init__(self, structure, coords, radius, pinned=None):
+    def __init__(self, structure, coords, radius, pinned=None, like=None):
+        """``like``: another Spreader of the same points whose scratch arrays this one may share (not at once)."""
         self.s = structure
         self.coords = coords  # arc length (strands) or rest positions (cards)
         self.radius = radius
         self.pinned = np.zeros(structure.piece.size, bool) if pinned is None else pinned
         self._tree = None if structure.is_strands else cKDTree(coords)
+        self._scratch = None if like is None else like._scratch  # the strand kernel's scratch, made on first use
 
     def neighbours(self, i):
         if self.s.is_strands:
@@ -45,7 +47,17 @@ class Spreader:
         if len(idx) == 0:
             return P
         if self.s.is_strands:
-            return P + self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
+            from ..kernels.spread import StrandScratch
+
+            if StrandScratch is None:
+                return P + self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
+            # compiled (dresser.kernels.spread): only the points reached are written
+            if self._scratch is None:
+                self._scratch = StrandScratch(P.shape[0])
+            self._scratch.spread(P, np.ascontiguousarray(self.s.piece, np.int64),
+                                 np.ascontiguousarray(self.coords, np.float64), np.ascontiguousarray(self.pinned, bool),
+                                 self.radius, idx, delta)
+            return P
         best = np.zeros(P.shape[0])
         move = np.zeros_like(P)
         mag = np.linalg.norm(delta, axis=1)

@@ -17,7 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kernels import balls as kb
 from .pushout import segment_samples
+
+_NO_T = np.zeros((0, 4), np.int64)  # "no vertex balls" for the kernels
+_NO_V = np.zeros((0, 3))
+_NO_D = np.zeros(0)
+_NO_S = np.zeros(0, bool)
 
 
 class CellBalls:
@@ -56,68 +62,79 @@ class CellBalls:
         if self._point_lb is not None:
             self._point_lb[idx] = np.nan
 
-    def _measure(self, d, ins, X, idx):
-        """Distance and status of the points ``X[idx]`` whose entries in ``d`` are still unknown."""
-        unknown = np.isnan(d[idx])
-        if not unknown.any():
-            return
-        mark = np.zeros(d.size, bool)
-        mark[idx[unknown]] = True
-        need = np.flatnonzero(mark)
-        sd = self.surface.signed_distance(X[need])
-        d[need] = np.abs(sd)
-        ins[need] = sd < 0
+    def _measure(self, d, ins, X, need):
+        """Distance and status of the points ``X[need]`` (distinct indices whose entries are unknown)."""
+        if need.size:
+            sd = self.surface.signed_distance(X[need])
+            d[need] = np.abs(sd)
+            ins[need] = sd < 0
 
-    def _ensure(self, cells):
-        self._measure(self.d, self.ins, self.C, cells)
+    def _ensure(self, cells, idx):
+        """Measure the centres of the cells ``cells[idx]`` not measured yet."""
+        mark = np.zeros(self.C.shape[0], bool)
+        kb.mark_unknown(cells, idx, self.d, mark)
+        self._measure(self.d, self.ins, self.C, np.flatnonzero(mark))
 
     def center_inside(self, cells):
         """(q,) bool: inside status of the centres of ``cells``."""
         cells = np.asarray(cells, np.int64)
         if cells.size:
-            self._ensure(cells)
+            self._ensure(cells, np.arange(cells.size))
         return self.ins[cells]
+
+    def _bounds_at(self, P, idx, cells):
+        """Bounds and statuses (see :meth:`bounds`) of the points ``P[idx]``, whose cells are ``cells[idx]``
+        (:mod:`dresser.kernels.balls`: one pass per point, no gathered copies)."""
+        lb = np.empty(idx.size)
+        st = np.empty(idx.size, bool)
+        if idx.size == 0:
+            return lb, st
+        self._ensure(cells, idx)
+        if self.V is None:
+            kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, _NO_T, _NO_V, _NO_D, _NO_S, lb, st)
+            return lb, st
+        # the vertex balls of the points that their centre's ball leaves open: measure the vertices they need
+        kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, _NO_T, _NO_V, _NO_D, _NO_S, lb, st)
+        mark = np.zeros(self.V.shape[0], bool)
+        kb.mark_unknown_vertices(cells, idx, lb, self.T, self.dv, mark)
+        need = np.flatnonzero(mark)
+        if need.size:
+            self._measure(self.dv, self.insv, self.V, need)
+        kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, self.T, self.V, self.dv, self.insv, lb, st)
+        return lb, st
 
     def bounds(self, Q, cells):
         """Lower bounds of the distances of ``Q (q, 3)`` (in ``cells (q,)``) to the filled surface (may be < 0), and the
         status that each positive bound certifies: ((q,), (q,) bool)."""
-        cells = np.asarray(cells, np.int64)
-        if cells.size == 0:
-            return np.zeros(0), np.zeros(0, bool)
-        self._ensure(cells)
-        D = Q - self.C[cells]
-        lb = self.d[cells] - np.sqrt(np.einsum("ij,ij->i", D, D))
-        status = self.ins[cells]
-        if self.V is not None:
-            weak = np.flatnonzero(lb <= 0)
-            if weak.size:
-                tv = self.T[cells[weak]]
-                self._measure(self.dv, self.insv, self.V, tv.ravel())
-                E = Q[weak][:, None, :] - self.V[tv]
-                lbv = self.dv[tv] - np.sqrt(np.einsum("ijk,ijk->ij", E, E))
-                k = np.argmax(lbv, axis=1)
-                best = np.take_along_axis(lbv, k[:, None], axis=1)[:, 0]
-                better = best > lb[weak]
-                lb[weak[better]] = best[better]
-                status[weak[better]] = self.insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
-        return lb, status
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        return self._bounds_at(Q, np.arange(Q.shape[0]), np.asarray(cells, np.int64))
 
     def inside(self, Q, cells, points=None):
         """(q,) bool: which of the points ``Q (q, 3)``, in ``cells (q,)``, are inside (exact as a winding number).
         ``points``: their indices, to :meth:`remember` the results."""
-        Q = np.asarray(Q, np.float64).reshape(-1, 3)
-        cells = np.asarray(cells, np.int64)
-        if cells.size == 0:
+        Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
+        return self._inside_at(Q, np.arange(Q.shape[0]), np.asarray(cells, np.int64), points)
+
+    def inside_at(self, P, idx, cells, remember=False):
+        """(q,) bool: which of the points ``P[idx]`` (``idx (q,)``; ``cells`` = the cell of every point of ``P``) are
+        inside, exact as a winding number; ``remember``: keep their results (see :meth:`remember`)."""
+        idx = np.asarray(idx, np.int64)
+        return self._inside_at(np.ascontiguousarray(P, np.float64), idx, np.asarray(cells, np.int64),
+                               idx if remember else None)
+
+    def _inside_at(self, P, idx, cells, points):
+        if idx.size == 0:
             return np.zeros(0, bool)
-        lb, out = self.bounds(Q, cells)
+        lb, out = self._bounds_at(P, idx, cells)
         unsure = np.flatnonzero(lb <= 0)
         if unsure.size:
+            Qu = P[idx[unsure]]
             if self.surface.exact_sign:  # the exact distance comes with the sign: a better bound to remember
-                sd = self.surface.signed_distance(Q[unsure])
+                sd = self.surface.signed_distance(Qu)
                 out[unsure] = sd < 0
                 lb[unsure] = np.abs(sd)
             else:
-                out[unsure] = self.surface.inside(Q[unsure])
+                out[unsure] = self.surface.inside(Qu)
             self.exact += unsure.size
         if points is not None and self._point_lb is not None:
             self._point_lb[points] = lb
@@ -128,35 +145,34 @@ class CellBalls:
         """(s,) bool: has segment ``segments[i]`` (point indices into ``P``; ``cells`` = cell of every point) an
         interior sample (every ``spacing``) inside the surface. A sample within an end's empty ball takes that
         ball's status; the others get a winding number."""
+        segments = np.asarray(segments, np.int64)
         out = np.zeros(segments.shape[0], bool)
         if segments.shape[0] == 0:
             return out
-        a, b = segments[:, 0], segments[:, 1]
-        # each end point once (interior points of a strand end two segments)
-        mark = np.zeros(P.shape[0], bool)
-        mark[a] = True
-        mark[b] = True
-        ends = np.flatnonzero(mark)
-        slot = np.empty(P.shape[0], np.int64)
-        slot[ends] = np.arange(ends.size)
+        P = np.ascontiguousarray(P, np.float64)
+        cells = np.asarray(cells, np.int64)
+        k = P.shape[0]
         if self._point_lb is None:
-            l_end, s_end = self.bounds(P[ends], cells[ends])
-        else:  # ends tested at their current position keep that bound (a status counts only where it is > 0)
-            l_end, s_end = self._point_lb[ends], self._point_st[ends]
-            miss = np.flatnonzero(np.isnan(l_end))
-            if miss.size:
-                l_end[miss], s_end[miss] = self.bounds(P[ends[miss]], cells[ends[miss]])
-        la, sa = l_end[slot[a]], s_end[slot[a]]
-        lb, sb = l_end[slot[b]], s_end[slot[b]]
-        length = np.linalg.norm(P[b] - P[a], axis=1)
+            l_pt, s_pt = np.full(k, np.nan), np.zeros(k, bool)
+        else:
+            # ends tested at their current position keep that bound (a status counts only where it is > 0); the
+            # bounds measured here for the others are as current, so they are remembered too
+            l_pt, s_pt = self._point_lb, self._point_st
+        mark = np.zeros(k, bool)
+        kb.mark_missing_ends(segments, l_pt, mark)
+        miss = np.flatnonzero(mark)
+        if miss.size:
+            l_pt[miss], s_pt[miss] = self._bounds_at(P, miss, cells)
         # the two end balls (empty, of radius la / lb around the ends) overlap along the whole segment: one
         # connected empty region, one status for all of it
-        covered = (la > 0) & (lb > 0) & (la + lb > length)
-        out[covered] = sa[covered]
+        covered = np.empty(segments.shape[0], bool)
+        length = np.empty(segments.shape[0])
+        kb.segment_cover(P, segments, l_pt, s_pt, covered, out, length)
         rest = np.flatnonzero(~covered)
         if rest.size == 0:
             return out
-        la, lb, sa, sb, length = la[rest], lb[rest], sa[rest], sb[rest], length[rest]
+        a, b = segments[rest, 0], segments[rest, 1]
+        la, lb, sa, sb, length = l_pt[a], l_pt[b], s_pt[a], s_pt[b], length[rest]
         Q, which, t = segment_samples(P, segments[rest], spacing)
         from_a = la[which] - t * length[which]
         from_b = lb[which] - (1 - t) * length[which]

@@ -84,7 +84,7 @@ def apply(binding, target_head, *, energy="arap", iterations=20, tol=1e-4, repai
     balls = CellBalls(skin_t, X[binding.cage.T].mean(axis=1), X, binding.cage.T)
     inside_before = np.zeros(P.shape[0], bool)
     balls.remember(P.shape[0])
-    inside_before[cand] = balls.inside(P[cand], binding.tets[cand], points=cand)
+    inside_before[cand] = balls.inside_at(P, cand, binding.tets, remember=True)
     counts = {"roots_moved": 0, "depth_clamped": 0, "points_pushed": 0, "segments_pushed": 0}
     seg_before = segments_inside(binding, P, balls, h, np.arange(binding.segments_to_check.size))
     timings["inside_tests"] = time.perf_counter() - t

@@ -199,7 +199,7 @@ def _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance):
     depth_src = np.zeros(P0.shape[0])
     if candidates.size:
         balls.remember(P0.shape[0])  # the segment tests below reuse these points' bounds
-        inside_src[candidates] = balls.inside(P0[candidates], tets[candidates], points=candidates)
+        inside_src[candidates] = balls.inside_at(P0, candidates, tets, remember=True)
         ins = np.flatnonzero(inside_src)
         depth_src[ins] = skin.closest(P0[ins])[0]
     # segments that must stay outside: both ends outside the source skin, near the head, and not already

@@ -13,7 +13,7 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     cand = binding.candidates
     inside_after = np.zeros(P.shape[0], bool)
     if state is None:
-        inside_after[cand] = balls.inside(P[cand], binding.tets[cand])
+        inside_after[cand] = balls.inside_at(P, cand, binding.tets)
         seg_after = segments_inside(binding, P, balls, h, np.arange(binding.segments_to_check.size))
     else:
         # the repair kept these exact for the points it checks; the rest (tucked points, pinned roots) here
@@ -31,7 +31,7 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
             retest[roots[state["root_known"]]] = False
             retest[roots[~state["root_known"]]] = True
         rest = cand[retest[cand]]
-        inside_after[rest] = balls.inside(P[rest], binding.tets[rest])
+        inside_after[rest] = balls.inside_at(P, rest, binding.tets)
         not_cand = np.ones(P.shape[0], bool)
         not_cand[cand] = False
         inside_after[not_cand] = False

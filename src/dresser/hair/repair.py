@@ -53,7 +53,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
         P = free_roots.apply(P, binding.root_points, delta)
         counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
-    spread = Spreader(s, coords, radius, pinned=pinned)
+    spread = Spreader(s, coords, radius, pinned=pinned, like=free_roots if binding.root_points.size else None)
     timings["repair_roots"] = time.perf_counter() - t
     t = time.perf_counter()
     # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
@@ -65,7 +65,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     def clamp_depth(P, idx):
         if idx.size == 0:
             return 0
-        inside_t = balls.inside(P[idx], binding.tets[idx])
+        inside_t = balls.inside_at(P, idx, binding.tets)
         tucked_in[idx] = inside_t
         dist, tri, C, _ = skin_t.closest(P[idx])
         tucked_dist[idx] = dist
@@ -165,7 +165,7 @@ def retest(binding, P, P_old, balls, h, check, point_in, seg_in):
         return False
     balls.forget(np.flatnonzero(dirty))
     recheck = check[dirty[check]]
-    point_in[recheck] = balls.inside(P[recheck], binding.tets[recheck], points=recheck)
+    point_in[recheck] = balls.inside_at(P, recheck, binding.tets, remember=True)
     seg = binding.structure.segments[binding.segments_to_check]
     sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
     seg_in[sd] = segments_inside(binding, P, balls, h, sd)
