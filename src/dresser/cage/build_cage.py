@@ -86,6 +86,7 @@ def _inside_hull(hull, Q):
 
 
 _LOCATE_CHUNK = 1 << 18
+_WALK_MIN = 1 << 14  # points from which the compiled walk pays the kernels' start in a process
 
 
 def barycentric_transforms(X, S):
@@ -126,8 +127,21 @@ def find_simplex(tri, Q):
     Q = np.ascontiguousarray(Q, np.float64)
     # the barycentric transforms are computed on first use: once here, not by every thread at once (a fresh cage of
     # 133k tets: 0.7 s once, 3.4 s for the first threaded location instead of 1.2 s)
-    set_transforms(tri)
+    transform = set_transforms(tri)
     out = np.empty(Q.shape[0], np.int64)
+    from ..kernels import locate
+
+    if locate.walk is not None and Q.shape[0] >= _WALK_MIN:
+        # compiled walk from the previous point's tet (dresser.kernels.locate); Qhull for what it leaves
+        transform = np.ascontiguousarray(transform, np.float64)
+        neighbors = np.ascontiguousarray(tri.neighbors, np.int64)
+        hints = locate.grid_hints(tri, Q)
+        for_blocks(lambda i: locate.walk(Q, i, min(i + _LOCATE_CHUNK, Q.shape[0]), transform, neighbors, locate.EPS,
+                                         256, *hints, out), range(0, Q.shape[0], _LOCATE_CHUNK))
+        rest = np.flatnonzero(out < 0)
+        if rest.size:
+            out[rest] = tri.find_simplex(Q[rest])
+        return out
 
     def chunk(i):
         out[i:i + _LOCATE_CHUNK] = tri.find_simplex(Q[i:i + _LOCATE_CHUNK])
@@ -143,15 +157,20 @@ def _hull_points(P, v):
     0.4 s instead of 1.4 s for Qhull on all of them)."""
     if P.shape[0] < 50000:
         return P[ConvexHull(P).vertices]
-    lo = box(P)[0]
-    I = np.floor((P - lo) / v).astype(np.int64)
-    ny = int(I[:, 1].max()) + 1
-    col = I[:, 0] * ny + I[:, 1]
-    n_col = int(col.max()) + 1
-    zmin = np.full(n_col, np.iinfo(np.int64).max)
-    zmax = np.full(n_col, -1, np.int64)
-    np.minimum.at(zmin, col, I[:, 2])
-    np.maximum.at(zmax, col, I[:, 2])
+    from ..kernels import locate
+
+    lo, hi = box(P)
+    if locate.column_extremes is not None:  # compiled: one pass, no (k, 3) index array
+        ny, zmin, zmax = locate.column_extremes(P, lo, hi, v)
+    else:
+        I = np.floor((P - lo) / v).astype(np.int64)
+        ny = int(I[:, 1].max()) + 1
+        col = I[:, 0] * ny + I[:, 1]
+        n_col = int(col.max()) + 1
+        zmin = np.full(n_col, np.iinfo(np.int64).max)
+        zmax = np.full(n_col, -1, np.int64)
+        np.minimum.at(zmin, col, I[:, 2])
+        np.maximum.at(zmax, col, I[:, 2])
     occ = np.flatnonzero(zmax >= 0)
     ix, iy = occ // ny, occ % ny
     cells = np.concatenate([np.stack([ix, iy, zmin[occ]], axis=1), np.stack([ix, iy, zmax[occ]], axis=1)])

@@ -77,14 +77,19 @@ def embed(cage, Q, simplex=None):
     index = np.int32 if max(cage.X.shape[0], 4 * q + 1) < 2 ** 31 else np.int64
     cols = np.empty((q, 4), index)
 
-    def chunk(i):
-        s = simplex[i:i + _CHUNK]
-        Tr = transform[s]
-        b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q[i:i + _CHUNK] - Tr[:, 3, :])
-        B[i:i + _CHUNK, :3] = b3
-        B[i:i + _CHUNK, 3] = 1.0 - b3.sum(axis=1)
-        cols[i:i + _CHUNK] = simplices[s]
+    from ..kernels import locate as kl
 
+    if kl.barycentric_rows is not None:
+        # compiled: one pass per point, no gathered transforms (dresser.kernels.locate)
+        Qc = np.ascontiguousarray(Q)
+        Tr_all = np.ascontiguousarray(transform, np.float64)
+        S_all = np.ascontiguousarray(simplices)
+        sim = np.ascontiguousarray(simplex, np.int64)
+
+        def chunk(i):
+            kl.barycentric_rows(Qc, i, min(i + _CHUNK, q), sim, Tr_all, S_all, B, cols)
+    else:
+        chunk = _numpy_chunk(Q, simplex, transform, simplices, B, cols)
     for_blocks(chunk, range(0, q, _CHUNK))
     moved = cage.tet_of_simplex[simplex] < 0
     if moved.any():
@@ -94,3 +99,17 @@ def embed(cage, Q, simplex=None):
     # 0.3 s for 3.2M points; W is only ever multiplied, for which column order within a row does not matter)
     W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4, dtype=index)), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned
+
+
+def _numpy_chunk(Q, simplex, transform, simplices, B, cols):
+    """The numpy form of the embedding of points ``i .. i + _CHUNK``."""
+
+    def chunk(i):
+        s = simplex[i:i + _CHUNK]
+        Tr = transform[s]
+        b3 = np.einsum("qij,qj->qi", Tr[:, :3, :], Q[i:i + _CHUNK] - Tr[:, 3, :])
+        B[i:i + _CHUNK, :3] = b3
+        B[i:i + _CHUNK, 3] = 1.0 - b3.sum(axis=1)
+        cols[i:i + _CHUNK] = simplices[s]
+
+    return chunk

@@ -40,10 +40,14 @@ class PieceStructure:
             return cls(labels, unique_edges(hair), np.zeros(0, np.int64), None)
         raise TypeError(f"expected Curves or a Mesh, got {type(hair).__name__}")
 
-    def lengths(self, P):
-        """Total segment length of every piece (strand length, or summed card edges)."""
+    def lengths(self, P, arc=None):
+        """Total segment length of every piece (strand length, or summed card edges). ``arc``: the strands'
+        :meth:`arc_length` of ``P`` when already known (a strand's length is then its last point's)."""
         e = self.segments
         n_pieces = int(self.piece.max()) + 1
+        if arc is not None and self.is_strands and self._consecutive_segments:
+            counts = np.diff(self.offsets)
+            return np.where(counts > 0, arc[np.maximum(self.offsets[1:] - 1, 0)], 0.0)
         if self.is_strands and P.shape[0] > 1 and self._consecutive_segments:
             # strands: the segments are the consecutive point pairs within each strand; differences of neighbours
             # instead of two gathers of every point (3.2M points: 0.1 s instead of 0.33 s)

@@ -77,7 +77,9 @@ def check_near(P, V, what_p, what_v):
     farther apart than ``V``'s own size, or their sizes differ by a factor no asset has (hair and head, a garment
     and its body): a units mismatch (centimetres against metres) or a file from another scene."""
     P, V = np.asarray(P, np.float64), np.asarray(V, np.float64)
-    lo_p, hi_p, lo_v, hi_v = P.min(axis=0), P.max(axis=0), V.min(axis=0), V.max(axis=0)
+    from .bounds import box
+
+    (lo_p, hi_p), (lo_v, hi_v) = box(P), box(V)
     size_p, size_v = float(np.linalg.norm(hi_p - lo_p)), float(np.linalg.norm(hi_v - lo_v))
     gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(lo_p - hi_v, lo_v - hi_p))))
     ratio = size_p / max(size_v, 1e-300)

@@ -201,7 +201,8 @@ def _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance):
         balls.remember(P0.shape[0])  # the segment tests below reuse these points' bounds
         inside_src[candidates] = balls.inside_at(P0, candidates, tets, remember=True)
         ins = np.flatnonzero(inside_src)
-        depth_src[ins] = skin.closest(P0[ins])[0]
+    else:
+        ins = np.zeros(0, np.int64)
     # segments that must stay outside: both ends outside the source skin, near the head, and not already
     # crossing the source skin between their ends (cards may pass an edge through the ear on purpose)
     seg = structure.segments
@@ -216,15 +217,23 @@ def _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance):
     root_tri = np.zeros(0, np.int64)
     root_bary = np.zeros((0, 3))
     root_off = np.zeros((0, 3))
+    # one closest-point query for the inside points and the roots (roots on the scalp are often both)
+    both = np.union1d(ins, roots)
+    dist_all, tri_all, C_all, bary_all = skin.closest(P0[both])
+    depth_src[ins] = dist_all[np.searchsorted(both, ins)]
     if roots.size:
-        dist, tri, C, bary = skin.closest(P0[roots])
+        at = np.searchsorted(both, roots)
+        dist, tri, C, bary = dist_all[at], tri_all[at], C_all[at], bary_all[at]
         on = dist <= root_tolerance * skin.diagonal
         root_points = roots[on]
         root_tri, root_bary = tri[on], bary[on]
         # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
         root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
-    source_lengths = structure.lengths(P0)
-    source_arc = structure.arc_length(W @ cage.X) if structure.is_strands else None
+    if structure.is_strands:
+        source_arc = structure.arc_length(P0)
+        source_lengths = structure.lengths(P0, arc=source_arc)
+    else:
+        source_arc, source_lengths = None, structure.lengths(P0)
     return {"hair_tets": hair_tets, "candidates": candidates, "segments_to_check": seg_check, "inside_src": inside_src,
             "depth_src": depth_src, "root_points": root_points, "root_tri": root_tri, "root_bary": root_bary,
             "root_offset": root_off, "source_lengths": source_lengths, "source_arc": source_arc}

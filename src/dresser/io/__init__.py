@@ -149,13 +149,14 @@ def _check_plausible(path, obj):
         P = obj.V if isinstance(obj, Mesh) else obj.P
     if P.shape[0] == 0:
         raise FormatError(path, "holds no points")
-    big = float(np.abs(P).max())
+    lo, hi = box(P)
+    big = float(max(np.abs(lo).max(), np.abs(hi).max()))
     if big > MAX_COORDINATE:
         raise FormatError(path, f"coordinates reach {big:.3g}: corrupt data or units that make no sense "
                                 f"(limit {MAX_COORDINATE:.0e})")
     if isinstance(obj, Mesh) and obj.n_faces == 0:
         raise FormatError(path, "mesh has no faces")
-    if P.shape[0] > 1 and float(np.subtract(*box(P)[::-1]).max()) == 0.0:
+    if P.shape[0] > 1 and float((hi - lo).max()) == 0.0:
         raise FormatError(path, f"all {P.shape[0]} points coincide at {P[0].tolist()}: empty geometry")
 
 

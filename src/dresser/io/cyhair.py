@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves
+from ..geometry.bounds import box
 from ._common import read_bytes
 
 _HEADER = struct.Struct("<4sIIII f f 3f 88s")
@@ -58,8 +59,9 @@ def read(path, kind=None):
         raise FormatError(path, f"segments add up to {int(counts.sum())} points, header says {n_points}",
                           offset=_HEADER.size)
     P = np.frombuffer(data, "<f4", 3 * n_points, pos).reshape(-1, 3).astype(np.float64)
-    bad = ~np.isfinite(P).all(axis=1)
-    if bad.any():
+    lo, hi = box(P)  # min and max are NaN or infinite when any coordinate is: one fast pass for the usual file
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        bad = ~np.isfinite(P).all(axis=1)
         k = int(np.flatnonzero(bad)[0])
         raise FormatError(path, f"point {k} is not finite", offset=pos + 12 * k)
     pos += 12 * n_points
