@@ -201,7 +201,9 @@ def dumps(binding, kind, inputs, *, options=None):
             b = _io.BytesIO()
             np.save(b, enc.arrays[key], allow_pickle=False)
             info = zipfile.ZipInfo(f"{key}.npy", (1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            # stored, not deflated: a 3.2M-point groom's binding is 250 MB either way within 40 %, and inflating it
+            # took 1.2 s of every run that loads it (reading stored entries is a copy)
+            info.compress_type = zipfile.ZIP_STORED
             z.writestr(info, b.getvalue())
     return buf.getvalue()
 

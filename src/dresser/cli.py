@@ -189,8 +189,10 @@ def _cmd_hair(args):
     from pathlib import Path
 
     from . import io
+    from .kernels import start
 
     t0 = time.perf_counter()
+    start()  # numba's start-up beside the reading (the hair path runs compiled kernels)
     source = io.read(args.source_head, kind="mesh")
     hair = io.read(args.hair, prefer="curves")  # a scene with the head and the groom: the groom
     targets = [io.read(t, kind="mesh") for t in args.target_head]
@@ -412,8 +414,10 @@ def _cmd_garment(args):
     from pathlib import Path
 
     from . import io
+    from .kernels import start
 
     t0 = time.perf_counter()
+    start()  # numba's start-up beside the reading (the garment's step 2 runs compiled kernels)
     if len(args.target_body) != len(args.target_skeleton):
         from .errors import ValidationError
 

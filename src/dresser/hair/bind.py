@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import igl
 import numpy as np
@@ -71,6 +72,11 @@ class HairBinding:
     params: dict
     timings: dict
     source_arc: np.ndarray = None  # (k,) arc length of every strand point on the source (None for cards)
+
+    @cached_property
+    def checked_segments(self):
+        """(c, 2) the point pairs of ``segments_to_check`` (gathered once per binding)."""
+        return np.ascontiguousarray(self.structure.segments[self.segments_to_check])
 
     # ------------------------------------------------------------------------------------------------
     def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10,

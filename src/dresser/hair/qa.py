@@ -42,6 +42,9 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     deeper = 0
     if tucked.size:
         dist = np.full(tucked.size, np.nan) if state is None else state["tucked_dist"][tucked]
+        known_roots = _root_distances(binding, P, state)
+        if known_roots is not None:  # tucked roots: their offset from their scalp point bounds their depth
+            dist = np.where(np.isnan(dist), known_roots[tucked], dist)
         miss = np.flatnonzero(np.isnan(dist))
         if miss.size:
             dist[miss] = skin_t.closest(P[tucked[miss]])[0]
@@ -49,7 +52,11 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
         deeper = int((ins & (dist > binding.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
     diag = skin_t.diagonal
     if binding.root_points.size:
-        root_d = skin_t.closest(P[binding.root_points])[0]
+        known_roots = _root_distances(binding, P, state)
+        root_d = np.full(binding.root_points.size, np.nan) if known_roots is None else known_roots[binding.root_points]
+        miss = np.flatnonzero(np.isnan(root_d))
+        if miss.size:
+            root_d[miss] = skin_t.closest(P[binding.root_points[miss]])[0]
         tol = binding.params["root_tolerance"] * diag
         roots = {"on_scalp": int(binding.root_points.size), "median": float(np.median(root_d)),
                  "max": float(root_d.max()), "max_relative_to_diagonal": float(root_d.max() / diag),
@@ -96,3 +103,13 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
 
 
 
+
+
+def _root_distances(binding, P, state):
+    """(k,) per point: the distance bound of each placed root (its offset from its own scalp point, which bounds its
+    distance to the skin), NaN elsewhere and for roots the repair pushed out; None without the repair's state."""
+    if state is None or state.get("root_dist") is None:
+        return None
+    out = np.full(P.shape[0], np.nan)
+    out[binding.root_points] = state["root_dist"]
+    return out

@@ -20,7 +20,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     coords = binding.source_arc * scale if s.is_strands else P.copy()
     radius = binding.params["falloff"] * h
     clearance = binding.params["clearance"] * h
-    root_in = root_known = None
+    root_in = root_known = root_dist = None
     t = time.perf_counter()
     # (a) roots back onto the target scalp at the same surface location and proportional offset
     if binding.root_points.size:
@@ -37,6 +37,9 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         far = n_off > lim
         off[far] *= (lim / n_off[far])[:, None]
         target = base + off
+        # a placed root's distance to the skin is at most its offset from its own scalp point (a skin point): the
+        # QA's root figures, by construction (NaN for the roots pushed out just below: measured there)
+        root_dist = np.linalg.norm(off, axis=1)
         # a root that was outside the source skin and lands inside a concave bit of the target: onto it
         was_out = ~binding.inside_src[binding.root_points]
         root_in = balls.inside(target, binding.tets[binding.root_points])
@@ -44,6 +47,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         # roots stay pinned from here on: their status is final, except for those pushed out just below
         root_known = ~ins
         if ins.any():
+            root_dist[ins] = np.nan
             target[ins] += push_out(skin_t, target[ins], 1e-4 * skin_t.diagonal)
             # near a filled hole the closest skin point may not lead out: leave through the filled surface
             again = np.flatnonzero(ins)[skin_t.inside(target[ins])]
@@ -134,7 +138,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     moved = tucked[_rows_differ(P[tucked], P_tucked)]
     counts["depth_clamped"] += clamp_depth(P, moved)
     timings["repair_push"] = time.perf_counter() - t
-    state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known,
+    state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known, "root_dist": root_dist,
              "tucked_in": tucked_in, "tucked_dist": tucked_dist}
     return P, counts, state
 
@@ -166,21 +170,27 @@ def retest(binding, P, P_old, balls, h, check, point_in, seg_in):
     balls.forget(np.flatnonzero(dirty))
     recheck = check[dirty[check]]
     point_in[recheck] = balls.inside_at(P, recheck, binding.tets, remember=True)
-    seg = binding.structure.segments[binding.segments_to_check]
+    seg = binding.checked_segments
     sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
     seg_in[sd] = segments_inside(binding, P, balls, h, sd)
     return True
 
 def segments_inside(binding, P, balls, h, which_checked):
     """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
-    seg = binding.structure.segments[binding.segments_to_check[which_checked]]
+    seg = binding.checked_segments[which_checked]
     return balls.segments_inside(P, seg, binding.tets, 0.5 * h)
 
 # ------------------------------------------------------------------------------------------------
 
 def _rows_differ(A, B):
-    """(k,) bool: rows of ``A`` and ``B (k, 3)`` that differ (three column compares: several times faster than
-    ``(A != B).any(axis=1)`` on millions of rows)."""
+    """(k,) bool: rows of ``A`` and ``B (k, 3)`` that differ (compiled: one pass; else three column compares, several
+    times faster than ``(A != B).any(axis=1)`` on millions of rows)."""
+    from ..kernels.spread import rows_differ
+
+    if rows_differ is not None and A.flags.c_contiguous and B.flags.c_contiguous:
+        out = np.empty(A.shape[0], bool)
+        rows_differ(A, B, out)
+        return out
     return (A[:, 0] != B[:, 0]) | (A[:, 1] != B[:, 1]) | (A[:, 2] != B[:, 2])
 
 

@@ -19,48 +19,51 @@ _NONE = np.iinfo(np.int64).max
 
 
 @njit
-def _offer(j, strength, w, i, pass_key, delta, best, key, owner, move, touched, n_touched):
-    if key[j] == _NONE:
-        touched[n_touched] = j
-        n_touched += 1
-        key[j] = _NONE - 1  # reached, nothing kept yet
-    if strength > best[j] or (strength > 0 and strength == best[j]
-                               and (pass_key < key[j] or (pass_key == key[j] and i > owner[j]))):
-        best[j] = strength
-        key[j] = pass_key
-        owner[j] = i
-        for d in range(3):
-            move[j, d] = w * delta[i, d]
-    return n_touched
-
-
-@njit
 def strand_moves(P, idx, delta, mag, piece, coords, pinned, radius, best, key, owner, move, touched):
     """Add to ``P`` (in place) the spread of the displacements ``delta (n, 3)`` (norms ``mag``) of the points
     ``idx (n,)``. ``best`` (zeros), ``key`` (_NONE), ``owner`` and ``move`` (zeros) are full-size scratch arrays,
-    ``touched`` a full-size index buffer; all are left as found. Returns the number of points reached."""
+    ``touched`` a full-size index buffer; all are left as found. Returns the number of points reached.
+
+    A candidate's pass is ``key`` = 0 (the offender itself), 2^40 + m (offset +m) or 2^41 + m (offset -m)."""
     k = piece.size
     n = idx.size
     n_touched = 0
     big = np.int64(1) << 40
     for i in range(n):
         c = idx[i]
-        w = 0.0 if pinned[c] else 1.0
-        n_touched = _offer(c, w * mag[i], w, i, 0, delta, best, key, owner, move, touched, n_touched)
-        for cls in (1, 2):
-            step = 1 if cls == 1 else -1
-            j = c + step
-            off = 1
-            while 0 <= j < k and piece[j] == piece[c]:
-                dist = abs(coords[j] - coords[c])
-                if not dist < radius:
+        pc = piece[c]
+        for cls in range(3):
+            step = 0 if cls == 0 else (1 if cls == 1 else -1)
+            j = c
+            off = 0
+            while True:
+                if cls == 0:
+                    w = 0.0 if pinned[c] else 1.0
+                else:
+                    j += step
+                    off += 1
+                    if j < 0 or j >= k or piece[j] != pc:
+                        break
+                    dist = abs(coords[j] - coords[c])
+                    if not dist < radius:
+                        break
+                    x = min(max(dist / radius, 0.0), 1.0)
+                    w = 0.0 if pinned[j] else 0.5 * (1.0 + np.cos(np.pi * x))
+                strength = w * mag[i]
+                pass_key = cls * big + off
+                if key[j] == _NONE:
+                    touched[n_touched] = j
+                    n_touched += 1
+                    key[j] = _NONE - 1  # reached, nothing kept yet
+                if strength > best[j] or (strength > 0 and strength == best[j]
+                                           and (pass_key < key[j] or (pass_key == key[j] and i > owner[j]))):
+                    best[j] = strength
+                    key[j] = pass_key
+                    owner[j] = i
+                    for d in range(3):
+                        move[j, d] = w * delta[i, d]
+                if cls == 0:
                     break
-                x = min(max(dist / radius, 0.0), 1.0)
-                w = 0.0 if pinned[j] else 0.5 * (1.0 + np.cos(np.pi * x))
-                n_touched = _offer(j, w * mag[i], w, i, cls * big + off, delta, best, key, owner, move, touched,
-                                   n_touched)
-                j += step
-                off += 1
     for q in range(n_touched):
         j = touched[q]
         for d in range(3):
@@ -91,5 +94,13 @@ class StrandScratch:
                             self.owner, self.move, self.touched)
 
 
+@njit
+def rows_differ(A, B, out):
+    """out[i] = row i of A differs from row i of B ((k, 3) arrays)."""
+    for i in range(A.shape[0]):
+        out[i] = A[i, 0] != B[i, 0] or A[i, 1] != B[i, 1] or A[i, 2] != B[i, 2]
+
+
 if not available():
     StrandScratch = None  # Spreader keeps its numpy passes
+    rows_differ = None
