@@ -378,3 +378,45 @@ def test_the_arap_local_step_kernel_is_the_numpy_local_step():
     assert np.allclose(R, R_ref, atol=1e-9)
     assert np.isclose(e, solver._energy9(F, R_ref, 1.3), rtol=1e-12)
     assert np.allclose(ka.rhs(solver, R, 1.3), solver._rhs(R_ref, 1.3), atol=1e-9)
+
+
+def test_a_groom_without_the_kernels_is_the_same_groom(tmp_path):
+    """DRESSER_KERNELS=0 (a machine without numba): the TressFX guide groom on its deformed head and the MakeHuman
+    cards onto the wide head, in child processes, equal the compiled runs to 1e-9 of the head's size, with the same
+    QA counts."""
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import json, sys
+import numpy as np
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from dresser import io
+from dresser.hair import bind_hair
+from test_hair import _deformed_max4
+import dresser.kernels as k
+d = {str(DATA)!r} + "/"
+tag = "numba" if k.available() else "numpy"
+head = io.read(d + "hair/tressfx_head_max4/head_max4.obj")
+groom = io.read(d + "hair/tressfx_head_max4/hair_free_16_guide.tfx")
+res = bind_hair(head, groom, head_group="Head_head").apply(_deformed_max4(head, "wide_cranium"))
+mh = io.read(d + "heads/mh_head_00_base.obj")
+cards = bind_hair(mh, io.read(d + "hair/makehuman_cards/short02_on_mh_head_00_base.obj")).apply(
+    io.read(d + "heads/mh_head_05_wide_fat.obj"))
+np.save({str(tmp_path)!r} + "/strands_" + tag, res.hair.P)
+np.save({str(tmp_path)!r} + "/cards_" + tag, cards.hair.V)
+keys = ("penetrating_points", "crossing_segments", "deeper_than_proportional", "repair")
+print(json.dumps([{{k_: r.report[k_] for k_ in keys}} for r in (res, cards)], sort_keys=True))
+"""
+    outs = {}
+    for flag in ("1", "0"):
+        env = dict(os.environ, DRESSER_KERNELS=flag)
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs[flag] = proc.stdout.strip().splitlines()[-1]
+    assert outs["1"] == outs["0"]
+    for name, head in (("strands", "hair/tressfx_head_max4/head_max4.obj"), ("cards", "heads/mh_head_05_wide_fat.obj")):
+        a, b = np.load(tmp_path / f"{name}_numba.npy"), np.load(tmp_path / f"{name}_numpy.npy")
+        size = float(np.linalg.norm(np.ptp(io.read(DATA / head).V, axis=0)))
+        assert np.abs(a - b).max() < 1e-9 * size, name

@@ -487,10 +487,7 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             collect(run_group(task, out_dir))
     else:
         ctx = multiprocessing.get_context("spawn")
-        from .runtime import tune_allocator
-
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
-                                 initializer=tune_allocator) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
             futures = [pool.submit(run_group, task, out_dir) for task in tasks]
             for f in as_completed(futures):
                 collect(f.result())

@@ -189,10 +189,8 @@ def _cmd_hair(args):
     from pathlib import Path
 
     from . import io
-    from .kernels import start
 
     t0 = time.perf_counter()
-    start()  # numba's start-up beside the reading (the hair path runs compiled kernels)
     source = io.read(args.source_head, kind="mesh")
     hair = io.read(args.hair, prefer="curves")  # a scene with the head and the groom: the groom
     targets = [io.read(t, kind="mesh") for t in args.target_head]
@@ -414,10 +412,8 @@ def _cmd_garment(args):
     from pathlib import Path
 
     from . import io
-    from .kernels import start
 
     t0 = time.perf_counter()
-    start()  # numba's start-up beside the reading (the garment's step 2 runs compiled kernels)
     if len(args.target_body) != len(args.target_skeleton):
         from .errors import ValidationError
 
@@ -909,9 +905,6 @@ def main(argv=None):
         parser.print_help()
         return EXIT_USAGE
     from .errors import DresserError
-    from .runtime import tune_allocator
-
-    tune_allocator()
     debug = bool(getattr(args, "debug", False))
     if debug:
         import logging

@@ -241,10 +241,17 @@ class Surface:
             FN = self._filled_normals()
             VN = igl.per_vertex_normals(self.Vc, self.Fc, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE, FN)
             EN, _, EMAP = igl.per_edge_normals(self.Vc, self.Fc, igl.PER_EDGE_NORMALS_WEIGHTING_TYPE_UNIFORM)
-            self._trees["pseudonormals"] = (FN, VN, EN, EMAP.reshape(3, -1).T)  # edge k of a face: opposite corner k
+            # edge k of a face: opposite corner k
+            self._trees["pseudonormals"] = tuple(np.ascontiguousarray(a) for a in (FN, VN, EN, EMAP.reshape(3, -1).T))
         FN, VN, EN, EMAP = self._trees["pseudonormals"]
-        d2, tri, C = self._tree(True).squared_distance(self.Vc, self.Fc, Q)
-        tri = tri.astype(np.int64)
+        d2, tri, C = self._squared_distance(True, Q)
+        from ..kernels import surface as ks
+
+        if ks.pseudonormal_signed is not None:  # compiled: one pass per point (dresser.kernels.surface)
+            out = np.empty(Q.shape[0])
+            ks.pseudonormal_signed(Q, np.ascontiguousarray(C, np.float64), tri, np.ascontiguousarray(d2, np.float64),
+                                   self.Vc, self.Fc, FN, VN, EN, EMAP, out)
+            return out
         corners = self.Fc[tri]
         A, B, Cc = (np.ascontiguousarray(self.Vc[corners[:, k]]) for k in range(3))
         b = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
@@ -262,6 +269,13 @@ class Surface:
         side = np.einsum("qd,qd->q", Q - C, normal)
         d = np.sqrt(d2)
         return np.where(side < 0, -d, d)
+
+    def _squared_distance(self, filled, Q):
+        """(squared distances (q,), triangles (q,) int64, closest points (q, 3)) of the points ``Q`` to the skin or
+        its filled copy (libigl's AABB tree, kept)."""
+        V, F = (self.Vc, self.Fc) if filled else (self.V, self.F)
+        d2, tri, C = self._tree(filled).squared_distance(V, F, Q)
+        return d2, tri.astype(np.int64), C
 
     def _tree(self, filled):
         key = "filled" if filled else "skin"
@@ -296,17 +310,19 @@ class Surface:
         Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
         if Q.shape[0] == 0:
             return np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
-        d2, tri, C = self._tree(False).squared_distance(self.V, self.F, Q)
+        d2, tri, C = self._squared_distance(False, Q)
+        # libigl's coordinates (the roots' stored positions on the scalp come from them: other formulas differ in
+        # the last bit, which moves roots that lie exactly on the skin from one side to the other)
         A, B, Cc = (np.ascontiguousarray(self.V[self.F[tri, k]]) for k in range(3))
         bary = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
-        return np.sqrt(d2), tri.astype(np.int64), C, bary
+        return np.sqrt(d2), tri, C, bary
 
     def closest_filled(self, Q):
         """Closest points on the hole-filled copy and the normals of their triangles: ((q, 3), (q, 3))."""
         Q = np.ascontiguousarray(Q, np.float64).reshape(-1, 3)
         if Q.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        _, tri, C = self._tree(True).squared_distance(self.Vc, self.Fc, Q)
+        _, tri, C = self._squared_distance(True, Q)
         return C, self._filled_normals()[tri]
 
     def _filled_normals(self):
@@ -320,7 +336,7 @@ class Surface:
         if Q.shape[0] == 0:
             return np.zeros(0)
         V, F = (self.Vc, self.Fc) if filled else (self.V, self.F)
-        return np.sqrt(self._tree(filled).squared_distance(V, F, Q)[0])
+        return np.sqrt(self._squared_distance(filled, Q)[0])
 
     def _triangle_index(self):
         """The filled surface's :class:`TriangleIndex` (built on first use)."""

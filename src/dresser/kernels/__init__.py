@@ -19,7 +19,6 @@ from __future__ import annotations
 
 
 _AVAILABLE = []
-_STARTED = []
 
 
 def available():
@@ -51,30 +50,3 @@ def njit(fn):
         return numba.njit(cache=False, nogil=True, error_model="numpy")(fn)
 
 
-
-def start():
-    """Start numba and its code generator in a background thread, once per process: the ~0.7 s that the first
-    kernel call of a process costs (importing numba, loading the first cached kernel) then overlaps with reading
-    the inputs. A module that imports a kernel module meanwhile waits for that import, never repeats it. Nothing
-    happens where the kernels are off (``DRESSER_KERNELS=0``)."""
-    import os
-
-    if _STARTED or os.environ.get("DRESSER_KERNELS", "1") == "0":
-        return
-    import threading
-
-    def run():
-        try:
-            if not available():
-                return
-            import numpy as np
-
-            from . import balls
-
-            balls.mark_unknown(np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1), np.zeros(1, bool))
-        except Exception:  # noqa: BLE001 - a warm-up only: the kernel's real first call reports any problem
-            pass
-
-    thread = threading.Thread(target=run, name="dresser-kernels-start", daemon=True)
-    _STARTED.append(thread)
-    thread.start()
