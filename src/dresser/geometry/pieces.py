@@ -78,6 +78,12 @@ class PieceStructure:
         """(k,) distance along its strand from the root (strands), or zeros (cards)."""
         if not self.is_strands:
             return np.zeros(P.shape[0])
+        from ..kernels.spread import strand_arc
+
+        if strand_arc is not None and P.shape[0] >= 1 << 14:  # compiled: one pass per strand, summed from its root
+            out = np.empty(P.shape[0])
+            strand_arc(np.ascontiguousarray(P, np.float64), np.ascontiguousarray(self.offsets, np.int64), out)
+            return out
         seg = self._steps(P)
         s = np.concatenate([[0.0], np.cumsum(seg)])
         return s - s[self.offsets[:-1]][self.piece]

@@ -19,14 +19,12 @@ def falloff(d, radius):
 class Spreader:
     """Spreads displacements of chosen points to their neighbours (same piece, within ``radius``)."""
 
-    def __init__(self, structure, coords, radius, pinned=None, like=None):
-        """``like``: another Spreader of the same points whose scratch arrays this one may share (not at once)."""
+    def __init__(self, structure, coords, radius, pinned=None):
         self.s = structure
         self.coords = coords  # arc length (strands) or rest positions (cards)
         self.radius = radius
         self.pinned = np.zeros(structure.piece.size, bool) if pinned is None else pinned
         self._tree = None if structure.is_strands else cKDTree(coords)
-        self._scratch = None if like is None else like._scratch  # the strand kernel's scratch, made on first use
 
     def neighbours(self, i):
         if self.s.is_strands:
@@ -44,22 +42,30 @@ class Spreader:
     def apply(self, P, idx, delta):
         """Return P moved: each point takes the strongest of the falloff-weighted offender displacements."""
         P = P.copy()
-        if len(idx) == 0:
-            return P
-        if self.s.is_strands:
-            from ..kernels.spread import StrandScratch
+        self.apply_in_place(P, idx, delta)
+        return P
 
-            if StrandScratch is None:
-                return P + self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
-            # compiled (dresser.kernels.spread): only the points reached are written
-            if self._scratch is None:
-                self._scratch = StrandScratch(P.shape[0])
-            self._scratch.spread(P, np.ascontiguousarray(self.s.piece, np.int64),
-                                 np.ascontiguousarray(self.coords, np.float64), np.ascontiguousarray(self.pinned, bool),
-                                 self.radius, idx, delta)
-            return P
-        best = np.zeros(P.shape[0])
-        move = np.zeros_like(P)
+    def apply_in_place(self, P, idx, delta, moved=None):
+        """Move ``P`` itself as :meth:`apply` would; ``moved (k,) bool``: set where a point gets a nonzero move."""
+        if len(idx) == 0:
+            return
+        if moved is None:
+            moved = np.zeros(P.shape[0], bool)
+        if self.s.is_strands:
+            from ..kernels.spread import spread_strands
+
+            if spread_strands is not None:  # compiled (dresser.kernels.spread): only the points reached are written
+                spread_strands(P, self.s, self.coords, self.pinned, self.radius, idx, delta, moved)
+                return
+            move = self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
+        else:
+            move = self._card_moves(P.shape[0], idx, delta)
+        moved |= (move[:, 0] != 0) | (move[:, 1] != 0) | (move[:, 2] != 0)
+        P += move
+
+    def _card_moves(self, k, idx, delta):
+        best = np.zeros(k)
+        move = np.zeros((k, 3))
         mag = np.linalg.norm(delta, axis=1)
         for i, d_i, m_i in zip(idx, delta, mag):
             j, dist = self.neighbours(i)
@@ -71,7 +77,7 @@ class Spreader:
             take = strength > best[j]
             best[j[take]] = strength[take]
             move[j[take]] = w[take, None] * d_i
-        return P + move
+        return move
 
 
     def _strand_moves(self, k, idx, delta):

@@ -23,6 +23,7 @@ from ..errors import ValidationError
 from ..geometry import check_same_topology
 from ..geometry.validate import check_not_collapsed, check_solid
 from ..geometry.tracking import CellBalls
+from ..kernels.locate import read_back
 from .bind import HairResult
 from .qa import qa_report
 from .repair import run_repairs, segments_inside
@@ -71,7 +72,7 @@ def apply(binding, target_head, *, energy="arap", iterations=20, tol=1e-4, repai
     info["hair_points_in_inverted_tets"] = int(counts_w[inverted].sum())
     timings["untangle"] = time.perf_counter() - t
     t = time.perf_counter()
-    P = binding.W @ X
+    P = read_back(binding.W, X)  # W @ X (compiled on both cores: dresser.kernels.locate)
     residual = np.linalg.norm(X[hv] - Vt, axis=1)
     timings["read_back"] = time.perf_counter() - t
     t = time.perf_counter()

@@ -64,7 +64,7 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     else:
         roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0,
                  "tolerance": float(binding.params["root_tolerance"] * diag), "off_scalp": 0}
-    lengths = s.lengths(P)
+    lengths = s.lengths(P, arc=s.arc_length(P)) if s.is_strands else s.lengths(P)
     ok = binding.source_lengths > 0
     ratio = lengths[ok] / binding.source_lengths[ok]
     q = binding.cage.stats

@@ -14,7 +14,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     """Roots, tucked depth, then points and segments; ``inside_before`` / ``seg_before`` are the inside tests of
     the read-back positions ``P``, which stay valid for every point that the steps below do not move."""
     s = binding.structure
-    P_read = P
+    moved = np.zeros(P.shape[0], bool)  # points moved since the last retest (P is moved in place)
     pinned = np.zeros(P.shape[0], bool)
     pinned[binding.root_points] = True
     coords = binding.source_arc * scale if s.is_strands else P.copy()
@@ -55,9 +55,9 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
                 target[again] += push_out(skin_t, target[again], 1e-4 * skin_t.diagonal, filled=True)
         delta = target - P[binding.root_points]
         free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
-        P = free_roots.apply(P, binding.root_points, delta)
+        free_roots.apply_in_place(P, binding.root_points, delta, moved)
         counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
-    spread = Spreader(s, coords, radius, pinned=pinned, like=free_roots if binding.root_points.size else None)
+    spread = Spreader(s, coords, radius, pinned=pinned)
     timings["repair_roots"] = time.perf_counter() - t
     t = time.perf_counter()
     # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
@@ -79,6 +79,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
             i = idx[deep]
             direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
             P[i] = C[deep] - direction * allowed[deep, None]
+            moved[i] = True
             tucked_dist[i] = np.nan
         return int(deep.sum())
 
@@ -94,24 +95,23 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     seg = s.segments
     point_in = inside_before.copy()
     seg_in = seg_before.copy()
-    retest(binding, P, P_read, balls, h, check, point_in, seg_in)
+    retest(binding, P, moved, balls, h, check, point_in, seg_in)
     for k in range(rounds):
-        before = P.copy()
         bad = check[point_in[check]]
         if k == rounds - 1 and bad.size:
             # last round: move what is still inside on its own, with a larger gap
-            P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved)
             counts["points_pushed"] += int(bad.size)
         elif bad.size:
-            P = spread.apply(P, bad, push_out(skin_t, P[bad], clearance))
+            spread.apply_in_place(P, bad, push_out(skin_t, P[bad], clearance), moved)
             counts["points_pushed"] += int(bad.size)
         pushes = segment_pushes(binding, P, skin_t, np.flatnonzero(seg_in), h, clearance)
         if pushes is not None:
             uniq, d = pushes
             ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
-            P = spread.apply(P, ends, np.concatenate([d, d]))
+            spread.apply_in_place(P, ends, np.concatenate([d, d]), moved)
             counts["segments_pushed"] += int(uniq.size)
-        if not retest(binding, P, before, balls, h, check, point_in, seg_in):
+        if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
     # what the rounds left (a segment's spread push of the last round can carry a point back in): each point
     # and each crossing segment's ends out on their own, without spreading, until nothing is left
@@ -120,23 +120,22 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         crossing = np.flatnonzero(seg_in)
         if not bad.size and not crossing.size:
             break
-        before = P.copy()
         if bad.size:
-            P[bad] += push_out(skin_t, P[bad], 2.0 * clearance)
+            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved)
             counts["points_pushed"] += int(bad.size)
         pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance)
         if pushes is not None:
             uniq, d = pushes
             for end in (0, 1):
                 free = ~pinned[seg[uniq, end]]
-                P[seg[uniq[free], end]] += d[free]
+                _add(P, seg[uniq[free], end], d[free], moved)
             counts["segments_pushed"] += int(uniq.size)
-        if not retest(binding, P, before, balls, h, check, point_in, seg_in):
+        if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
     # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
     # end no segment that is checked, and outside points do not move here, so the states above stay exact)
-    moved = tucked[_rows_differ(P[tucked], P_tucked)]
-    counts["depth_clamped"] += clamp_depth(P, moved)
+    carried = tucked[_rows_differ(P[tucked], P_tucked)]
+    counts["depth_clamped"] += clamp_depth(P, carried)
     timings["repair_push"] = time.perf_counter() - t
     state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known, "root_dist": root_dist,
              "tucked_in": tucked_in, "tucked_dist": tucked_dist}
@@ -159,12 +158,14 @@ def segment_pushes(binding, P, skin_t, crossing, h, gap):
     uniq, first = np.unique(segs[order], return_index=True)
     return uniq, push[order][first]
 
-def retest(binding, P, P_old, balls, h, check, point_in, seg_in):
-    """Update, in place, the inside state of checked points and segments that moved since ``P_old``.
+def retest(binding, P, moved, balls, h, check, point_in, seg_in):
+    """Update, in place, the inside state of checked points and segments that moved (``moved (k,) bool``, cleared
+    here).
 
     Returns whether anything moved.
     """
-    dirty = _rows_differ(P, P_old)
+    dirty = moved.copy()
+    moved[:] = False
     if not dirty.any():
         return False
     balls.forget(np.flatnonzero(dirty))
@@ -181,6 +182,13 @@ def segments_inside(binding, P, balls, h, which_checked):
     return balls.segments_inside(P, seg, binding.tets, 0.5 * h)
 
 # ------------------------------------------------------------------------------------------------
+
+def _add(P, rows, d, moved):
+    """``P[rows] += d`` (numpy's semantics: a row listed twice takes one of its sums), marking the rows that changed."""
+    old = P[rows]
+    P[rows] = old + d
+    moved[rows[_rows_differ(np.ascontiguousarray(P[rows]), np.ascontiguousarray(old))]] = True
+
 
 def _rows_differ(A, B):
     """(k,) bool: rows of ``A`` and ``B (k, 3)`` that differ (compiled: one pass; else three column compares, several

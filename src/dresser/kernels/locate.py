@@ -122,3 +122,35 @@ def column_extremes(P, lo, hi, v):
 
 if not available():
     column_extremes = None
+
+
+@njit
+def _rows_times(indptr, indices, data, X, lo, hi, out):
+    for i in range(lo, hi):
+        a0 = a1 = a2 = 0.0
+        for s in range(indptr[i], indptr[i + 1]):
+            w = data[s]
+            c = indices[s]
+            a0 += w * X[c, 0]
+            a1 += w * X[c, 1]
+            a2 += w * X[c, 2]
+        out[i, 0], out[i, 1], out[i, 2] = a0, a1, a2
+
+
+def read_back(W, X):
+    """``W @ X`` for the barycentric weights ``W (q, n)`` (CSR) and cage positions ``X (n, 3)``: the same sums in
+    the same order as scipy's product, in fixed blocks of rows on the shared pool."""
+    from ..parallel import for_blocks
+
+    X = np.ascontiguousarray(X, np.float64)
+    q = W.shape[0]
+    out = np.empty((q, 3))
+    if _rows_times is None or X.shape[1] != 3:
+        return W @ X
+    for_blocks(lambda i: _rows_times(W.indptr, W.indices, W.data, X, i, min(i + (1 << 18), q), out),
+               range(0, q, 1 << 18))
+    return out
+
+
+if not available():
+    _rows_times = None

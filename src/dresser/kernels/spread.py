@@ -5,8 +5,8 @@ takes the strongest falloff-weighted displacement that reaches it. numpy does th
 a time for all offenders: 0, +1, +2, ... then -1, -2, ...) over full-size arrays. Here each offender walks its own
 strand outwards (cache-friendly), and a point keeps the candidate numpy would keep: the strongest; among equally
 strong ones, the one of the earliest pass, and within one pass the last offender (numpy's last-of-a-stable-sort).
-Only the points reached are written, and the scratch arrays are reset there, so one call costs the points reached,
-not the groom's size.
+Offenders of different strands never reach the same point, so the offenders are taken strand by strand with buffers
+of one strand's length: one call costs the points reached, not the groom's size.
 """
 
 from __future__ import annotations
@@ -19,79 +19,87 @@ _NONE = np.iinfo(np.int64).max
 
 
 @njit
-def strand_moves(P, idx, delta, mag, piece, coords, pinned, radius, best, key, owner, move, touched):
+def strand_moves(P, idx, order, delta, mag, piece, offsets, coords, pinned, radius, longest, moved):
     """Add to ``P`` (in place) the spread of the displacements ``delta (n, 3)`` (norms ``mag``) of the points
-    ``idx (n,)``. ``best`` (zeros), ``key`` (_NONE), ``owner`` and ``move`` (zeros) are full-size scratch arrays,
-    ``touched`` a full-size index buffer; all are left as found. Returns the number of points reached.
+    ``idx (n,)``, visited strand by strand (``order``: the offenders grouped by strand, in their own order within a
+    strand; only offenders of one strand reach the same points). ``longest``: the most points of a strand;
+    ``moved[j]`` is set where point j gets a nonzero displacement. Returns the number of points reached.
 
     A candidate's pass is ``key`` = 0 (the offender itself), 2^40 + m (offset +m) or 2^41 + m (offset -m)."""
-    k = piece.size
     n = idx.size
-    n_touched = 0
     big = np.int64(1) << 40
-    for i in range(n):
-        c = idx[i]
-        pc = piece[c]
-        for cls in range(3):
-            step = 0 if cls == 0 else (1 if cls == 1 else -1)
-            j = c
-            off = 0
-            while True:
-                if cls == 0:
-                    w = 0.0 if pinned[c] else 1.0
-                else:
-                    j += step
-                    off += 1
-                    if j < 0 or j >= k or piece[j] != pc:
+    best = np.zeros(longest)
+    key = np.full(longest, _NONE, np.int64)
+    owner = np.zeros(longest, np.int64)
+    move = np.zeros((longest, 3))
+    n_touched = 0
+    g = 0
+    while g < n:
+        strand = piece[idx[order[g]]]
+        a, b = offsets[strand], offsets[strand + 1]
+        h = g
+        while h < n and piece[idx[order[h]]] == strand:
+            h += 1
+        for o in range(g, h):
+            i = order[o]
+            c = idx[i]
+            for cls in range(3):
+                step = 0 if cls == 0 else (1 if cls == 1 else -1)
+                j = c
+                off = 0
+                while True:
+                    if cls == 0:
+                        w = 0.0 if pinned[c] else 1.0
+                    else:
+                        j += step
+                        off += 1
+                        if j < a or j >= b:
+                            break
+                        dist = abs(coords[j] - coords[c])
+                        if not dist < radius:
+                            break
+                        x = min(max(dist / radius, 0.0), 1.0)
+                        w = 0.0 if pinned[j] else 0.5 * (1.0 + np.cos(np.pi * x))
+                    strength = w * mag[i]
+                    pass_key = cls * big + off
+                    t = j - a
+                    if key[t] == _NONE:
+                        n_touched += 1
+                        key[t] = _NONE - 1  # reached, nothing kept yet
+                    if strength > best[t] or (strength > 0 and strength == best[t]
+                                               and (pass_key < key[t] or (pass_key == key[t] and i > owner[t]))):
+                        best[t] = strength
+                        key[t] = pass_key
+                        owner[t] = i
+                        for d in range(3):
+                            move[t, d] = w * delta[i, d]
+                    if cls == 0:
                         break
-                    dist = abs(coords[j] - coords[c])
-                    if not dist < radius:
-                        break
-                    x = min(max(dist / radius, 0.0), 1.0)
-                    w = 0.0 if pinned[j] else 0.5 * (1.0 + np.cos(np.pi * x))
-                strength = w * mag[i]
-                pass_key = cls * big + off
-                if key[j] == _NONE:
-                    touched[n_touched] = j
-                    n_touched += 1
-                    key[j] = _NONE - 1  # reached, nothing kept yet
-                if strength > best[j] or (strength > 0 and strength == best[j]
-                                           and (pass_key < key[j] or (pass_key == key[j] and i > owner[j]))):
-                    best[j] = strength
-                    key[j] = pass_key
-                    owner[j] = i
-                    for d in range(3):
-                        move[j, d] = w * delta[i, d]
-                if cls == 0:
-                    break
-    for q in range(n_touched):
-        j = touched[q]
-        for d in range(3):
-            P[j, d] += move[j, d]
-            move[j, d] = 0.0
-        best[j] = 0.0
-        key[j] = _NONE
+        for t in range(b - a):  # this strand's moves into P, and the buffers cleared for the next strand
+            if key[t] != _NONE:
+                if move[t, 0] != 0.0 or move[t, 1] != 0.0 or move[t, 2] != 0.0:
+                    moved[a + t] = True
+                for d in range(3):
+                    P[a + t, d] += move[t, d]
+                    move[t, d] = 0.0
+                best[t] = 0.0
+                key[t] = _NONE
+        g = h
     return n_touched
 
 
-class StrandScratch:
-    """Full-size scratch arrays of :func:`strand_moves` for one groom, reset by it where it wrote (no full-size
-    allocation per call)."""
-
-    def __init__(self, k):
-        self.best = np.zeros(k)
-        self.key = np.full(k, _NONE, np.int64)
-        self.owner = np.zeros(k, np.int64)
-        self.move = np.zeros((k, 3))
-        self.touched = np.empty(k, np.int64)
-
-    def spread(self, P, piece, coords, pinned, radius, idx, delta):
-        """Add the spread displacements to ``P (k, 3)`` in place; returns the number of points reached."""
-        idx = np.ascontiguousarray(idx, np.int64)
-        delta = np.ascontiguousarray(delta, np.float64).reshape(-1, 3)
-        mag = np.linalg.norm(delta, axis=1)
-        return strand_moves(P, idx, delta, mag, piece, coords, pinned, float(radius), self.best, self.key,
-                            self.owner, self.move, self.touched)
+def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved):
+    """Add the spread displacements of the points ``idx`` to ``P (k, 3)`` in place, marking ``moved`` (see
+    :func:`strand_moves`); returns the number of points reached."""
+    idx = np.ascontiguousarray(idx, np.int64)
+    delta = np.ascontiguousarray(delta, np.float64).reshape(-1, 3)
+    piece = np.ascontiguousarray(structure.piece, np.int64)
+    offsets = np.ascontiguousarray(structure.offsets, np.int64)
+    order = np.argsort(piece[idx], kind="stable")
+    mag = np.linalg.norm(delta, axis=1)
+    longest = int(np.diff(offsets).max()) if offsets.size > 1 else 1
+    return strand_moves(P, idx, order, delta, mag, piece, offsets, np.ascontiguousarray(coords, np.float64),
+                        np.ascontiguousarray(pinned, bool), float(radius), max(longest, 1), moved)
 
 
 @njit
@@ -101,6 +109,19 @@ def rows_differ(A, B, out):
         out[i] = A[i, 0] != B[i, 0] or A[i, 1] != B[i, 1] or A[i, 2] != B[i, 2]
 
 
+@njit
+def strand_arc(P, offsets, out):
+    """out[j] = the distance along its strand from the strand's first point to point j (strands ``offsets``)."""
+    for c in range(offsets.size - 1):
+        a, b = offsets[c], offsets[c + 1]
+        if b > a:
+            out[a] = 0.0
+        for j in range(a + 1, b):
+            e0, e1, e2 = P[j, 0] - P[j - 1, 0], P[j, 1] - P[j - 1, 1], P[j, 2] - P[j - 1, 2]
+            out[j] = out[j - 1] + np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+
+
 if not available():
-    StrandScratch = None  # Spreader keeps its numpy passes
+    strand_arc = None
+    spread_strands = None  # Spreader keeps its numpy passes
     rows_differ = None
