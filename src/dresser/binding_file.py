@@ -9,8 +9,8 @@ The tree encodes the binding's objects field by field: numpy arrays and scipy sp
 entries, numbers with their numpy type, tuples, lists and dicts (keys encoded the same way), dresser's own data
 classes by module and name (only classes defined in ``dresser`` are rebuilt, and only by setting their fields: no
 constructor, no code of the file's choosing runs). What cannot be stored, or is cheaper to rebuild than to store, is
-rebuilt on loading: the cage's ARAP solver (its operators and factorization, from the cage), the other sparse
-Cholesky factorizations (from their stored matrices), the skin surfaces' search trees (lazily, as after a fresh
+rebuilt on loading: the sparse Cholesky factorizations (the cage's ARAP system among them, from their stored
+matrices; files of the first version store only the cage, and their solver is rebuilt from it), the skin surfaces' search trees (lazily, as after a fresh
 bind); the cage's Delaunay tetrahedralization is used only while binding and is not stored. The source head and asset are not stored
 either: they are read again from the files the binding names, after checking their digests.
 """
@@ -79,8 +79,8 @@ class _Encoder:
             if o.__name__ in _NP_TYPES and _NP_TYPES[o.__name__] is o:
                 return {"$type": o.__name__}
             raise ValidationError(f"a binding holds the type {o!r}: it cannot be saved")
-        if isinstance(o, ArapSolver):  # rebuilt from the cage on loading: its operators are 4x the cage's size
-            return {"$arap": {"X0": self(o.X0), "T": self(o.T), "fixed": self(o.fixed)}}
+        # an ArapSolver is stored field by field below (its operators: ~10 % of a groom's binding, and rebuilding
+        # them took 0.4 s of each run that loads one); its factorization is a Cholesky, factored again on loading
         if isinstance(o, Cholesky):
             if getattr(o, "_matrix", None) is None:
                 raise ValidationError("a binding's factorization has no matrix kept: it cannot be saved")

@@ -129,7 +129,8 @@ def write(path, curves, **options):
                           info_b.ljust(88, b"\x00"))
     if write_segments:
         arrays.append(seg.astype("<u2").tobytes())
-    arrays.append(np.ascontiguousarray(curves.P, "<f4").tobytes())
+    P32 = np.ascontiguousarray(curves.P, "<f4")
+    arrays.append(P32.tobytes())
     if flags & _THICKNESS:
         arrays.append(np.ascontiguousarray(width, "<f4").tobytes())
     if flags & _TRANSPARENCY:
@@ -141,7 +142,7 @@ def write(path, curves, **options):
         for a in arrays:
             fh.write(a)
     lost = []
-    if not np.array_equal(curves.P.astype(np.float32).astype(np.float64), curves.P):
+    if not np.array_equal(P32, curves.P):  # compared as float64: exactly when float32 held every value
         lost.append("float64 precision of positions (.hair stores float32)")
     if color is not None and color.ndim == 2 and color.shape[1] > 3:
         lost.append("colour alpha (.hair stores RGB)")
