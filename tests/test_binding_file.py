@@ -122,4 +122,4 @@ def test_batch_rows_save_and_use_bindings(hair_binding, tmp_path):
     assert main(["-q", "batch", str(jobs), "-o", str(tmp_path / "out"), "--workers", "1"]) == 0
     fresh = (tmp / "fresh.obj").read_bytes()
     assert (tmp_path / "out/used.obj").read_bytes() == fresh and (tmp_path / "out/saved.obj").read_bytes() == fresh
-    assert binding_file.read_meta(tmp_path / "out/saved.npz")[0]["kind"] == "hair"
+    assert binding_file.read_meta(tmp_path / "out/saved.npz")["kind"] == "hair"

@@ -185,6 +185,13 @@ class _Decoder:
 
 def dumps(binding, kind, inputs, *, options=None):
     """The binding file's bytes (see :func:`save`)."""
+    buf = _io.BytesIO()
+    _write(buf, binding, kind, inputs, options)
+    return buf.getvalue()
+
+
+def _write(fileobj, binding, kind, inputs, options):
+    """The binding file into ``fileobj`` (seekable), array by array: no copy of the whole file in memory."""
     if kind not in KINDS:
         raise ValidationError(f"binding kind {kind!r}")
     enc = _Encoder({id(obj): name for name, (_, obj) in inputs.items() if obj is not None})
@@ -192,20 +199,18 @@ def dumps(binding, kind, inputs, *, options=None):
     meta = {"format": "dresser-binding", "version": VERSION, "kind": kind,
             "inputs": {name: {"file": str(p), "sha256": file_digest(p)} for name, (p, _) in inputs.items()},
             "options": options or {}, "tree": tree}
-    buf = _io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+    with zipfile.ZipFile(fileobj, "w", zipfile.ZIP_DEFLATED) as z:
         info = zipfile.ZipInfo("binding.json", (1980, 1, 1, 0, 0, 0))
         info.compress_type = zipfile.ZIP_DEFLATED
         z.writestr(info, json.dumps(meta, sort_keys=True, indent=None))
         for key in sorted(enc.arrays, key=lambda k: int(k[1:])):
-            b = _io.BytesIO()
-            np.save(b, enc.arrays[key], allow_pickle=False)
+            arr = enc.arrays[key]
             info = zipfile.ZipInfo(f"{key}.npy", (1980, 1, 1, 0, 0, 0))
-            # stored, not deflated: a 3.2M-point groom's binding is 250 MB either way within 40 %, and inflating it
-            # took 1.2 s of every run that loads it (reading stored entries is a copy)
+            # stored, not deflated: a 3.2M-point groom's binding is 385-428 MB either way within 40 %, and inflating
+            # it took 1.2 s of every run that loads it (reading stored entries is a copy)
             info.compress_type = zipfile.ZIP_STORED
-            z.writestr(info, b.getvalue())
-    return buf.getvalue()
+            with z.open(info, "w", force_zip64=arr.nbytes > 2**31 - 2**20) as out:
+                np.lib.format.write_array(out, arr, allow_pickle=False)
 
 
 def save(path, binding, kind, inputs, *, options=None, protect=()):
@@ -214,57 +219,77 @@ def save(path, binding, kind, inputs, *, options=None, protect=()):
     recorded."""
     from .io._common import atomic_path
 
-    data = dumps(binding, kind, inputs, options=options)
     with atomic_path(path, protect) as tmp:
-        Path(tmp).write_bytes(data)
+        with open(tmp, "wb") as fh:
+            _write(fh, binding, kind, inputs, options)
+
+
+def _open_zip(path):
+    """(a ZipFile over the binding, the name to report): ``path`` a file (read entry by entry, never whole) or the
+    binding's bytes."""
+    if isinstance(path, (bytes, bytearray)):
+        return zipfile.ZipFile(_io.BytesIO(path)), "<shared binding>"
+    p = Path(path)
+    if not p.exists():
+        raise FormatError(p, "no such file")
+    if p.is_dir():
+        raise FormatError(p, "is a folder, not a file")
+    try:
+        return zipfile.ZipFile(p), p
+    except zipfile.BadZipFile:
+        raise FormatError(p, "not a dresser binding (a zip with binding.json)") from None
+    except OSError as e:
+        raise FormatError(p, f"cannot be read ({e.strerror})") from None
+
+
+def _meta(z, name):
+    try:
+        meta = json.loads(z.read("binding.json").decode("utf-8"))
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError):
+        raise FormatError(name, "not a dresser binding (a zip with binding.json)") from None
+    if not isinstance(meta, dict) or meta.get("format") != "dresser-binding":
+        raise FormatError(name, "not a dresser binding")
+    if meta.get("version") != VERSION:
+        raise FormatError(name, f"binding format version {meta.get('version')!r}; this dresser reads {VERSION}")
+    return meta
 
 
 def read_meta(path):
     """The binding file's header (version, kind, inputs, options) without its arrays; ``path`` may be the bytes."""
-    from .io._common import read_bytes
-
-    data = path if isinstance(path, (bytes, bytearray)) else read_bytes(path)
-    if isinstance(path, (bytes, bytearray)):
-        path = "<shared binding>"
-    try:
-        with zipfile.ZipFile(_io.BytesIO(data)) as z:
-            meta = json.loads(z.read("binding.json").decode("utf-8"))
-    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError):
-        raise FormatError(path, "not a dresser binding (a zip with binding.json)") from None
-    if not isinstance(meta, dict) or meta.get("format") != "dresser-binding":
-        raise FormatError(path, "not a dresser binding")
-    if meta.get("version") != VERSION:
-        raise FormatError(path, f"binding format version {meta.get('version')!r}; this dresser reads {VERSION}")
-    return meta, data
+    z, name = _open_zip(path)
+    with z:
+        return _meta(z, name)
 
 
 def load(path, kind, inputs, *, options=None):
     """The binding saved at ``path``, checked against the files it was made from: ``inputs`` {name: (file path,
-    the object read from it)} must have the digests it recorded, and ``options`` the options it was made with."""
-    meta, data = read_meta(path)
-    if isinstance(path, (bytes, bytearray)):
-        path = "<shared binding>"
-    if meta.get("kind") != kind:
-        raise ValidationError(f"{path}: a {meta.get('kind')} binding, not a {kind} binding")
-    recorded = meta.get("inputs", {})
-    for name, (p, _) in inputs.items():
-        if name not in recorded:
-            raise ValidationError(f"{path}: was not made with a {name.replace('_', ' ')}")
-        if file_digest(p) != recorded[name]["sha256"]:
-            raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it was made from "
-                                  f"{recorded[name]['file']}, whose digest differs): bind again")
-    if options is not None:
-        for k, v in (meta.get("options") or {}).items():
-            if options.get(k) != v:
-                raise ValidationError(f"{path}: was made with {k.replace('_', '-')} {v!r}, this run asks for "
-                                      f"{options.get(k)!r}: bind again")
-    arrays = {}
-    with zipfile.ZipFile(_io.BytesIO(data)) as z:
+    the object read from it)} must have the digests it recorded, and ``options`` the options it was made with.
+    The arrays are read entry by entry straight into their arrays (the zip's CRC checked), never the whole file at
+    once."""
+    z, path = _open_zip(path)
+    with z:
+        meta = _meta(z, path)
+        if meta.get("kind") != kind:
+            raise ValidationError(f"{path}: a {meta.get('kind')} binding, not a {kind} binding")
+        recorded = meta.get("inputs", {})
+        for name, (p, _) in inputs.items():
+            if name not in recorded:
+                raise ValidationError(f"{path}: was not made with a {name.replace('_', ' ')}")
+            if file_digest(p) != recorded[name]["sha256"]:
+                raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it was made "
+                                      f"from {recorded[name]['file']}, whose digest differs): bind again")
+        if options is not None:
+            for k, v in (meta.get("options") or {}).items():
+                if options.get(k) != v:
+                    raise ValidationError(f"{path}: was made with {k.replace('_', '-')} {v!r}, this run asks for "
+                                          f"{options.get(k)!r}: bind again")
+        arrays = {}
         for name in z.namelist():
             if name.endswith(".npy"):
                 try:
-                    arrays[name[:-4]] = np.load(_io.BytesIO(z.read(name)), allow_pickle=False)
-                except ValueError as e:
+                    with z.open(name) as f:
+                        arrays[name[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
+                except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
                     raise FormatError(path, f"array {name}: {e}") from None
     return _Decoder(path, arrays, {n: obj for n, (_, obj) in inputs.items() if obj is not None})(meta["tree"])
 
