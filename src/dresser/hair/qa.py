@@ -107,7 +107,8 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
 
 def _root_distances(binding, P, state):
     """(k,) per point: the distance bound of each placed root (its offset from its own scalp point, which bounds its
-    distance to the skin), NaN elsewhere and for roots the repair pushed out; None without the repair's state."""
+    distance to the skin), NaN elsewhere and for roots the repair pushed out or capped at the tolerance (those are
+    measured); None without the repair's state."""
     if state is None or state.get("root_dist") is None:
         return None
     out = np.full(P.shape[0], np.nan)

@@ -40,6 +40,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         # a placed root's distance to the skin is at most its offset from its own scalp point (a skin point): the
         # QA's root figures, by construction (NaN for the roots pushed out just below: measured there)
         root_dist = np.linalg.norm(off, axis=1)
+        root_dist[far] = np.nan  # capped at the tolerance: measured, so that rounding of the cap cannot pass it
         # a root that was outside the source skin and lands inside a concave bit of the target: onto it
         was_out = ~binding.inside_src[binding.root_points]
         root_in = balls.inside(target, binding.tets[binding.root_points])
