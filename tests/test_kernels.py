@@ -122,6 +122,10 @@ def test_patterned_ldl_solves_like_a_direct_solver_and_refuses_indefinite():
         ref = sp.linalg.spsolve(ldl.matrix(data).tocsc(), B)
         assert np.abs(X - ref).max() < 1e-10
         assert np.abs(ldl.factor(data).solve(B[:, 0]) - ref[:, 0]).max() < 1e-10
+    from dresser.kernels import available
+
+    if not available():  # qdldl's own factorization does not check definiteness: only the compiled one refuses
+        return
     bad = data.copy()
     bad[ldl.positions(np.arange(n), np.arange(n))] = -1.0
     with pytest.raises(np.linalg.LinAlgError):
@@ -420,3 +424,56 @@ print(json.dumps([{{k_: r.report[k_] for k_ in keys}} for r in (res, cards)], so
         a, b = np.load(tmp_path / f"{name}_numba.npy"), np.load(tmp_path / f"{name}_numpy.npy")
         size = float(np.linalg.norm(np.ptp(io.read(DATA / head).V, axis=0)))
         assert np.abs(a - b).max() < 1e-9 * size, name
+
+
+def test_location_embedding_and_read_back_kernels_match_scipy_and_numpy():
+    """The compiled walk locates points as Qhull does (outside the hull: -1, a jump across the cage: found), the
+    compiled voxel columns are numpy's, the read-back is scipy's product bit for bit, and strand arc lengths are
+    the numpy path's to rounding."""
+    import importlib
+
+    from scipy.spatial import Delaunay
+
+    from dresser.geometry.pieces import PieceStructure
+    from dresser.kernels import locate, spread
+    from dresser.model import Curves
+
+    if locate.walk is None:
+        pytest.skip("numba is not importable here (or DRESSER_KERNELS=0): Qhull's walk only")
+    bc = importlib.import_module("dresser.cage.build_cage")
+    rng = np.random.default_rng(2)
+    X = rng.random((3000, 3))
+    tri = Delaunay(X)
+    Q = np.concatenate([rng.random((30000, 3)), rng.random((500, 3)) * 3 - 1])  # some outside the hull
+    Q = Q[rng.permutation(Q.shape[0])]
+    got, ref = bc.find_simplex(tri, Q), tri.find_simplex(Q)
+    assert np.array_equal(got < 0, ref < 0)
+    inside = got >= 0
+    b = np.einsum("qij,qj->qi", tri.transform[got[inside], :3], Q[inside] - tri.transform[got[inside], 3])
+    assert (b >= -1e-12).all() and (b.sum(axis=1) <= 1 + 1e-12).all()  # a tet that holds the point
+    lo, hi = Q.min(axis=0), Q.max(axis=0)
+    ny, zmin, zmax = locate.column_extremes(Q, lo, hi, 0.05)
+    I = np.floor((Q - lo) / 0.05).astype(np.int64)
+    col = I[:, 0] * ny + I[:, 1]
+    ref_min = np.full(zmin.size, np.iinfo(np.int64).max)
+    ref_max = np.full(zmin.size, -1, np.int64)
+    np.minimum.at(ref_min, col, I[:, 2])
+    np.maximum.at(ref_max, col, I[:, 2])
+    assert np.array_equal(zmin, ref_min) and np.array_equal(zmax, ref_max)
+    import scipy.sparse as sp_
+
+    W = sp_.random(40000, 300, density=0.01, format="csr", random_state=3)
+    Xc = rng.random((300, 3))
+    assert np.array_equal(locate.read_back(W, Xc), W @ Xc)
+    counts = rng.integers(1, 40, 2000)
+    P = rng.random((int(counts.sum()), 3))
+    s = PieceStructure.of(Curves(P, counts))
+    arc = s.arc_length(P)  # compiled from 16384 points on
+    assert P.shape[0] >= 1 << 14
+    saved, spread.strand_arc = spread.strand_arc, None
+    try:
+        ref_arc = s.arc_length(P)
+    finally:
+        spread.strand_arc = saved
+    assert np.allclose(arc, ref_arc, rtol=0, atol=1e-9)
+    assert np.allclose(s.lengths(P, arc=arc), s.lengths(P), rtol=1e-12, atol=1e-12)

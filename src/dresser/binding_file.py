@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .deform.arap import ArapSolver
-from .deform.sparse_cholesky import Cholesky
+from .deform.sparse_cholesky import Cholesky, _QdldlFactor
 from .errors import FormatError, ValidationError
 from .io._common import file_digest
 
@@ -81,10 +81,10 @@ class _Encoder:
             raise ValidationError(f"a binding holds the type {o!r}: it cannot be saved")
         # an ArapSolver is stored field by field below (its operators: ~10 % of a groom's binding, and rebuilding
         # them took 0.4 s of each run that loads one); its factorization is a Cholesky, factored again on loading
-        if isinstance(o, Cholesky):
+        if isinstance(o, (Cholesky, _QdldlFactor)):
             if getattr(o, "_matrix", None) is None:
                 raise ValidationError("a binding's factorization has no matrix kept: it cannot be saved")
-            return {"$cholesky": self(o._matrix)}
+            return {"$cholesky" if isinstance(o, Cholesky) else "$qdldl": self(o._matrix)}
         if isinstance(o, tuple):
             return {"$tuple": [self(x) for x in o]}
         if isinstance(o, list):
@@ -166,6 +166,8 @@ class _Decoder:
                 self.fail(f"its cage cannot be factored again ({e})")
         if "$cholesky" in t:
             return Cholesky(self(t["$cholesky"]))
+        if "$qdldl" in t:  # qdldl's own factorization (a machine without the kernels)
+            return _QdldlFactor(self(t["$qdldl"]))
         if "$tuple" in t:
             return tuple(self(x) for x in t["$tuple"])
         if "$dict" in t:

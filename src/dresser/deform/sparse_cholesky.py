@@ -186,6 +186,7 @@ class _QdldlFactor:
         import qdldl
 
         self._solver = qdldl.Solver(A)
+        self._matrix = A  # kept: a saved binding stores it and factors it again on loading
         self.n = A.shape[0]
 
     def solve(self, B):
