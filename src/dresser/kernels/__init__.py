@@ -7,7 +7,8 @@ same sums in the same order on every run) and release the interpreter lock, so t
 them side by side. They are compiled on first use and cached beside the source (``cache=True``; numba falls back
 to a per-user cache directory where that is not writable, ``NUMBA_CACHE_DIR`` names another, and with no
 writable place at all they compile once per process), so only the first run after an install pays the
-compilation (~17 s for all of them here); a process that uses any pays ~1 s to start numba and load them.
+compilation (~17 s for the garment's, ~15 s for the hair's here); a process that uses any pays ~0.3-0.4 s to start
+numba and 5-35 ms per kernel signature to load it.
 
 numba is imported lazily by the modules that use kernels, never by ``import dresser``. Where numba cannot be
 imported (a platform or Python without its wheels) or ``DRESSER_KERNELS=0`` is set, every kernel module binds the
