@@ -21,7 +21,6 @@ import importlib
 import io as _io
 import json
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -231,11 +230,9 @@ def _open_zip(path):
     binding's bytes."""
     if isinstance(path, (bytes, bytearray)):
         return zipfile.ZipFile(_io.BytesIO(path)), "<shared binding>"
-    p = Path(path)
-    if not p.exists():
-        raise FormatError(p, "no such file")
-    if p.is_dir():
-        raise FormatError(p, "is a folder, not a file")
+    from .io._common import check_file
+
+    p = check_file(path)
     try:
         return zipfile.ZipFile(p), p
     except zipfile.BadZipFile:

@@ -905,6 +905,7 @@ def main(argv=None):
         parser.print_help()
         return EXIT_USAGE
     from .errors import DresserError
+
     debug = bool(getattr(args, "debug", False))
     if debug:
         import logging

@@ -183,12 +183,13 @@ class ArapSolver:
         X, s, Q, t = self.initial(Xc)
         energies = []
         done = 0
-        if energy == "arap":
-            from ..kernels import arap as kernels
+        from ..kernels import arap as kernels
 
+        compiled = kernels.local_step is not None  # one pass per tet (dresser.kernels.arap)
+        if energy == "arap":
             prev = None
             for it in range(iterations):
-                if kernels.local_step is not None:  # compiled: one pass per tet (dresser.kernels.arap)
+                if compiled:
                     R, e = kernels.local_step(self, X, s)
                 else:
                     F = self.gradients9(X)
@@ -199,7 +200,7 @@ class ArapSolver:
                 if e <= 1e-24 * s * s * self.vol.sum() or (prev is not None and abs(prev - e) <= tol * prev):
                     break
                 prev = e
-                rhs = kernels.rhs(self, R, s) if kernels.local_step is not None else self._rhs(R, s)
+                rhs = kernels.rhs(self, R, s) if compiled else self._rhs(R, s)
                 X[self.free] = self._solve_free(rhs[self.free], Xc)
                 done = it + 1
                 if callback is not None:
@@ -207,7 +208,7 @@ class ArapSolver:
         elif energy != "laplacian":
             raise ValidationError(f"unknown energy {energy!r}; use 'arap' or 'laplacian'")
         F = self.gradients9(X)
-        if energy == "arap" and kernels.local_step is not None:
+        if energy == "arap" and compiled:
             final = kernels.local_step(self, X, s)[1]
         else:
             final = self._energy9(F, polar_rotations9(F), s)

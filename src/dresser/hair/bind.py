@@ -179,7 +179,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factorize") as side:
         factorized = side.submit(factorize)
         t = time.perf_counter()
-        source = _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance)
+        source = _source_queries(skin, cage, structure, tets, P0, h, root_tolerance)
         timings["source_queries"] = time.perf_counter() - t
         solver, timings["factorize"] = factorized.result()
     if progress is not None:
@@ -192,7 +192,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
                        timings=timings)
 
 
-def _source_queries(skin, cage, structure, W, tets, P0, h, root_tolerance):
+def _source_queries(skin, cage, structure, tets, P0, h, root_tolerance):
     """Per-point facts about the groom on its source head (see :class:`HairBinding`)."""
     near = _near_points(cage, tets)
     hair_vertices = np.zeros(cage.X.shape[0], bool)

@@ -40,9 +40,9 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     seg_check = binding.segments_to_check
     tucked = np.flatnonzero(binding.inside_src)
     deeper = 0
+    known_roots = _root_distances(binding, P, state)
     if tucked.size:
         dist = np.full(tucked.size, np.nan) if state is None else state["tucked_dist"][tucked]
-        known_roots = _root_distances(binding, P, state)
         if known_roots is not None:  # tucked roots: their offset from their scalp point bounds their depth
             dist = np.where(np.isnan(dist), known_roots[tucked], dist)
         miss = np.flatnonzero(np.isnan(dist))
@@ -52,7 +52,6 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
         deeper = int((ins & (dist > binding.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
     diag = skin_t.diagonal
     if binding.root_points.size:
-        known_roots = _root_distances(binding, P, state)
         root_d = np.full(binding.root_points.size, np.nan) if known_roots is None else known_roots[binding.root_points]
         miss = np.flatnonzero(np.isnan(root_d))
         if miss.size:
@@ -100,9 +99,6 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
         "head_bbox_diagonal": diag,
         "source_skin": binding.params.get("skin"),
     }
-
-
-
 
 
 def _root_distances(binding, P, state):

@@ -74,13 +74,19 @@ def pick_object(path, meshes, curves, kind, object, prefer, name, noun, types):
     return items[0], kind
 
 
-def read_bytes(path):
-    """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
+def check_file(path):
+    """``path`` as a Path; a clear FormatError for a missing path or a folder."""
     p = Path(path)
     if not p.exists():
         raise FormatError(p, "no such file")
     if p.is_dir():
         raise FormatError(p, "is a folder, not a file")
+    return p
+
+
+def read_bytes(path):
+    """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
+    p = check_file(path)
     try:
         data = p.read_bytes()
     except OSError as e:

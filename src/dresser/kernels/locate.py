@@ -143,10 +143,10 @@ def read_back(W, X):
     from ..parallel import for_blocks
 
     X = np.ascontiguousarray(X, np.float64)
-    q = W.shape[0]
-    out = np.empty((q, 3))
     if _rows_times is None or X.shape[1] != 3:
         return W @ X
+    q = W.shape[0]
+    out = np.empty((q, 3))
     for_blocks(lambda i: _rows_times(W.indptr, W.indices, W.data, X, i, min(i + (1 << 18), q), out),
                range(0, q, 1 << 18))
     return out
