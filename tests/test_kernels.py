@@ -460,6 +460,23 @@ def test_location_embedding_and_read_back_kernels_match_scipy_and_numpy():
     np.minimum.at(ref_min, col, I[:, 2])
     np.maximum.at(ref_max, col, I[:, 2])
     assert np.array_equal(zmin, ref_min) and np.array_equal(zmax, ref_max)
+    # the hull's points of two parts are those of the parts stacked (the lattice no longer stacks the groom)
+    A, B_ = Q[:20000], Q[20000:] * 1.5
+    assert np.array_equal(bc._hull_points([A, B_], 0.05), bc._hull_points([np.vstack([A, B_])], 0.05))
+    saved_ce, locate.column_extremes = locate.column_extremes, None
+    try:
+        assert np.array_equal(bc._hull_points([A, B_], 0.05), bc._hull_points([np.vstack([A, B_])], 0.05))
+    finally:
+        locate.column_extremes = saved_ce
+    # the compiled hull test is the planes' product, point for point
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(rng.random((400, 3)))
+    tol = 1e-9 * float(np.abs(hull.points).max())
+    ref_in = (Q @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1) <= tol
+    assert 0 < ref_in.sum() < Q.shape[0]
+    assert np.array_equal(locate.inside_planes(Q, hull.equations, tol), ref_in)
+    assert np.array_equal(bc._inside_hull(hull, Q), ref_in)
     import scipy.sparse as sp_
 
     W = sp_.random(40000, 300, density=0.01, format="csr", random_state=3)

@@ -78,6 +78,10 @@ def _inside_hull(hull, Q):
     """(q,) bool: points ``Q`` inside (or on) the convex hull ``hull`` (a scipy ConvexHull), by its facet planes."""
     eq = hull.equations
     tol = 1e-9 * float(np.abs(hull.points).max())
+    from ..kernels import locate
+
+    if locate.inside_planes is not None:  # compiled: stops at the first plane a point lies beyond
+        return locate.inside_planes(Q, eq, tol)
     out = np.zeros(Q.shape[0], bool)
     for i in range(0, Q.shape[0], 4096):
         q = Q[i:i + 4096]
@@ -150,27 +154,36 @@ def find_simplex(tri, Q):
     return out
 
 
-def _hull_points(P, v):
-    """Points whose convex hull contains ``P (k, 3)``: ``P``'s own hull vertices for small sets; for large ones the
-    corners of the lowest and highest occupied voxel (size ``v``) of every vertical column, whose hull holds every voxel
-    of the column between them, hence every point, and lies within ``sqrt(3) v`` of P's hull (3.2M hair points:
+def _hull_points(parts, v):
+    """Points whose convex hull contains the points of ``parts`` (arrays (k_i, 3), taken together without stacking
+    them): their own hull vertices for small sets; for large ones the corners of the lowest and highest occupied voxel
+    (size ``v``, from the corner of the parts' common box) of every vertical column, whose hull holds every voxel of
+    the column between them, hence every point, and lies within ``sqrt(3) v`` of the points' hull (3.2M hair points:
     0.4 s instead of 1.4 s for Qhull on all of them)."""
-    if P.shape[0] < 50000:
+    parts = [np.asarray(p, np.float64) for p in parts if len(p)]
+    if sum(p.shape[0] for p in parts) < 50000:
+        P = np.vstack(parts)
         return P[ConvexHull(P).vertices]
     from ..kernels import locate
 
-    lo, hi = box(P)
-    if locate.column_extremes is not None:  # compiled: one pass, no (k, 3) index array
-        ny, zmin, zmax = locate.column_extremes(P, lo, hi, v)
-    else:
-        I = np.floor((P - lo) / v).astype(np.int64)
-        ny = int(I[:, 1].max()) + 1
-        col = I[:, 0] * ny + I[:, 1]
-        n_col = int(col.max()) + 1
-        zmin = np.full(n_col, np.iinfo(np.int64).max)
-        zmax = np.full(n_col, -1, np.int64)
-        np.minimum.at(zmin, col, I[:, 2])
-        np.maximum.at(zmax, col, I[:, 2])
+    boxes = [box(p) for p in parts]
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    ny = int(np.floor((hi[1] - lo[1]) / v)) + 1
+    zmin = zmax = None
+    for p in parts:  # the extremes of all the parts are those of each, combined
+        if locate.column_extremes is not None:  # compiled: one pass, no (k, 3) index array
+            _, lo_p, hi_p = locate.column_extremes(p, lo, hi, v)
+        else:
+            I = np.floor((p - lo) / v).astype(np.int64)
+            n_col = (int(np.floor((hi[0] - lo[0]) / v)) + 1) * ny
+            col = I[:, 0] * ny + I[:, 1]
+            lo_p = np.full(n_col, np.iinfo(np.int64).max)
+            hi_p = np.full(n_col, -1, np.int64)
+            np.minimum.at(lo_p, col, I[:, 2])
+            np.maximum.at(hi_p, col, I[:, 2])
+        zmin = lo_p if zmin is None else np.minimum(zmin, lo_p)
+        zmax = hi_p if zmax is None else np.maximum(zmax, hi_p)
     occ = np.flatnonzero(zmax >= 0)
     ix, iy = occ // ny, occ % ny
     cells = np.concatenate([np.stack([ix, iy, zmin[occ]], axis=1), np.stack([ix, iy, zmax[occ]], axis=1)])
@@ -190,8 +203,7 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
     count as ``inner * d + band * h`` away: the head's inside starts one level coarser and coarsens faster. Only the
     spacing depends on that side test, never whether a point is covered, so a rough test is enough.
     """
-    pts = np.vstack([head_V, others]) if others is not None and len(others) else head_V
-    hv = _hull_points(pts, 0.5 * h)
+    hv = _hull_points([head_V] if others is None else [head_V, others], 0.5 * h)
     m = margin * h
     s_max = h * 2 ** levels
 

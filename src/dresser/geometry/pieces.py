@@ -20,12 +20,15 @@ class PieceStructure:
     segments : (e, 2) int64 control-polygon segments of strands, or card edges
     roots : (s,) int64      first point of every strand (empty for cards)
     offsets : (s + 1,) int64 strand offsets (None for cards)
+    consecutive : bool or None  whether ``segments`` are exactly the consecutive in-strand point pairs, where known
+                            by construction (strands of :class:`Curves`); None: checked on first use
     """
 
     piece: np.ndarray
     segments: np.ndarray
     roots: np.ndarray
     offsets: np.ndarray | None
+    consecutive: bool | None = None
 
     @property
     def is_strands(self):
@@ -34,7 +37,8 @@ class PieceStructure:
     @classmethod
     def of(cls, hair):
         if isinstance(hair, Curves):
-            return cls(hair.curve_of_point, hair.segments(), hair.offsets[:-1].copy(), np.asarray(hair.offsets))
+            # every curve has a point (Curves checks it), so its segments are the consecutive pairs of each curve
+            return cls(hair.curve_of_point, hair.segments(), hair.offsets[:-1].copy(), np.asarray(hair.offsets), True)
         if isinstance(hair, Mesh):
             _, labels = connected_pieces(hair)
             return cls(labels, unique_edges(hair), np.zeros(0, np.int64), None)
@@ -69,6 +73,8 @@ class PieceStructure:
     @cached_property
     def _consecutive_segments(self):
         """Whether ``segments`` are exactly the consecutive in-strand point pairs (open strands); checked once."""
+        if self.consecutive is not None:
+            return self.consecutive
         e = self.segments
         if e.shape[0] == 0 or not (np.all(e[:, 1] - e[:, 0] == 1) and np.all(self.piece[e[:, 0]] == self.piece[e[:, 1]])):
             return False

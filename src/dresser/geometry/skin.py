@@ -119,12 +119,12 @@ def hair_roots(hair):
     """(r, 3) the points of a groom that sit on the scalp: the first point of every strand; every point of hair
     cards (a card's root end is not marked; the size rule of :func:`find_skin` keeps the small pieces the cards pass
     out of the count)."""
-    from .pieces import PieceStructure
-    from ..model import hair_points
+    from ..model import Curves, hair_points
 
-    structure = PieceStructure.of(hair)
     P = hair_points(hair)
-    return P[structure.roots] if structure.is_strands else P
+    if isinstance(hair, Curves):  # the roots of PieceStructure.of(hair), without its segments
+        return P[np.asarray(hair.offsets)[:-1]]
+    return P
 
 
 def find_skin(mesh, near=None, near_name="hair roots", share=SHARE):

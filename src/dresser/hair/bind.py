@@ -136,31 +136,44 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         raise ValidationError("the groom has no points")
     check_solid(source_head.V, "source head")
     check_near(P0, source_head.V, "the hair", "the source head")
-    t = time.perf_counter()
     h = float(edge_length) if edge_length is not None else mean_edge_length(source_head)
-    if head_group is None:
-        # the skin found by itself: welded pieces (seam-split groups joined), the one the roots lie on
-        choice = find_skin(source_head, hair_roots(hair))
-        mask = choice.mask
-        # the same skin as naming its groups: a seam's two sides stay separate vertices, their hole fillings cancel
-        # in the winding numbers (opposite orientations over the same loop)
-        skin = Surface.from_mesh(source_head, mask=mask)
-        skin_info = {**choice.report(), "summary": choice.summary()}
-    else:
-        mask = skin_face_mask(source_head, head_group)
-        skin = Surface.from_mesh(source_head, mask=mask)
-        skin_info = {"by": "groups", "groups": [head_group] if isinstance(head_group, str) else list(head_group),
-                     "faces": int(mask.sum())}
-    structure = PieceStructure.of(hair)
-    timings["skin"] = time.perf_counter() - t
-    if progress is not None:
-        progress("skin")
-    t = time.perf_counter()
-    # outward vertex normals tell the cage which lattice points lie inside the head, where it may be coarser
-    normals = igl.per_vertex_normals(np.ascontiguousarray(source_head.V, np.float64),
-                                     np.ascontiguousarray(source_head.F, np.int64))
-    cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality, head_normals=normals)
-    timings["cage"] = time.perf_counter() - t
+    from concurrent.futures import ThreadPoolExecutor
+
+    def make_cage():
+        t = time.perf_counter()
+        # outward vertex normals tell the cage which lattice points lie inside the head, where it may be coarser
+        normals = igl.per_vertex_normals(np.ascontiguousarray(source_head.V, np.float64),
+                                         np.ascontiguousarray(source_head.F, np.int64))
+        cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality, head_normals=normals)
+        return cage, time.perf_counter() - t
+
+    # the cage depends on the head and the hair only (not on the skin): it is built on a side thread (Qhull and
+    # numba's location release the interpreter lock) while this one finds the skin and measures the roots and
+    # strands; the cage's factorization then runs beside the queries that need the cage
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-cage") as side:
+        caged = side.submit(make_cage)
+        t = time.perf_counter()
+        if head_group is None:
+            # the skin found by itself: welded pieces (seam-split groups joined), the one the roots lie on
+            choice = find_skin(source_head, hair_roots(hair))
+            mask = choice.mask
+            # the same skin as naming its groups: a seam's two sides stay separate vertices, their hole fillings
+            # cancel in the winding numbers (opposite orientations over the same loop)
+            skin = Surface.from_mesh(source_head, mask=mask)
+            skin_info = {**choice.report(), "summary": choice.summary()}
+        else:
+            mask = skin_face_mask(source_head, head_group)
+            skin = Surface.from_mesh(source_head, mask=mask)
+            skin_info = {"by": "groups", "groups": [head_group] if isinstance(head_group, str) else list(head_group),
+                         "faces": int(mask.sum())}
+        structure = PieceStructure.of(hair)
+        timings["skin"] = time.perf_counter() - t
+        if progress is not None:
+            progress("skin")
+        t = time.perf_counter()
+        roots = _root_queries(skin, structure, P0, root_tolerance)
+        timings["root_queries"] = time.perf_counter() - t
+        cage, timings["cage"] = caged.result()
     if progress is not None:
         progress("cage")
     t = time.perf_counter()
@@ -169,7 +182,6 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     if progress is not None:
         progress("embed")
     # the factorization (its solver releases the interpreter lock) runs beside the source queries below
-    from concurrent.futures import ThreadPoolExecutor
 
     def factorize():
         t = time.perf_counter()
@@ -179,21 +191,42 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factorize") as side:
         factorized = side.submit(factorize)
         t = time.perf_counter()
-        source = _source_queries(skin, cage, structure, tets, P0, h, root_tolerance)
+        source = _source_queries(skin, cage, structure, tets, P0, h, roots)
         timings["source_queries"] = time.perf_counter() - t
         solver, timings["factorize"] = factorized.result()
     if progress is not None:
         progress("factorize")
         progress("source_queries")
-    timings["total"] = time.perf_counter() - t_start  # the steps above overlap (factorize, source_queries)
+    timings["total"] = time.perf_counter() - t_start  # the steps above overlap (cage, factorize, source_queries)
     params = {"edge_length": h, "head_group": head_group, "levels": levels, "root_tolerance": root_tolerance,
               "falloff": falloff, "clearance": clearance, "reassigned_points": reassigned, "skin": skin_info}
     return HairBinding(source_head, hair, mask, skin, cage, W, solver, structure, tets, **source, params=params,
                        timings=timings)
 
 
-def _source_queries(skin, cage, structure, tets, P0, h, root_tolerance):
-    """Per-point facts about the groom on its source head (see :class:`HairBinding`)."""
+def _root_queries(skin, structure, P0, root_tolerance):
+    """Strand roots on the source scalp, and what the cage does not change about them or the strands: the roots'
+    closest skin points (kept for the inside points that are roots too), those on the scalp with their triangle,
+    barycentric coordinates and offset, and the strands' arc lengths and lengths."""
+    roots = structure.roots
+    dist, tri, C, bary = skin.closest(P0[roots])
+    on = dist <= root_tolerance * skin.diagonal
+    root_points = roots[on]
+    root_tri, root_bary = tri[on], bary[on]
+    # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
+    root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
+    if structure.is_strands:
+        source_arc = structure.arc_length(P0)
+        source_lengths = structure.lengths(P0, arc=source_arc)
+    else:
+        source_arc, source_lengths = None, structure.lengths(P0)
+    return {"root_dist": dist, "root_points": root_points, "root_tri": root_tri, "root_bary": root_bary,
+            "root_offset": root_off, "source_lengths": source_lengths, "source_arc": source_arc}
+
+
+def _source_queries(skin, cage, structure, tets, P0, h, roots):
+    """Per-point facts about the groom on its source head (see :class:`HairBinding`); ``roots``: what
+    :func:`_root_queries` found."""
     near = _near_points(cage, tets)
     hair_vertices = np.zeros(cage.X.shape[0], bool)
     hair_vertices[cage.T[np.bincount(tets, minlength=cage.T.shape[0]) > 0].ravel()] = True
@@ -218,31 +251,20 @@ def _source_queries(skin, cage, structure, tets, P0, h, root_tolerance):
     if seg_check.size:
         crossing_src = balls.segments_inside(P0, seg[seg_check], tets, 0.5 * h)
         seg_check = seg_check[~crossing_src]
-    roots = structure.roots
-    root_points = np.zeros(0, np.int64)
-    root_tri = np.zeros(0, np.int64)
-    root_bary = np.zeros((0, 3))
-    root_off = np.zeros((0, 3))
-    # one closest-point query for the inside points and the roots (roots on the scalp are often both)
-    both = np.union1d(ins, roots)
-    dist_all, tri_all, C_all, bary_all = skin.closest(P0[both])
-    depth_src[ins] = dist_all[np.searchsorted(both, ins)]
-    if roots.size:
-        at = np.searchsorted(both, roots)
-        dist, tri, C, bary = dist_all[at], tri_all[at], C_all[at], bary_all[at]
-        on = dist <= root_tolerance * skin.diagonal
-        root_points = roots[on]
-        root_tri, root_bary = tri[on], bary[on]
-        # the root's offset from its closest skin point, in the frame of that triangle (exact under similarities)
-        root_off = np.einsum("qd,qkd->qk", P0[root_points] - C[on], skin.frames(root_tri))
-    if structure.is_strands:
-        source_arc = structure.arc_length(P0)
-        source_lengths = structure.lengths(P0, arc=source_arc)
-    else:
-        source_arc, source_lengths = None, structure.lengths(P0)
+    # the depth of inside points: roots (on the scalp, often inside) were measured already
+    root_dist = roots.pop("root_dist")
+    all_roots = structure.roots
+    is_root = np.zeros(P0.shape[0], bool)
+    is_root[all_roots] = True
+    at_root = np.full(P0.shape[0], -1, np.int64)
+    at_root[all_roots] = np.arange(all_roots.size)
+    ins_root = ins[is_root[ins]]
+    depth_src[ins_root] = root_dist[at_root[ins_root]]
+    rest = ins[~is_root[ins]]
+    if rest.size:
+        depth_src[rest] = skin.closest(P0[rest])[0]
     return {"hair_tets": hair_tets, "candidates": candidates, "segments_to_check": seg_check, "inside_src": inside_src,
-            "depth_src": depth_src, "root_points": root_points, "root_tri": root_tri, "root_bary": root_bary,
-            "root_offset": root_off, "source_lengths": source_lengths, "source_arc": source_arc}
+            "depth_src": depth_src, **roots}
 
 
 def retarget_hair(source_head, target_head, hair, **kwargs):

@@ -125,6 +125,30 @@ if not available():
 
 
 @njit
+def _inside_planes(Q, eq, tol, out):
+    for i in range(Q.shape[0]):
+        x, y, z = Q[i, 0], Q[i, 1], Q[i, 2]
+        ok = True
+        for f in range(eq.shape[0]):
+            if x * eq[f, 0] + y * eq[f, 1] + z * eq[f, 2] + eq[f, 3] > tol:
+                ok = False
+                break
+        out[i] = ok
+
+
+def inside_planes(Q, eq, tol):
+    """(q,) bool: ``max_f (Q[i] . eq[f, :3] + eq[f, 3]) <= tol`` (inside a convex hull by its facet planes), one
+    pass per point that stops at the first plane it lies beyond, without a (q, f) product."""
+    out = np.empty(Q.shape[0], bool)
+    _inside_planes(np.ascontiguousarray(Q, np.float64), np.ascontiguousarray(eq, np.float64), float(tol), out)
+    return out
+
+
+if not available():
+    inside_planes = None
+
+
+@njit
 def _rows_times(indptr, indices, data, X, lo, hi, out):
     for i in range(lo, hi):
         a0 = a1 = a2 = 0.0
