@@ -123,3 +123,73 @@ def test_batch_rows_save_and_use_bindings(hair_binding, tmp_path):
     fresh = (tmp / "fresh.obj").read_bytes()
     assert (tmp_path / "out/used.obj").read_bytes() == fresh and (tmp_path / "out/saved.obj").read_bytes() == fresh
     assert binding_file.read_meta(tmp_path / "out/saved.npz")["kind"] == "hair"
+
+
+def test_a_saved_strand_binding_gives_the_same_bytes_and_leaves_out_what_it_rebuilds(data, tmp_path):
+    """A groom of strands: its segments, pieces and arc lengths are not in the file (rebuilt from the groom when
+    loaded), and the binding loaded in another process gives the fresh run's bytes."""
+    head = data / "hair/tressfx_head_max4/head_max4.obj"
+    argv = ["hair", "--source-head", head, "--hair", data / "hair/tressfx_head_max4/hair_front_16_guide.tfx",
+            "--target-head", data / "hair/tressfx_head_max4/head_max4.obj"]
+    assert main([str(a) for a in ["-q", *argv, "-o", tmp_path / "fresh.tfx", "--save-binding",
+                                  tmp_path / "b.npz"]]) == 0
+    with zipfile.ZipFile(tmp_path / "b.npz") as z:
+        tree = json.loads(z.read("binding.json"))["tree"]
+    fields = tree["fields"]
+    assert {"structure", "source_arc"} <= set(tree["skipped"]) and not {"structure", "source_arc"} & set(fields)
+    proc = _cli(*argv, "-o", tmp_path / "loaded.tfx", "--binding", tmp_path / "b.npz")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "loaded.tfx").read_bytes() == (tmp_path / "fresh.tfx").read_bytes()
+
+
+def test_arrays_come_back_bit_for_bit_from_their_smaller_forms(tmp_path):
+    """Row pointers as a sequence, 64-bit indices that fit in 32 bits, mostly-zero floats (a -0.0 and a NaN among
+    them): each comes back with its dtype and every bit, and is stored smaller; what fits no smaller form is stored
+    as it is."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(0)
+    depth = np.zeros(50000)
+    depth[rng.choice(50000, 300, replace=False)] = rng.random(300)
+    depth[7], depth[8] = -0.0, np.nan
+    W = sp.random(20000, 500, density=0.002, format="csr", random_state=1)
+    W.indptr = W.indptr.astype(np.int64)
+    tree = {"tets": rng.integers(0, 2 ** 31 - 1, 30000), "wide": rng.integers(0, 2 ** 40, 30000),
+            "rows": np.arange(0, 4 * 30000 + 1, 4, dtype=np.int64), "same": np.full(10000, 5, np.int32),
+            "depth": depth, "dense": rng.random(30000), "small": np.arange(10), "W": W}
+    with open(tmp_path / "b.npz", "wb") as fh:
+        binding_file._write(fh, tree, "hair", {}, None)
+    got = binding_file.load(tmp_path / "b.npz", "hair", {})
+    for k, v in tree.items():
+        if k == "W":
+            assert (got[k] != v).nnz == 0  # (scipy picks the index dtype of a matrix it builds)
+            continue
+        assert got[k].dtype == v.dtype and got[k].shape == v.shape
+        assert got[k].tobytes() == v.tobytes(), k
+    with zipfile.ZipFile(tmp_path / "b.npz") as z:
+        sizes = {i.filename: i.file_size for i in z.infolist()}
+        meta = json.loads(z.read("binding.json"))
+    stored = sum(sizes.values())
+    raw = sum(v.nbytes for k, v in tree.items() if k != "W") + W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
+    assert stored < raw - tree["rows"].nbytes - tree["same"].nbytes - tree["tets"].nbytes // 2 - depth.nbytes // 2
+    text = json.dumps(meta["tree"])
+    assert '"$arange"' in text and '"$zeros"' in text and '"as": "int64"' in text
+
+
+def test_a_first_version_binding_still_loads(tmp_path):
+    """Files of format version 1 (every array an entry of its own, sparse parts named by entry) load as before."""
+    import scipy.sparse as sp
+
+    M = sp.csr_matrix(np.array([[1.0, 0.0], [2.0, 3.0]]))
+    arrays = {"a0": M.data, "a1": M.indices, "a2": M.indptr, "a3": np.arange(5000, dtype=np.int64)}
+    tree = {"$dict": [["m", {"$sparse": "csr", "shape": [2, 2], "data": "a0", "indices": "a1", "indptr": "a2"}],
+                      ["i", {"$a": "a3"}]]}
+    meta = {"format": "dresser-binding", "version": 1, "kind": "hair", "inputs": {}, "options": {}, "tree": tree}
+    with zipfile.ZipFile(tmp_path / "v1.npz", "w") as z:
+        z.writestr("binding.json", json.dumps(meta))
+        for k, a in arrays.items():
+            buf = _io.BytesIO()
+            np.lib.format.write_array(buf, a, allow_pickle=False)
+            z.writestr(f"{k}.npy", buf.getvalue())
+    got = binding_file.load(tmp_path / "v1.npz", "hair", {})
+    assert (got["m"] != M).nnz == 0 and np.array_equal(got["i"], arrays["a3"]) and got["i"].dtype == np.int64

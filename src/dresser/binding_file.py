@@ -8,9 +8,14 @@ travel between machines.
 The tree encodes the binding's objects field by field: numpy arrays and scipy sparse matrices by reference to their
 entries, numbers with their numpy type, tuples, lists and dicts (keys encoded the same way), dresser's own data
 classes by module and name (only classes defined in ``dresser`` are rebuilt, and only by setting their fields: no
-constructor, no code of the file's choosing runs). What cannot be stored, or is cheaper to rebuild than to store, is
-rebuilt on loading: the sparse Cholesky factorizations (the cage's ARAP system among them, from their stored
-matrices; files of the first version store only the cage, and their solver is rebuilt from it), the skin surfaces' search trees (lazily, as after a fresh
+constructor, no code of the file's choosing runs). Large arrays are stored in a smaller lossless form where one fits
+(format version 2; version 1 files still load): an arithmetic sequence as its start, step and length, 64-bit
+integers that fit in 32 bits as int32, a mostly-zero float array as its other entries and their places; every bit
+comes back. What cannot be stored, or is cheaper to rebuild than to store, is rebuilt on loading: what a class lists
+in ``_unsaved`` (a hair binding's segments, pieces and arc lengths, rebuilt by its ``_rebuild_unsaved`` from the
+groom); the sparse Cholesky factorizations (the cage's ARAP system among them, from their stored
+matrices, read first and factored on a side thread while the other entries are read; files of the first version
+store only the cage, and their solver is rebuilt from it), the skin surfaces' search trees (lazily, as after a fresh
 bind); the cage's Delaunay tetrahedralization is used only while binding and is not stored. The source head and asset are not stored
 either: they are read again from the files the binding names, after checking their digests.
 """
@@ -30,7 +35,9 @@ from .deform.sparse_cholesky import Cholesky, _QdldlFactor
 from .errors import FormatError, ValidationError
 from .io._common import file_digest
 
-VERSION = 1
+#: version 2: arrays in smaller lossless forms (see _Encoder.node); classes may leave out what they rebuild
+VERSION = 2
+READS = (1, 2)
 KINDS = ("hair", "garment")
 #: numpy scalar and type objects a tree may name
 _NP_TYPES = {t.__name__: t for t in (np.float64, np.float32, np.int64, np.int32, np.int16, np.int8, np.uint8,
@@ -40,24 +47,55 @@ _SKIP = {("dresser.geometry.surface", "Surface"): {"_trees"},
          ("dresser.cage.build_cage", "Cage"): {"tri"}}
 
 
+#: arrays from this many entries on are stored in a smaller lossless form where one fits (see _Encoder.node)
+_COMPACT_MIN = 4096
+
+
 class _Encoder:
     def __init__(self, refs):
         self.refs = refs  # id(object) -> input name
         self.arrays = {}
-        self._seen = {}  # id(array) -> key: an array referenced twice is stored once
+        self._seen = {}  # id(array) -> its node: an array referenced twice is stored once
         self._keep = []  # the arrays seen, alive while encoding (their ids stay theirs)
 
     def array(self, a):
-        if id(a) in self._seen:
-            return self._seen[id(a)]
+        """The key of a new entry holding ``a`` as it is."""
         key = f"a{len(self.arrays)}"
         arr = np.asarray(a)
         if arr.dtype == object:
             raise ValidationError("a binding holds an array of Python objects: it cannot be saved")
         self.arrays[key] = np.ascontiguousarray(arr)
-        self._seen[id(a)] = key
-        self._keep.append(a)
         return key
+
+    def node(self, a):
+        """The tree node of the array ``a``: an entry of its own, or a smaller lossless form of it, every bit
+        restored on loading: an arithmetic sequence (CSR row pointers) as its start, step and length; an int64
+        array whose values fit in 32 bits (point, tet and segment indices) as int32; a 1-D float array that is
+        mostly zero bits (per-point depths, set for inside points only) as its other entries and their places."""
+        if id(a) in self._seen:
+            return self._seen[id(a)]
+        arr = np.asarray(a)
+        node = None
+        if arr.ndim == 1 and arr.size >= _COMPACT_MIN and arr.dtype.name in _NP_TYPES:
+            if arr.dtype.kind in "iu":
+                step = int(arr[1]) - int(arr[0])
+                if np.array_equal(arr, np.arange(int(arr[0]), int(arr[0]) + step * arr.size, step, arr.dtype)
+                                  if step else np.full(arr.size, arr[0])):
+                    node = {"$arange": [int(arr[0]), step, int(arr.size)], "dtype": arr.dtype.name}
+            elif arr.dtype.kind == "f":
+                bits = arr.view(np.dtype(f"u{arr.dtype.itemsize}"))
+                at = np.flatnonzero(bits)  # -0.0 is a value here: every bit comes back
+                if at.size * 4 <= arr.size:
+                    node = {"$zeros": int(arr.size), "dtype": arr.dtype.name, "at": self.node(at),
+                            "v": self.node(arr[at])}
+        if node is None and arr.dtype == np.int64 and arr.size >= _COMPACT_MIN:
+            if arr.min() >= np.iinfo(np.int32).min and arr.max() <= np.iinfo(np.int32).max:
+                node = {"$a": self.array(arr.astype(np.int32)), "as": "int64"}
+        if node is None:
+            node = {"$a": self.array(arr)}
+        self._seen[id(a)] = node
+        self._keep.append(a)
+        return node
 
     def __call__(self, o):
         if id(o) in self.refs:
@@ -69,11 +107,11 @@ class _Encoder:
         if isinstance(o, np.generic):
             return {"$np": type(o).__name__, "v": repr(o.item()) if isinstance(o, np.floating) else o.item()}
         if isinstance(o, np.ndarray):
-            return {"$a": self.array(o)}
+            return self.node(o)
         if sp.issparse(o):
             c = o.tocsr() if o.format not in ("csr", "csc") else o
-            return {"$sparse": c.format, "shape": list(c.shape), "data": self.array(c.data),
-                    "indices": self.array(c.indices), "indptr": self.array(c.indptr)}
+            return {"$sparse": c.format, "shape": list(c.shape), "data": self.node(c.data),
+                    "indices": self.node(c.indices), "indptr": self.node(c.indptr)}
         if isinstance(o, type):
             if o.__name__ in _NP_TYPES and _NP_TYPES[o.__name__] is o:
                 return {"$type": o.__name__}
@@ -98,7 +136,7 @@ class _Encoder:
         fields = getattr(o, "__dict__", None)
         if fields is None:
             raise ValidationError(f"a binding holds a {cls.__module__}.{cls.__qualname__}: it cannot be saved")
-        skip = _SKIP.get((cls.__module__, cls.__qualname__), set())
+        skip = _SKIP.get((cls.__module__, cls.__qualname__), set()) | set(getattr(cls, "_unsaved", ()))
         return {"$obj": name, "fields": {k: self(v) for k, v in fields.items() if k not in skip},
                 "skipped": sorted(skip & set(fields))}
 
@@ -112,6 +150,13 @@ class _Encoder:
 class _Decoder:
     def __init__(self, path, arrays, inputs):
         self.path, self.arrays, self.inputs = path, arrays, inputs
+        self.pending = {}  # id(factorization node) -> its factorization, under way (see load)
+
+    def factor(self, t):
+        """The factorization a ``$cholesky`` or ``$qdldl`` node stores the matrix of."""
+        if "$cholesky" in t:
+            return Cholesky(self(t["$cholesky"]))
+        return _QdldlFactor(self(t["$qdldl"]))  # qdldl's own factorization (a machine without the kernels)
 
     def fail(self, what):
         raise FormatError(self.path, f"not a dresser binding: {what}")
@@ -147,12 +192,21 @@ class _Decoder:
         if "$a" in t:
             if t["$a"] not in self.arrays:
                 self.fail(f"array {t['$a']!r} is missing")
-            return self.arrays[t["$a"]]
+            a = self.arrays[t["$a"]]
+            if "as" in t:  # stored in fewer bits (see _Encoder.node)
+                if t["as"] != "int64" or a.dtype != np.int32:
+                    self.fail(f"array {t['$a']!r} stored as {a.dtype} for {t['as']!r}")
+                a = a.astype(np.int64)
+            return a
+        if "$arange" in t or "$zeros" in t:
+            return self._compact(t)
         if "$sparse" in t:
             ctor = {"csr": sp.csr_matrix, "csc": sp.csc_matrix}.get(t["$sparse"]) or self.fail("a sparse format")
+            # version 1 names the entries; version 2 holds array nodes
+            parts = [self.arrays.get(t.get(k)) if isinstance(t.get(k), str) else self(t.get(k))
+                     for k in ("data", "indices", "indptr")]
             try:
-                return ctor((self.arrays[t["data"]], self.arrays[t["indices"]], self.arrays[t["indptr"]]),
-                            shape=tuple(t["shape"]))
+                return ctor(tuple(parts), shape=tuple(t["shape"]))
             except (KeyError, ValueError, TypeError):
                 self.fail("a damaged sparse matrix")
         if "$type" in t:
@@ -163,10 +217,8 @@ class _Decoder:
                 return ArapSolver.build(self(a["X0"]), self(a["T"]), self(a["fixed"]))
             except (KeyError, TypeError, ValueError, ValidationError) as e:
                 self.fail(f"its cage cannot be factored again ({e})")
-        if "$cholesky" in t:
-            return Cholesky(self(t["$cholesky"]))
-        if "$qdldl" in t:  # qdldl's own factorization (a machine without the kernels)
-            return _QdldlFactor(self(t["$qdldl"]))
+        if "$cholesky" in t or "$qdldl" in t:
+            return self.pending.pop(id(t)).result() if id(t) in self.pending else self.factor(t)
         if "$tuple" in t:
             return tuple(self(x) for x in t["$tuple"])
         if "$dict" in t:
@@ -178,10 +230,32 @@ class _Decoder:
             obj = object.__new__(c)
             for k, v in t.get("fields", {}).items():
                 object.__setattr__(obj, k, self(v))
+            unsaved = tuple(getattr(c, "_unsaved", ()))
             for k in t.get("skipped", []):
-                object.__setattr__(obj, k, {} if k == "_trees" else None)
+                if k not in unsaved:
+                    object.__setattr__(obj, k, {} if k == "_trees" else None)
+            if unsaved:  # what the class leaves out of a saved binding, it rebuilds from the rest
+                try:
+                    obj._rebuild_unsaved()
+                except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
+                    self.fail(f"its {c.__name__} cannot be completed ({e})")
             return obj
         self.fail("an unknown node in its tree")
+
+    def _compact(self, t):
+        """An array stored in a smaller lossless form (see :meth:`_Encoder.node`)."""
+        typ = _NP_TYPES.get(t.get("dtype")) or self.fail(f"numpy type {t.get('dtype')!r}")
+        try:
+            if "$arange" in t:
+                start, step, n = (int(x) for x in t["$arange"])
+                return np.arange(start, start + step * n, step, typ) if step else np.full(n, start, typ)
+            n = int(t["$zeros"])
+            at, v = self(t["at"]), self(t["v"])
+            out = np.zeros(n, typ)
+            out[at] = v
+            return out
+        except (KeyError, ValueError, TypeError, IndexError):
+            self.fail("a damaged array")
 
 
 def dumps(binding, kind, inputs, *, options=None):
@@ -248,8 +322,9 @@ def _meta(z, name):
         raise FormatError(name, "not a dresser binding (a zip with binding.json)") from None
     if not isinstance(meta, dict) or meta.get("format") != "dresser-binding":
         raise FormatError(name, "not a dresser binding")
-    if meta.get("version") != VERSION:
-        raise FormatError(name, f"binding format version {meta.get('version')!r}; this dresser reads {VERSION}")
+    if meta.get("version") not in READS:
+        raise FormatError(name, f"binding format version {meta.get('version')!r}; this dresser reads "
+                                f"{' and '.join(map(str, READS))}")
     return meta
 
 
@@ -282,15 +357,62 @@ def load(path, kind, inputs, *, options=None):
                 if options.get(k) != v:
                     raise ValidationError(f"{path}: was made with {k.replace('_', '-')} {v!r}, this run asks for "
                                           f"{options.get(k)!r}: bind again")
+        objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
         arrays = {}
-        for name in z.namelist():
-            if name.endswith(".npy"):
+        dec = _Decoder(path, arrays, objects)
+
+        def read(names):
+            for name in names:
                 try:
                     with z.open(name) as f:
                         arrays[name[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
                 except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
                     raise FormatError(path, f"array {name}: {e}") from None
-    return _Decoder(path, arrays, {n: obj for n, (_, obj) in inputs.items() if obj is not None})(meta["tree"])
+
+        entries = [n for n in z.namelist() if n.endswith(".npy")]
+        # the factorizations first: each is factored on a side thread (its solver releases the interpreter lock)
+        # while the other entries are read
+        factors = _factor_nodes(meta.get("tree"))
+        first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
+        read([n for n in entries if n in first])
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factor") as side:
+            for node in factors:
+                dec.pending[id(node)] = side.submit(dec.factor, node)
+            read([n for n in entries if n not in first])
+            return dec(meta["tree"])
+
+
+def _factor_nodes(tree):
+    """The factorization nodes (``$cholesky``, ``$qdldl``) of a binding's tree."""
+    out, stack = [], [tree]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, dict):
+            if "$cholesky" in t or "$qdldl" in t:
+                out.append(t)
+            else:
+                stack.extend(t.values())
+        elif isinstance(t, list):
+            stack.extend(t)
+    return out
+
+
+def _entry_keys(tree):
+    """The entries (array keys) a subtree refers to."""
+    out, stack = set(), [tree]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, dict):
+            for k, v in t.items():
+                if k in ("$a", "data", "indices", "indptr") and isinstance(v, str):
+                    out.add(v)
+                else:
+                    stack.append(v)
+        elif isinstance(t, list):
+            stack.extend(t)
+    return out
 
 
 def obtain(kind, inputs, options, bind, *, load_from=None, save_to=None, protect=()):

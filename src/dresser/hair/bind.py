@@ -73,6 +73,16 @@ class HairBinding:
     timings: dict
     source_arc: np.ndarray = None  # (k,) arc length of every strand point on the source (None for cards)
 
+    #: left out of a saved binding (:mod:`dresser.binding_file`): rebuilt from the groom on loading, faster than
+    #: reading them (3.2M points: 100 MB of segments, pieces and arc lengths)
+    _unsaved = ("structure", "source_arc", "checked_segments")
+
+    def _rebuild_unsaved(self):
+        structure = PieceStructure.of(self.hair)
+        object.__setattr__(self, "structure", structure)
+        object.__setattr__(self, "source_arc", structure.arc_length(hair_points(self.hair)) if structure.is_strands
+                           else None)
+
     @cached_property
     def checked_segments(self):
         """(c, 2) the point pairs of ``segments_to_check`` (gathered once per binding)."""
