@@ -327,6 +327,14 @@ def test_ball_kernels_are_their_numpy_twins():
             out.append((lb, st))
     for a, b in zip(out[:2], out[2:]):
         assert np.allclose(a[0], b[0], atol=1e-15) and np.array_equal(a[1][a[0] > 0], b[1][b[0] > 0])
+    # the vertex pass over what the centre pass left open is the combined pass, bit for bit (kernel and twin)
+    for fn, fv in ((balls.ball_bounds, balls.vertex_bounds), (balls._np_ball_bounds, balls._np_vertex_bounds)):
+        lb, st = np.empty(idx.size), np.empty(idx.size, bool)
+        fn(P, idx, cells, C, d, ins, np.zeros((0, 4), np.int64), V, dv, insv, lb, st)
+        assert (lb <= 0).any() and (lb > 0).any()
+        fv(P, idx, cells, T, V, dv, insv, lb, st)
+        ref = out[0] if fn is balls.ball_bounds else out[2]
+        assert np.array_equal(lb, ref[0]) and np.array_equal(st, ref[1])
     dn = d.copy()
     dn[::3] = np.nan
     dvn = dv.copy()

@@ -26,6 +26,17 @@ _NO_D = np.zeros(0)
 _NO_S = np.zeros(0, bool)
 
 
+_BLOCK = 1 << 18  # points or segments per block of the kernels (fixed: the answers do not depend on the machine)
+
+
+def _blocks(n, fn):
+    """``fn(lo, hi)`` over fixed blocks of ``range(n)``, side by side on the shared pool (each block writes its own
+    slice of the outputs; marks are only ever set, so blocks may set the same one)."""
+    from ..parallel import for_blocks
+
+    for_blocks(lambda lo: fn(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK))
+
+
 class CellBalls:
     """Inside tests of points that each belong to a cell with a centre (a cage tet and its centroid).
 
@@ -72,7 +83,7 @@ class CellBalls:
     def _ensure(self, cells, idx):
         """Measure the centres of the cells ``cells[idx]`` not measured yet."""
         mark = np.zeros(self.C.shape[0], bool)
-        kb.mark_unknown(cells, idx, self.d, mark)
+        _blocks(idx.size, lambda lo, hi: kb.mark_unknown(cells, idx[lo:hi], self.d, mark))  # (marks only set)
         self._measure(self.d, self.ins, self.C, np.flatnonzero(mark))
 
     def center_inside(self, cells):
@@ -90,17 +101,19 @@ class CellBalls:
         if idx.size == 0:
             return lb, st
         self._ensure(cells, idx)
+        # fixed blocks of points side by side (each writes its own slice of lb and st)
+        _blocks(idx.size, lambda lo, hi: kb.ball_bounds(P, idx[lo:hi], cells, self.C, self.d, self.ins, _NO_T, _NO_V,
+                                                          _NO_D, _NO_S, lb[lo:hi], st[lo:hi]))
         if self.V is None:
-            kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, _NO_T, _NO_V, _NO_D, _NO_S, lb, st)
             return lb, st
         # the vertex balls of the points that their centre's ball leaves open: measure the vertices they need
-        kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, _NO_T, _NO_V, _NO_D, _NO_S, lb, st)
         mark = np.zeros(self.V.shape[0], bool)
-        kb.mark_unknown_vertices(cells, idx, lb, self.T, self.dv, mark)
+        _blocks(idx.size, lambda lo, hi: kb.mark_unknown_vertices(cells, idx[lo:hi], lb[lo:hi], self.T, self.dv, mark))
         need = np.flatnonzero(mark)
         if need.size:
             self._measure(self.dv, self.insv, self.V, need)
-        kb.ball_bounds(P, idx, cells, self.C, self.d, self.ins, self.T, self.V, self.dv, self.insv, lb, st)
+        _blocks(idx.size, lambda lo, hi: kb.vertex_bounds(P, idx[lo:hi], cells, self.T, self.V, self.dv, self.insv,
+                                                            lb[lo:hi], st[lo:hi]))
         return lb, st
 
     def bounds(self, Q, cells):
@@ -159,15 +172,17 @@ class CellBalls:
             # bounds measured here for the others are as current, so they are remembered too
             l_pt, s_pt = self._point_lb, self._point_st
         mark = np.zeros(k, bool)
-        kb.mark_missing_ends(segments, l_pt, mark)
+        n = segments.shape[0]
+        _blocks(n, lambda lo, hi: kb.mark_missing_ends(segments[lo:hi], l_pt, mark))
         miss = np.flatnonzero(mark)
         if miss.size:
             l_pt[miss], s_pt[miss] = self._bounds_at(P, miss, cells)
         # the two end balls (empty, of radius la / lb around the ends) overlap along the whole segment: one
         # connected empty region, one status for all of it
-        covered = np.empty(segments.shape[0], bool)
-        length = np.empty(segments.shape[0])
-        kb.segment_cover(P, segments, l_pt, s_pt, covered, out, length)
+        covered = np.empty(n, bool)
+        length = np.empty(n)
+        _blocks(n, lambda lo, hi: kb.segment_cover(P, segments[lo:hi], l_pt, s_pt, covered[lo:hi], out[lo:hi],
+                                                     length[lo:hi]))
         rest = np.flatnonzero(~covered)
         if rest.size == 0:
             return out

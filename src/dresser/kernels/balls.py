@@ -65,6 +65,29 @@ def ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
 
 
 @njit
+def vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
+    """Where lb[k] <= 0 (the centre's ball leaves P[idx[k]] open): the best of the balls around its cell's four
+    vertices (the first of equal ones) where it is better, with its status; what :func:`ball_bounds` does with ``T``
+    for those points, without redoing the others."""
+    for k in range(idx.size):
+        if lb[k] <= 0:
+            p = idx[k]
+            c = cells[p]
+            x0, x1, x2 = P[p, 0], P[p, 1], P[p, 2]
+            best = -np.inf
+            bv = -1
+            for a in range(4):
+                v = T[c, a]
+                e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
+                bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                if bv < 0 or bb > best:
+                    best, bv = bb, v
+            if best > lb[k]:
+                lb[k] = best
+                st[k] = insv[bv]
+
+
+@njit
 def mark_missing_ends(segments, lb_pt, mark):
     """mark[p] = True for the segment ends p whose bound lb_pt[p] is unknown (NaN)."""
     for i in range(segments.shape[0]):
@@ -122,6 +145,19 @@ def _np_ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
         st[weak[better]] = insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
 
 
+def _np_vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
+    weak = np.flatnonzero(lb <= 0)
+    if weak.size:
+        tv = T[cells[idx[weak]]]
+        E = P[idx[weak]][:, None, :] - V[tv]
+        lbv = dv[tv] - np.sqrt(np.einsum("ijk,ijk->ij", E, E))
+        k = np.argmax(lbv, axis=1)
+        best = np.take_along_axis(lbv, k[:, None], axis=1)[:, 0]
+        better = best > lb[weak]
+        lb[weak[better]] = best[better]
+        st[weak[better]] = insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
+
+
 def _np_mark_missing_ends(segments, lb_pt, mark):
     ends = segments.ravel()
     mark[ends[np.isnan(lb_pt[ends])]] = True
@@ -140,5 +176,6 @@ if not available():
     mark_unknown = _np_mark_unknown
     mark_unknown_vertices = _np_mark_unknown_vertices
     ball_bounds = _np_ball_bounds
+    vertex_bounds = _np_vertex_bounds
     mark_missing_ends = _np_mark_missing_ends
     segment_cover = _np_segment_cover
