@@ -36,6 +36,21 @@ def mark_unknown_vertices(cells, idx, lb, T, dv, mark):
 
 
 @njit
+def _vertex_ball(x0, x1, x2, c, T, V, dv):
+    """(bound, vertex): the best of the balls around cell c's four vertices for the point x (the first of equal
+    ones)."""
+    best = -np.inf
+    bv = -1
+    for a in range(4):
+        v = T[c, a]
+        e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
+        bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        if bv < 0 or bb > best:
+            best, bv = bb, v
+    return best, bv
+
+
+@njit
 def ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
     """Lower bound lb[k] of the distance of P[idx[k]] to the surface, from the empty ball around its cell's centre
     or, where that leaves it <= 0 and ``T`` has rows, the best of the balls around the cell's four vertices (the
@@ -49,14 +64,7 @@ def ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
         b = d[c] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         s = ins[c]
         if use_v and b <= 0:
-            best = -np.inf
-            bv = -1
-            for a in range(4):
-                v = T[c, a]
-                e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
-                bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                if bv < 0 or bb > best:
-                    best, bv = bb, v
+            best, bv = _vertex_ball(x0, x1, x2, c, T, V, dv)
             if best > b:
                 b = best
                 s = insv[bv]
@@ -72,16 +80,7 @@ def vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
     for k in range(idx.size):
         if lb[k] <= 0:
             p = idx[k]
-            c = cells[p]
-            x0, x1, x2 = P[p, 0], P[p, 1], P[p, 2]
-            best = -np.inf
-            bv = -1
-            for a in range(4):
-                v = T[c, a]
-                e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
-                bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                if bv < 0 or bb > best:
-                    best, bv = bb, v
+            best, bv = _vertex_ball(P[p, 0], P[p, 1], P[p, 2], cells[p], T, V, dv)
             if best > lb[k]:
                 lb[k] = best
                 st[k] = insv[bv]
@@ -131,18 +130,8 @@ def _np_ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
     D = Q - C[c]
     lb[:] = d[c] - np.sqrt(np.einsum("ij,ij->i", D, D))
     st[:] = ins[c]
-    if T.shape[0] == 0:
-        return
-    weak = np.flatnonzero(lb <= 0)
-    if weak.size:
-        tv = T[c[weak]]
-        E = Q[weak][:, None, :] - V[tv]
-        lbv = dv[tv] - np.sqrt(np.einsum("ijk,ijk->ij", E, E))
-        k = np.argmax(lbv, axis=1)
-        best = np.take_along_axis(lbv, k[:, None], axis=1)[:, 0]
-        better = best > lb[weak]
-        lb[weak[better]] = best[better]
-        st[weak[better]] = insv[np.take_along_axis(tv, k[:, None], axis=1)[better, 0]]
+    if T.shape[0]:
+        _np_vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st)
 
 
 def _np_vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
