@@ -319,22 +319,17 @@ def test_ball_kernels_are_their_numpy_twins():
     P = rng.random((k, 3))
     cells = rng.integers(0, n_cells, k)
     idx = rng.choice(k, 300, replace=False)
-    out = []
-    for fn in (balls.ball_bounds, balls._np_ball_bounds):
-        for TT in (T, np.zeros((0, 4), np.int64)):
-            lb, st = np.empty(idx.size), np.empty(idx.size, bool)
-            fn(P, idx, cells, C, d, ins, TT, V, dv, insv, lb, st)
-            out.append((lb, st))
-    for a, b in zip(out[:2], out[2:]):
-        assert np.allclose(a[0], b[0], atol=1e-15) and np.array_equal(a[1][a[0] > 0], b[1][b[0] > 0])
-    # the vertex pass over what the centre pass left open is the combined pass, bit for bit (kernel and twin)
+    out = []  # per implementation: (centre and vertex balls), (centre balls only)
     for fn, fv in ((balls.ball_bounds, balls.vertex_bounds), (balls._np_ball_bounds, balls._np_vertex_bounds)):
         lb, st = np.empty(idx.size), np.empty(idx.size, bool)
-        fn(P, idx, cells, C, d, ins, np.zeros((0, 4), np.int64), V, dv, insv, lb, st)
-        assert (lb <= 0).any() and (lb > 0).any()
+        fn(P, idx, cells, C, d, ins, lb, st)
+        assert (lb <= 0).any() and (lb > 0).any()  # the vertex pass below has points to look at, and others to keep
+        centre = (lb.copy(), st.copy())
         fv(P, idx, cells, T, V, dv, insv, lb, st)
-        ref = out[0] if fn is balls.ball_bounds else out[2]
-        assert np.array_equal(lb, ref[0]) and np.array_equal(st, ref[1])
+        assert np.array_equal(lb[centre[0] > 0], centre[0][centre[0] > 0])  # what the centre decided stays
+        out += [(lb, st), centre]
+    for a, b in zip(out[:2], out[2:]):
+        assert np.allclose(a[0], b[0], atol=1e-15) and np.array_equal(a[1][a[0] > 0], b[1][b[0] > 0])
     dn = d.copy()
     dn[::3] = np.nan
     dvn = dv.copy()

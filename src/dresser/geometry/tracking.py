@@ -20,12 +20,6 @@ import numpy as np
 from ..kernels import balls as kb
 from .pushout import segment_samples
 
-_NO_T = np.zeros((0, 4), np.int64)  # "no vertex balls" for the kernels
-_NO_V = np.zeros((0, 3))
-_NO_D = np.zeros(0)
-_NO_S = np.zeros(0, bool)
-
-
 _BLOCK = 1 << 18  # points or segments per block of the kernels (fixed: the answers do not depend on the machine)
 
 
@@ -102,8 +96,8 @@ class CellBalls:
             return lb, st
         self._ensure(cells, idx)
         # fixed blocks of points side by side (each writes its own slice of lb and st)
-        _blocks(idx.size, lambda lo, hi: kb.ball_bounds(P, idx[lo:hi], cells, self.C, self.d, self.ins, _NO_T, _NO_V,
-                                                          _NO_D, _NO_S, lb[lo:hi], st[lo:hi]))
+        _blocks(idx.size, lambda lo, hi: kb.ball_bounds(P, idx[lo:hi], cells, self.C, self.d, self.ins, lb[lo:hi],
+                                                          st[lo:hi]))
         if self.V is None:
             return lb, st
         # the vertex balls of the points that their centre's ball leaves open: measure the vertices they need

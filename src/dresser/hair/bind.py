@@ -263,14 +263,11 @@ def _source_queries(skin, cage, structure, tets, P0, h, roots):
         seg_check = seg_check[~crossing_src]
     # the depth of inside points: roots (on the scalp, often inside) were measured already
     root_dist = roots.pop("root_dist")
-    all_roots = structure.roots
-    is_root = np.zeros(P0.shape[0], bool)
-    is_root[all_roots] = True
-    at_root = np.full(P0.shape[0], -1, np.int64)
-    at_root[all_roots] = np.arange(all_roots.size)
-    ins_root = ins[is_root[ins]]
-    depth_src[ins_root] = root_dist[at_root[ins_root]]
-    rest = ins[~is_root[ins]]
+    all_roots = structure.roots  # ascending (a strand's first point), like ins
+    at = np.minimum(np.searchsorted(all_roots, ins), max(all_roots.size - 1, 0))
+    is_root = all_roots[at] == ins if all_roots.size else np.zeros(ins.size, bool)
+    depth_src[ins[is_root]] = root_dist[at[is_root]]
+    rest = ins[~is_root]
     if rest.size:
         depth_src[rest] = skin.closest(P0[rest])[0]
     return {"hair_tets": hair_tets, "candidates": candidates, "segments_to_check": seg_check, "inside_src": inside_src,

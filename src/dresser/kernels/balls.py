@@ -36,51 +36,34 @@ def mark_unknown_vertices(cells, idx, lb, T, dv, mark):
 
 
 @njit
-def _vertex_ball(x0, x1, x2, c, T, V, dv):
-    """(bound, vertex): the best of the balls around cell c's four vertices for the point x (the first of equal
-    ones)."""
-    best = -np.inf
-    bv = -1
-    for a in range(4):
-        v = T[c, a]
-        e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
-        bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        if bv < 0 or bb > best:
-            best, bv = bb, v
-    return best, bv
-
-
-@njit
-def ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
-    """Lower bound lb[k] of the distance of P[idx[k]] to the surface, from the empty ball around its cell's centre
-    or, where that leaves it <= 0 and ``T`` has rows, the best of the balls around the cell's four vertices (the
-    first of equal ones); st[k] the status the ball certifies."""
-    use_v = T.shape[0] > 0
+def ball_bounds(P, idx, cells, C, d, ins, lb, st):
+    """Lower bound lb[k] of the distance of P[idx[k]] to the surface from the empty ball around its cell's centre,
+    and st[k] the status the ball certifies (where lb[k] > 0)."""
     for k in range(idx.size):
         p = idx[k]
         c = cells[p]
-        x0, x1, x2 = P[p, 0], P[p, 1], P[p, 2]
-        e0, e1, e2 = x0 - C[c, 0], x1 - C[c, 1], x2 - C[c, 2]
-        b = d[c] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        s = ins[c]
-        if use_v and b <= 0:
-            best, bv = _vertex_ball(x0, x1, x2, c, T, V, dv)
-            if best > b:
-                b = best
-                s = insv[bv]
-        lb[k] = b
-        st[k] = s
+        e0, e1, e2 = P[p, 0] - C[c, 0], P[p, 1] - C[c, 1], P[p, 2] - C[c, 2]
+        lb[k] = d[c] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        st[k] = ins[c]
 
 
 @njit
 def vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
     """Where lb[k] <= 0 (the centre's ball leaves P[idx[k]] open): the best of the balls around its cell's four
-    vertices (the first of equal ones) where it is better, with its status; what :func:`ball_bounds` does with ``T``
-    for those points, without redoing the others."""
+    vertices (the first of equal ones), where it is better than lb[k], with its status."""
     for k in range(idx.size):
         if lb[k] <= 0:
             p = idx[k]
-            best, bv = _vertex_ball(P[p, 0], P[p, 1], P[p, 2], cells[p], T, V, dv)
+            c = cells[p]
+            x0, x1, x2 = P[p, 0], P[p, 1], P[p, 2]
+            best = -np.inf
+            bv = -1
+            for a in range(4):
+                v = T[c, a]
+                e0, e1, e2 = x0 - V[v, 0], x1 - V[v, 1], x2 - V[v, 2]
+                bb = dv[v] - np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                if bv < 0 or bb > best:
+                    best, bv = bb, v
             if best > lb[k]:
                 lb[k] = best
                 st[k] = insv[bv]
@@ -124,14 +107,11 @@ def _np_mark_unknown_vertices(cells, idx, lb, T, dv, mark):
     mark[tv[np.isnan(dv[tv])]] = True
 
 
-def _np_ball_bounds(P, idx, cells, C, d, ins, T, V, dv, insv, lb, st):
-    Q = P[idx]
+def _np_ball_bounds(P, idx, cells, C, d, ins, lb, st):
     c = cells[idx]
-    D = Q - C[c]
+    D = P[idx] - C[c]
     lb[:] = d[c] - np.sqrt(np.einsum("ij,ij->i", D, D))
     st[:] = ins[c]
-    if T.shape[0]:
-        _np_vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st)
 
 
 def _np_vertex_bounds(P, idx, cells, T, V, dv, insv, lb, st):
