@@ -370,8 +370,8 @@ def load(path, kind, inputs, *, options=None):
                     raise FormatError(path, f"array {name}: {e}") from None
 
         entries = [n for n in z.namelist() if n.endswith(".npy")]
-        # the factorizations first: each is factored on a side thread (its solver releases the interpreter lock)
-        # while the other entries are read
+        # the factorizations first: each is factored on a side thread while the other entries are read (cholespy
+        # holds the interpreter lock for much of it, so the overlap is partial; never slower, measured)
         factors = _factor_nodes(meta.get("tree"))
         first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
         read([n for n in entries if n in first])
@@ -384,35 +384,27 @@ def load(path, kind, inputs, *, options=None):
             return dec(meta["tree"])
 
 
-def _factor_nodes(tree):
-    """The factorization nodes (``$cholesky``, ``$qdldl``) of a binding's tree."""
-    out, stack = [], [tree]
+def _dicts(tree):
+    """Every dict node of a binding's tree."""
+    stack = [tree]
     while stack:
         t = stack.pop()
         if isinstance(t, dict):
-            if "$cholesky" in t or "$qdldl" in t:
-                out.append(t)
-            else:
-                stack.extend(t.values())
+            yield t
+            stack.extend(t.values())
         elif isinstance(t, list):
             stack.extend(t)
-    return out
+
+
+def _factor_nodes(tree):
+    """The factorization nodes (``$cholesky``, ``$qdldl``) of a binding's tree."""
+    return [t for t in _dicts(tree) if "$cholesky" in t or "$qdldl" in t]
 
 
 def _entry_keys(tree):
     """The entries (array keys) a subtree refers to."""
-    out, stack = set(), [tree]
-    while stack:
-        t = stack.pop()
-        if isinstance(t, dict):
-            for k, v in t.items():
-                if k in ("$a", "data", "indices", "indptr") and isinstance(v, str):
-                    out.add(v)
-                else:
-                    stack.append(v)
-        elif isinstance(t, list):
-            stack.extend(t)
-    return out
+    return {v for t in _dicts(tree) for k, v in t.items() if k in ("$a", "data", "indices", "indptr")
+            and isinstance(v, str)}
 
 
 def obtain(kind, inputs, options, bind, *, load_from=None, save_to=None, protect=()):

@@ -170,13 +170,13 @@ def _hull_points(parts, v):
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
     ny = int(np.floor((hi[1] - lo[1]) / v)) + 1
+    n_col = (int(np.floor((hi[0] - lo[0]) / v)) + 1) * ny
     zmin = zmax = None
     for p in parts:  # the extremes of all the parts are those of each, combined
         if locate.column_extremes is not None:  # compiled: one pass, no (k, 3) index array
             _, lo_p, hi_p = locate.column_extremes(p, lo, hi, v)
         else:
             I = np.floor((p - lo) / v).astype(np.int64)
-            n_col = (int(np.floor((hi[0] - lo[0]) / v)) + 1) * ny
             col = I[:, 0] * ny + I[:, 1]
             lo_p = np.full(n_col, np.iinfo(np.int64).max)
             hi_p = np.full(n_col, -1, np.int64)

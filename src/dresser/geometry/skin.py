@@ -121,10 +121,7 @@ def hair_roots(hair):
     out of the count)."""
     from ..model import Curves, hair_points
 
-    P = hair_points(hair)
-    if isinstance(hair, Curves):  # the roots of PieceStructure.of(hair), without its segments
-        return P[np.asarray(hair.offsets)[:-1]]
-    return P
+    return hair.roots if isinstance(hair, Curves) else hair_points(hair)
 
 
 def find_skin(mesh, near=None, near_name="hair roots", share=SHARE):
