@@ -248,3 +248,31 @@ def test_cell_balls_with_vertex_balls_and_remembered_points(data):
     expected2 = np.zeros(seg.shape[0], bool)
     expected2[which2[skin.inside(S2)]] = True
     assert np.array_equal(balls.segments_inside(Q2, seg, cells, 0.02), expected2)
+
+
+def test_strand_structure_answers_as_its_segments():
+    """Strands derive their pieces and segments from the curve offsets on first use; the segment questions the
+    hair pipeline asks without building them give what the segments give (single-point strands included)."""
+    from dresser import Curves
+    from dresser.geometry.pieces import PieceStructure, StrandStructure
+
+    rng = np.random.default_rng(7)
+    counts = rng.integers(1, 9, 500)
+    counts[:3] = 1  # single-point strands at the start, between others and at the end
+    counts[250] = counts[-1] = 1
+    curves = Curves(rng.random((int(counts.sum()), 3)), counts)
+    s = PieceStructure.of(curves)
+    assert isinstance(s, StrandStructure) and "segments" not in s.__dict__
+    j = rng.permutation(curves.segments().shape[0])[:300]
+    pairs = s.segment_pairs(j)  # before the segments exist
+    both, either = rng.random(curves.n_points) < 0.8, rng.random(curves.n_points) < 0.3
+    where = s.segments_where(both, either)
+    assert "segments" not in s.__dict__
+    assert np.array_equal(s.segments, curves.segments())
+    assert np.array_equal(s.piece, curves.curve_of_point)
+    assert np.array_equal(s.roots, curves.offsets[:-1])
+    assert np.array_equal(pairs, s.segments[j])
+    e = s.segments
+    assert where.size and np.array_equal(where, np.flatnonzero(both[e[:, 0]] & both[e[:, 1]] &
+                                                               (either[e[:, 0]] | either[e[:, 1]])))
+    assert s.segments_where(both[:1], either[:1]).size == 0

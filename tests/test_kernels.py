@@ -497,3 +497,11 @@ def test_location_embedding_and_read_back_kernels_match_scipy_and_numpy():
         spread.strand_arc = saved
     assert np.allclose(arc, ref_arc, rtol=0, atol=1e-9)
     assert np.allclose(s.lengths(P, arc=arc), s.lengths(P), rtol=1e-12, atol=1e-12)
+    # the QA's strand lengths without per-point arcs: the arc's last point, bit for bit, compiled or not
+    assert spread.strand_lengths is not None
+    assert np.array_equal(s.strand_lengths(P), s.lengths(P, arc=arc))
+    saved, spread.strand_lengths = spread.strand_lengths, None
+    try:
+        assert np.array_equal(s.strand_lengths(P), s.lengths(P, arc=s.arc_length(P)))
+    finally:
+        spread.strand_lengths = saved

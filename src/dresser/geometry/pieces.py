@@ -37,12 +37,22 @@ class PieceStructure:
     @classmethod
     def of(cls, hair):
         if isinstance(hair, Curves):
-            # every curve has a point (Curves checks it), so its segments are the consecutive pairs of each curve
-            return cls(hair.curve_of_point, hair.segments(), hair.offsets[:-1].copy(), np.asarray(hair.offsets), True)
+            return StrandStructure(hair.offsets)
         if isinstance(hair, Mesh):
             _, labels = connected_pieces(hair)
             return cls(labels, unique_edges(hair), np.zeros(0, np.int64), None)
         raise TypeError(f"expected Curves or a Mesh, got {type(hair).__name__}")
+
+    def segment_pairs(self, which):
+        """(len(which), 2) int64: the point pairs of the segments ``which`` (indices into :attr:`segments`)."""
+        return self.segments[np.asarray(which, np.int64)]
+
+    def segments_where(self, both, either):
+        """Indices of the segments whose two ends are marked in ``both`` and one end at least in ``either`` ((k,)
+        bool point masks)."""
+        e = self.segments
+        a, b = e[:, 0], e[:, 1]
+        return np.flatnonzero(both[a] & both[b] & (either[a] | either[b]))
 
     def lengths(self, P, arc=None):
         """Total segment length of every piece (strand length, or summed card edges). ``arc``: the strands'
@@ -80,6 +90,17 @@ class PieceStructure:
             return False
         return e.shape[0] == int(self.piece.size - np.count_nonzero(np.diff(self.offsets) > 0))
 
+    def strand_lengths(self, P):
+        """(s,) the strands' lengths as :meth:`lengths` gives them from :meth:`arc_length` (the same sums, bit for bit),
+        without the per-point arc lengths (strands only)."""
+        from ..kernels.spread import strand_lengths
+
+        if strand_lengths is not None and P.shape[0] >= 1 << 14 and self._consecutive_segments:
+            out = np.empty(self.offsets.size - 1)
+            strand_lengths(np.ascontiguousarray(P, np.float64), np.ascontiguousarray(self.offsets, np.int64), out)
+            return out
+        return self.lengths(P, arc=self.arc_length(P))
+
     def arc_length(self, P):
         """(k,) distance along its strand from the root (strands), or zeros (cards)."""
         if not self.is_strands:
@@ -93,3 +114,51 @@ class PieceStructure:
         seg = self._steps(P)
         s = np.concatenate([[0.0], np.cumsum(seg)])
         return s - s[self.offsets[:-1]][self.piece]
+
+
+class StrandStructure(PieceStructure):
+    """The structure of strands of :class:`Curves`: every curve has a point (Curves checks it), so its segments are
+    the consecutive point pairs of each curve, in order, and everything follows from the offsets. ``piece`` and
+    ``segments`` are built on first use (3.2M points: 50 MB and 30-60 ms of a saved binding's loading that the
+    retarget never needs); :meth:`segment_pairs` and :meth:`segments_where` answer without them."""
+
+    def __init__(self, offsets):
+        offsets = np.asarray(offsets, np.int64)
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "roots", offsets[:-1].copy())
+        object.__setattr__(self, "consecutive", True)
+
+    @cached_property
+    def piece(self):
+        return np.repeat(np.arange(self.offsets.size - 1, dtype=np.int64), np.diff(self.offsets))
+
+    @cached_property
+    def segments(self):
+        a = self._segment_starts()
+        return np.stack([a, a + 1], axis=1)
+
+    def _segment_starts(self, keep=None):
+        """The first point of every segment (of those marked in ``keep (k - 1,) bool``, a mask over the pairs
+        (a, a + 1), when given), ascending: every point but a strand's last."""
+        n = int(self.offsets[-1])
+        keep = np.ones(max(n - 1, 0), bool) if keep is None else keep
+        keep[self.offsets[1:-1] - 1] = False
+        return np.flatnonzero(keep)
+
+    def _segment_of_start(self, a):
+        """The segment index of the pair (a, a + 1), ``a`` on strand c: segment j of strand c joins point j + c to
+        the next."""
+        return a - (np.searchsorted(self.offsets, a, "right") - 1)
+
+    def segment_pairs(self, which):
+        j = np.asarray(which, np.int64)
+        # segment j lies on the strand c with offsets[c] - c <= j < offsets[c + 1] - (c + 1); its first point is j + c
+        firsts = self.offsets - np.arange(self.offsets.size)
+        a = j + (np.searchsorted(firsts, j, "right") - 1)
+        return np.stack([a, a + 1], axis=1)
+
+    def segments_where(self, both, either):
+        if both.size < 2:
+            return np.zeros(0, np.int64)
+        keep = both[:-1] & both[1:] & (either[:-1] | either[1:])
+        return self._segment_of_start(self._segment_starts(keep))

@@ -86,7 +86,7 @@ class HairBinding:
     @cached_property
     def checked_segments(self):
         """(c, 2) the point pairs of ``segments_to_check`` (gathered once per binding)."""
-        return np.ascontiguousarray(self.structure.segments[self.segments_to_check])
+        return np.ascontiguousarray(self.structure.segment_pairs(self.segments_to_check))
 
     # ------------------------------------------------------------------------------------------------
     def apply(self, target_head, *, energy="arap", iterations=20, tol=1e-4, repair=True, repair_rounds=10,
@@ -254,12 +254,11 @@ def _source_queries(skin, cage, structure, tets, P0, h, roots):
         ins = np.zeros(0, np.int64)
     # segments that must stay outside: both ends outside the source skin, near the head, and not already
     # crossing the source skin between their ends (cards may pass an edge through the ear on purpose)
-    seg = structure.segments
     near_pt = np.zeros(P0.shape[0], bool)
     near_pt[candidates] = True
-    seg_check = np.flatnonzero(~inside_src[seg[:, 0]] & ~inside_src[seg[:, 1]] & (near_pt[seg[:, 0]] | near_pt[seg[:, 1]]))
+    seg_check = structure.segments_where(~inside_src, near_pt)
     if seg_check.size:
-        crossing_src = balls.segments_inside(P0, seg[seg_check], tets, 0.5 * h)
+        crossing_src = balls.segments_inside(P0, structure.segment_pairs(seg_check), tets, 0.5 * h)
         seg_check = seg_check[~crossing_src]
     # the depth of inside points: roots (on the scalp, often inside) were measured already
     root_dist = roots.pop("root_dist")

@@ -22,8 +22,8 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
         retest[binding.inside_src] = True
         # tucked points tested where they ended (and not moved since)
         known = ~np.isnan(state["tucked_dist"])
-        inside_after[known] = state["tucked_in"][known]
-        retest[known] = False
+        inside_after[state["tucked"][known]] = state["tucked_in"][known]
+        retest[state["tucked"][known]] = False
         if state["root_in"] is not None:
             # pinned roots do not move after they were placed: their tests then stay final (tucked or not)
             roots = binding.root_points
@@ -40,11 +40,13 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     seg_check = binding.segments_to_check
     tucked = np.flatnonzero(binding.inside_src)
     deeper = 0
-    known_roots = _root_distances(binding, P, state)
+    known_roots = state is not None and state.get("root_dist") is not None
     if tucked.size:
-        dist = np.full(tucked.size, np.nan) if state is None else state["tucked_dist"][tucked]
-        if known_roots is not None:  # tucked roots: their offset from their scalp point bounds their depth
-            dist = np.where(np.isnan(dist), known_roots[tucked], dist)
+        dist = np.full(tucked.size, np.nan)
+        if state is not None:  # the repair's tucked points are QA's but the pinned roots, both ascending
+            dist[np.searchsorted(tucked, state["tucked"])] = state["tucked_dist"]
+        if known_roots:  # tucked roots: their offset from their scalp point bounds their depth
+            dist = np.where(np.isnan(dist), _root_distances(binding, state, tucked), dist)
         miss = np.flatnonzero(np.isnan(dist))
         if miss.size:
             dist[miss] = skin_t.closest(P[tucked[miss]])[0]
@@ -52,7 +54,7 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
         deeper = int((ins & (dist > binding.depth_src[tucked] * scale * (1 + 1e-3) + 1e-9)).sum())
     diag = skin_t.diagonal
     if binding.root_points.size:
-        root_d = np.full(binding.root_points.size, np.nan) if known_roots is None else known_roots[binding.root_points]
+        root_d = state["root_dist"].copy() if known_roots else np.full(binding.root_points.size, np.nan)
         miss = np.flatnonzero(np.isnan(root_d))
         if miss.size:
             root_d[miss] = skin_t.closest(P[binding.root_points[miss]])[0]
@@ -63,7 +65,7 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     else:
         roots = {"on_scalp": 0, "median": 0.0, "max": 0.0, "max_relative_to_diagonal": 0.0,
                  "tolerance": float(binding.params["root_tolerance"] * diag), "off_scalp": 0}
-    lengths = s.lengths(P, arc=s.arc_length(P)) if s.is_strands else s.lengths(P)
+    lengths = s.strand_lengths(P) if s.is_strands else s.lengths(P)
     ok = binding.source_lengths > 0
     ratio = lengths[ok] / binding.source_lengths[ok]
     q = binding.cage.stats
@@ -101,12 +103,14 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
     }
 
 
-def _root_distances(binding, P, state):
-    """(k,) per point: the distance bound of each placed root (its offset from its own scalp point, which bounds its
-    distance to the skin), NaN elsewhere and for roots the repair pushed out or capped at the tolerance (those are
-    measured); None without the repair's state."""
-    if state is None or state.get("root_dist") is None:
-        return None
-    out = np.full(P.shape[0], np.nan)
-    out[binding.root_points] = state["root_dist"]
+def _root_distances(binding, state, idx):
+    """(len(idx),) per point ``idx`` (ascending): the distance bound of each placed root (its offset from its own scalp
+    point, which bounds its distance to the skin), NaN for other points and for roots the repair pushed out or
+    capped at the tolerance (those are measured)."""
+    out = np.full(idx.size, np.nan)
+    roots = binding.root_points  # ascending (strand roots)
+    if roots.size and idx.size:
+        at = np.minimum(np.searchsorted(roots, idx), roots.size - 1)
+        hit = roots[at] == idx
+        out[hit] = state["root_dist"][at[hit]]
     return out

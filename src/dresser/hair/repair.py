@@ -63,17 +63,19 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     t = time.perf_counter()
     # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale
     tucked = np.flatnonzero(binding.inside_src & ~pinned)
-    # inside state and skin distance of tucked points where measured at their final position (NaN: not), for the QA
-    tucked_in = np.zeros(P.shape[0], bool)
-    tucked_dist = np.full(P.shape[0], np.nan)
+    # per tucked point: inside state and skin distance where measured at its final position (NaN: not), for the QA
+    tucked_in = np.zeros(tucked.size, bool)
+    tucked_dist = np.full(tucked.size, np.nan)
 
-    def clamp_depth(P, idx):
-        if idx.size == 0:
+    def clamp_depth(P, at):
+        """Clamp the tucked points ``tucked[at]``; returns how many were too deep."""
+        if at.size == 0:
             return 0
+        idx = tucked[at]
         inside_t = balls.inside_at(P, idx, binding.tets)
-        tucked_in[idx] = inside_t
+        tucked_in[at] = inside_t
         dist, tri, C, _ = skin_t.closest(P[idx])
-        tucked_dist[idx] = dist
+        tucked_dist[at] = dist
         allowed = binding.depth_src[idx] * scale
         deep = inside_t & (dist > allowed * (1 + 1e-6) + 1e-12)
         if deep.any():
@@ -81,10 +83,10 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
             direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
             P[i] = C[deep] - direction * allowed[deep, None]
             moved[i] = True
-            tucked_dist[i] = np.nan
+            tucked_dist[at[deep]] = np.nan
         return int(deep.sum())
 
-    counts["depth_clamped"] = clamp_depth(P, tucked)
+    counts["depth_clamped"] = clamp_depth(P, np.arange(tucked.size))
     P_tucked = P[tucked].copy()
     timings["repair_depth"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -93,7 +95,6 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     # state: starting from the read-back's tests, every step re-tests just those, and the state stays exact.
     outside_src = ~binding.inside_src
     check = binding.candidates[outside_src[binding.candidates] & ~pinned[binding.candidates]]
-    seg = s.segments
     point_in = inside_before.copy()
     seg_in = seg_before.copy()
     retest(binding, P, moved, balls, h, check, point_in, seg_in)
@@ -109,7 +110,8 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         pushes = segment_pushes(binding, P, skin_t, np.flatnonzero(seg_in), h, clearance)
         if pushes is not None:
             uniq, d = pushes
-            ends = np.concatenate([seg[uniq, 0], seg[uniq, 1]])
+            seg = s.segment_pairs(uniq)
+            ends = np.concatenate([seg[:, 0], seg[:, 1]])
             spread.apply_in_place(P, ends, np.concatenate([d, d]), moved)
             counts["segments_pushed"] += int(uniq.size)
         if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
@@ -127,19 +129,19 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance)
         if pushes is not None:
             uniq, d = pushes
+            seg = s.segment_pairs(uniq)
             for end in (0, 1):
-                free = ~pinned[seg[uniq, end]]
-                _add(P, seg[uniq[free], end], d[free], moved)
+                free = ~pinned[seg[:, end]]
+                _add(P, seg[free, end], d[free], moved)
             counts["segments_pushed"] += int(uniq.size)
         if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
     # a push spread along a card can carry a tucked neighbour deeper again: clamp those once more (tucked points
     # end no segment that is checked, and outside points do not move here, so the states above stay exact)
-    carried = tucked[_rows_differ(P[tucked], P_tucked)]
-    counts["depth_clamped"] += clamp_depth(P, carried)
+    counts["depth_clamped"] += clamp_depth(P, np.flatnonzero(_rows_differ(P[tucked], P_tucked)))
     timings["repair_push"] = time.perf_counter() - t
     state = {"point_in": point_in, "seg_in": seg_in, "root_in": root_in, "root_known": root_known, "root_dist": root_dist,
-             "tucked_in": tucked_in, "tucked_dist": tucked_dist}
+             "tucked": tucked, "tucked_in": tucked_in, "tucked_dist": tucked_dist}
     return P, counts, state
 
 def segment_pushes(binding, P, skin_t, crossing, h, gap):
@@ -148,8 +150,8 @@ def segment_pushes(binding, P, skin_t, crossing, h, gap):
     take; None when no sample is inside."""
     if crossing.size == 0:
         return None
-    seg, seg_check = binding.structure.segments, binding.segments_to_check
-    Q, which, _ = segment_samples(P, seg[seg_check[crossing]], 0.5 * h)
+    seg_check = binding.segments_to_check
+    Q, which, _ = segment_samples(P, binding.checked_segments[crossing], 0.5 * h)
     ins = skin_t.inside(Q)
     if not ins.any():
         return None

@@ -121,7 +121,19 @@ def strand_arc(P, offsets, out):
             out[j] = out[j - 1] + np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
 
 
+@njit
+def strand_lengths(P, offsets, out):
+    """out[c] = the length of strand c: its last point's :func:`strand_arc`, summed in the same order."""
+    for c in range(offsets.size - 1):
+        acc = 0.0
+        for j in range(offsets[c] + 1, offsets[c + 1]):
+            e0, e1, e2 = P[j, 0] - P[j - 1, 0], P[j, 1] - P[j - 1, 1], P[j, 2] - P[j - 1, 2]
+            acc = acc + np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        out[c] = acc
+
+
 if not available():
     strand_arc = None
+    strand_lengths = None
     spread_strands = None  # Spreader keeps its numpy passes
     rows_differ = None
