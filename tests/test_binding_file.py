@@ -193,3 +193,54 @@ def test_a_first_version_binding_still_loads(tmp_path):
             z.writestr(f"{k}.npy", buf.getvalue())
     got = binding_file.load(tmp_path / "v1.npz", "hair", {})
     assert (got["m"] != M).nnz == 0 and np.array_equal(got["i"], arrays["a3"]) and got["i"].dtype == np.int64
+
+
+def _mapped(a):
+    """Whether the array ``a`` lies over a memory mapping (its chain of bases reaches an mmap)."""
+    import mmap
+
+    while a is not None:
+        if isinstance(a, mmap.mmap):
+            return True
+        a = a.obj if isinstance(a, memoryview) else getattr(a, "base", None)
+    return False
+
+
+def test_entries_are_aligned_mapped_copy_on_write_and_crc_checked(tmp_path, monkeypatch):
+    """Every entry's data starts on 64 bytes, so a loaded binding's arrays lie over the file's pages: writable, and a
+    write never reaches the file. A flipped byte in an array is still found (its CRC-32, checked on a side thread)
+    and refused in one line; a file written without the alignment is read entry by entry, to the same arrays."""
+    from dresser.errors import FormatError
+
+    rng = np.random.default_rng(5)
+    tree = {"dense": rng.random(30000), "rows": rng.random((7000, 3)), "wide": rng.integers(0, 2 ** 40, 5000),
+            "flags": rng.random(10001) < 0.5}
+    path = tmp_path / "b.npz"
+    with open(path, "wb") as fh:
+        binding_file._write(fh, tree, "hair", {}, None)
+    before = path.read_bytes()
+    with zipfile.ZipFile(path) as z:
+        mapping = binding_file._Mapping.of(path)
+        infos = [i for i in z.infolist() if i.filename.endswith(".npy")]
+        assert infos and all(mapping.array(i) is not None and mapping.crc_ok(i) for i in infos)
+    got = binding_file.load(path, "hair", {})
+    for k, v in tree.items():
+        assert got[k].dtype == v.dtype and got[k].tobytes() == v.tobytes(), k
+        assert _mapped(got[k]) and got[k].flags.writeable and got[k].flags.aligned, k
+    got["dense"][:] = 0.0
+    del got
+    assert path.read_bytes() == before
+    # one flipped bit in the middle of an array's data
+    at = before.index(tree["dense"][12345:12346].tobytes())
+    flipped = bytearray(before)
+    flipped[at] ^= 0x10
+    (tmp_path / "flipped.npz").write_bytes(bytes(flipped))
+    with pytest.raises(FormatError, match="CRC-32"):
+        binding_file.load(tmp_path / "flipped.npz", "hair", {})
+    # as files were written before the alignment: read, not mapped, the same bits
+    monkeypatch.setattr(binding_file, "_alignment_extra", lambda *a: b"")
+    with open(tmp_path / "plain.npz", "wb") as fh:
+        binding_file._write(fh, tree, "hair", {}, None)
+    got = binding_file.load(tmp_path / "plain.npz", "hair", {})
+    assert not any(_mapped(a) for a in got.values())
+    assert all(got[k].tobytes() == v.tobytes() for k, v in tree.items())

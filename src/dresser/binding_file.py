@@ -25,7 +25,10 @@ from __future__ import annotations
 import importlib
 import io as _io
 import json
+import mmap
+import struct
 import zipfile
+import zlib
 
 import numpy as np
 import scipy.sparse as sp
@@ -282,10 +285,27 @@ def _write(fileobj, binding, kind, inputs, options):
             arr = enc.arrays[key]
             info = zipfile.ZipInfo(f"{key}.npy", (1980, 1, 1, 0, 0, 0))
             # stored, not deflated: a 3.2M-point groom's binding is 385-428 MB either way within 40 %, and inflating
-            # it took 1.2 s of every run that loads it (reading stored entries is a copy)
+            # it took 1.2 s of every run that loads it; stored entries are mapped, not even copied (see load)
             info.compress_type = zipfile.ZIP_STORED
-            with z.open(info, "w", force_zip64=arr.nbytes > 2**31 - 2**20) as out:
+            zip64 = arr.nbytes > 2**31 - 2**20
+            info.extra = _alignment_extra(fileobj.tell(), len(info.filename.encode("ascii")), zip64)
+            with z.open(info, "w", force_zip64=zip64) as out:
                 np.lib.format.write_array(out, arr, allow_pickle=False)
+
+
+#: the data of every entry starts at a multiple of this in the file (a .npy header pads the data to 64 bytes from
+#: the entry's start; the zip's local header before it is padded here), so that the arrays can be mapped as they are
+_ALIGN = 64
+#: the extra field that pads a local header (the id zipalign uses; zip readers skip extra fields they do not know)
+_PAD_ID = 0xD935
+
+
+def _alignment_extra(offset, name_length, zip64):
+    """The extra field that puts the data of an entry whose local header starts at ``offset`` on :data:`_ALIGN`: the
+    local header is 30 bytes, the name, this field (4 + n bytes), and zipfile's zip64 field (20 bytes) if any."""
+    end = offset + 30 + name_length + 4 + (20 if zip64 else 0)
+    n = -end % _ALIGN
+    return struct.pack("<HH", _PAD_ID, n) + bytes(n)
 
 
 def save(path, binding, kind, inputs, *, options=None, protect=()):
@@ -340,6 +360,7 @@ def load(path, kind, inputs, *, options=None):
     the object read from it)} must have the digests it recorded, and ``options`` the options it was made with.
     The arrays are read entry by entry straight into their arrays (the zip's CRC checked), never the whole file at
     once."""
+    given = path
     z, path = _open_zip(path)
     with z:
         meta = _meta(z, path)
@@ -360,28 +381,100 @@ def load(path, kind, inputs, *, options=None):
         objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
         arrays = {}
         dec = _Decoder(path, arrays, objects)
-
-        def read(names):
-            for name in names:
-                try:
-                    with z.open(name) as f:
-                        arrays[name[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
-                except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
-                    raise FormatError(path, f"array {name}: {e}") from None
-
-        entries = [n for n in z.namelist() if n.endswith(".npy")]
-        # the factorizations first: each is factored on a side thread while the other entries are read (cholespy
-        # holds the interpreter lock for much of it, so the overlap is partial; never slower, measured)
-        factors = _factor_nodes(meta.get("tree"))
-        first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
-        read([n for n in entries if n in first])
+        mapped = None if isinstance(given, (bytes, bytearray)) else _Mapping.of(path)
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factor") as side:
+        with ThreadPoolExecutor(max_workers=2, thread_name_prefix="dresser-load") as side:
+            checks = []
+
+            def read(names):
+                for name in names:
+                    a = mapped.array(z.getinfo(name)) if mapped is not None else None
+                    if a is not None:  # mapped: its CRC is checked on a side thread (zlib releases the lock)
+                        arrays[name[:-4]] = a
+                        checks.append((name, side.submit(mapped.crc_ok, z.getinfo(name))))
+                        continue
+                    try:
+                        with z.open(name) as f:
+                            arrays[name[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
+                    except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
+                        raise FormatError(path, f"array {name}: {e}") from None
+
+            entries = [n for n in z.namelist() if n.endswith(".npy")]
+            # the factorizations first: each is factored on a side thread while the other entries are read and the
+            # tree decoded (cholespy holds the interpreter lock for much of it, so the overlap is partial)
+            factors = _factor_nodes(meta.get("tree"))
+            first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
+            read([n for n in entries if n in first])
             for node in factors:
                 dec.pending[id(node)] = side.submit(dec.factor, node)
             read([n for n in entries if n not in first])
-            return dec(meta["tree"])
+            binding = dec(meta["tree"])
+            for name, ok in checks:
+                if not ok.result():
+                    raise FormatError(path, f"array {name}: damaged (its CRC-32 differs)")
+            return binding
+
+
+class _Mapping:
+    """A binding file mapped into memory: its stored, aligned entries become arrays over the file's pages (no copy,
+    no fresh memory; reading 246 MB of entries took 0.2-1.9 s here, mostly the first touch of fresh pages).
+    Copy-on-write: the arrays are writable as read ones are, and a write never reaches the file. A file replaced
+    while mapped keeps its old contents mapped (bindings are saved by rename)."""
+
+    def __init__(self, buf):
+        self.buf = buf
+
+    @classmethod
+    def of(cls, path):
+        """The mapping of the binding file ``path`` (None where it cannot be mapped: then every entry is read)."""
+        try:
+            with open(path, "rb") as f:
+                return cls(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY))
+        except (OSError, ValueError):
+            return None
+
+    def _span(self, info):
+        """(start, end) of the entry's stored bytes in the file, or None where they are not plainly there."""
+        if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1:
+            return None
+        h = info.header_offset
+        if h + 30 > len(self.buf) or self.buf[h:h + 4] != b"PK\x03\x04":
+            return None
+        name_length, extra_length = struct.unpack("<HH", self.buf[h + 26:h + 30])
+        start = h + 30 + name_length + extra_length
+        end = start + info.file_size
+        return (start, end) if end <= len(self.buf) else None
+
+    def array(self, info):
+        """The entry ``info`` (a .npy) as an array over the mapping, or None where it is not a plain aligned array
+        (written before entries were aligned, compressed, or with a header this does not read): read it then."""
+        span = self._span(info)
+        if span is None:
+            return None
+        start, end = span
+        f = _io.BytesIO(self.buf[start:min(end, start + 65536)])
+        try:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+            else:
+                return None
+        except (ValueError, SyntaxError, EOFError):
+            return None  # read, to fail there with the reader's own words
+        offset = start + f.tell()
+        count = int(np.prod(shape, dtype=np.int64))
+        if dtype.hasobject or offset % max(dtype.alignment, 1) or offset % _ALIGN or \
+                offset + count * dtype.itemsize != end:
+            return None
+        a = np.frombuffer(self.buf, dtype, count, offset)
+        return a.reshape(shape, order="F" if fortran else "C")
+
+    def crc_ok(self, info):
+        start, end = self._span(info)
+        return zlib.crc32(memoryview(self.buf)[start:end]) & 0xFFFFFFFF == info.CRC
 
 
 def _dicts(tree):
