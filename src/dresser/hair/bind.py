@@ -186,21 +186,21 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         cage, timings["cage"] = caged.result()
     if progress is not None:
         progress("cage")
+    t = time.perf_counter()
+    W, tets, reassigned = embed(cage, P0, cage.point_simplex)
+    timings["embed"] = time.perf_counter() - t
+    if progress is not None:
+        progress("embed")
+    # the factorization runs beside the source queries below (cholespy holds the interpreter lock for much of it, so
+    # the overlap is partial; started before the embedding instead, it held up the embedding's kernels: no faster)
 
     def factorize():
         t = time.perf_counter()
         solver = ArapSolver.build(cage.X, cage.T, np.arange(cage.n_head))
         return solver, time.perf_counter() - t
 
-    # the factorization runs beside the embedding and the source queries (cholespy holds the interpreter lock for
-    # much of it, so it overlaps best with the compiled kernels, which release it)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factorize") as side:
         factorized = side.submit(factorize)
-        t = time.perf_counter()
-        W, tets, reassigned = embed(cage, P0, cage.point_simplex)
-        timings["embed"] = time.perf_counter() - t
-        if progress is not None:
-            progress("embed")
         t = time.perf_counter()
         source = _source_queries(skin, cage, structure, tets, P0, h, roots)
         timings["source_queries"] = time.perf_counter() - t
