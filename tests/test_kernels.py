@@ -303,6 +303,11 @@ def test_the_strand_spread_kernel_keeps_what_the_numpy_passes_keep():
         reference = P + sp_._strand_moves(P.shape[0], idx, delta)
         assert np.array_equal(compiled, reference)
         assert not np.shares_memory(compiled, P)
+        # arc lengths scaled where compared (the repair's head scale) move as a scaled copy of them does
+        scaled = Spreader(s, coords, radius, pinned=pinned, scale=1.37)
+        assert np.array_equal(scaled.apply(P, idx, delta), Spreader(s, coords * 1.37, radius, pinned=pinned).apply(
+            P, idx, delta))
+        assert np.array_equal(scaled.apply(P, idx, delta), P + scaled._strand_moves(P.shape[0], idx, delta))
 
 
 def test_ball_kernels_are_their_numpy_twins():

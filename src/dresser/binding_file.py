@@ -45,9 +45,10 @@ KINDS = ("hair", "garment")
 #: numpy scalar and type objects a tree may name
 _NP_TYPES = {t.__name__: t for t in (np.float64, np.float32, np.int64, np.int32, np.int16, np.int8, np.uint8,
                                       np.uint32, np.uint64, np.bool_)}
-#: fields not stored (rebuilt on use or only needed while binding)
+#: fields not stored (rebuilt on use or only needed while binding: the cage's tetrahedralization, and the simplex of
+#: every hair point in it, which locate the points once; 3.2M points: 13 MB of the file and 26 MB when loaded)
 _SKIP = {("dresser.geometry.surface", "Surface"): {"_trees"},
-         ("dresser.cage.build_cage", "Cage"): {"tri"}}
+         ("dresser.cage.build_cage", "Cage"): {"tri", "point_simplex"}}
 
 
 #: arrays from this many entries on are stored in a smaller lossless form where one fits (see _Encoder.node)

@@ -6,6 +6,8 @@ piece with a smooth (raised-cosine) falloff, so curves and cloth stay smooth; pi
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -17,14 +19,25 @@ def falloff(d, radius):
 
 
 class Spreader:
-    """Spreads displacements of chosen points to their neighbours (same piece, within ``radius``)."""
+    """Spreads displacements of chosen points to their neighbours (same piece, within ``radius``).
 
-    def __init__(self, structure, coords, radius, pinned=None):
+    ``coords``: arc lengths (strands) or rest positions (cards); for strands, ``scale`` multiplies the arc lengths
+    (the compiled spread forms each product where it needs it, so no scaled copy of the groom's arcs is made)."""
+
+    def __init__(self, structure, coords, radius, pinned=None, scale=1.0):
         self.s = structure
-        self.coords = coords  # arc length (strands) or rest positions (cards)
+        self._coords = coords
+        self.scale = scale
+        if scale != 1.0 and not structure.is_strands:
+            raise ValueError("a scale applies to the arc lengths of strands only")
         self.radius = radius
-        self.pinned = np.zeros(structure.piece.size, bool) if pinned is None else pinned
+        self.pinned = np.zeros(coords.shape[0], bool) if pinned is None else pinned
         self._tree = None if structure.is_strands else cKDTree(coords)
+
+    @cached_property
+    def coords(self):
+        """The arc lengths times the scale (strands), or the rest positions (cards)."""
+        return self._coords * self.scale if self.scale != 1.0 else self._coords
 
     def neighbours(self, i):
         if self.s.is_strands:
@@ -55,7 +68,7 @@ class Spreader:
             from ..kernels.spread import spread_strands
 
             if spread_strands is not None:  # compiled (dresser.kernels.spread): only the points reached are written
-                spread_strands(P, self.s, self.coords, self.pinned, self.radius, idx, delta, moved)
+                spread_strands(P, self.s, self._coords, self.pinned, self.radius, idx, delta, moved, self.scale)
                 return
             move = self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
         else:

@@ -17,7 +17,8 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     moved = np.zeros(P.shape[0], bool)  # points moved since the last retest (P is moved in place)
     pinned = np.zeros(P.shape[0], bool)
     pinned[binding.root_points] = True
-    coords = binding.source_arc * scale if s.is_strands else P.copy()
+    # strands: the source arc lengths, scaled where compared (see Spreader); cards: their read-back positions
+    coords, arc_scale = (binding.source_arc, scale) if s.is_strands else (P.copy(), 1.0)
     radius = binding.params["falloff"] * h
     clearance = binding.params["clearance"] * h
     root_in = root_known = root_dist = None
@@ -55,10 +56,10 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
             if again.size:
                 target[again] += push_out(skin_t, target[again], 1e-4 * skin_t.diagonal, filled=True)
         delta = target - P[binding.root_points]
-        free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned))
+        free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned), scale=arc_scale)
         free_roots.apply_in_place(P, binding.root_points, delta, moved)
         counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
-    spread = Spreader(s, coords, radius, pinned=pinned)
+    spread = Spreader(s, coords, radius, pinned=pinned, scale=arc_scale)
     timings["repair_roots"] = time.perf_counter() - t
     t = time.perf_counter()
     # (b) points tucked inside the source skin: no deeper than their source depth times the head's scale

@@ -19,11 +19,12 @@ _NONE = np.iinfo(np.int64).max
 
 
 @njit
-def strand_moves(P, idx, order, delta, mag, piece, offsets, coords, pinned, radius, longest, moved):
+def strand_moves(P, idx, order, delta, mag, strand_of, offsets, coords, scale, pinned, radius, longest, moved):
     """Add to ``P`` (in place) the spread of the displacements ``delta (n, 3)`` (norms ``mag``) of the points
-    ``idx (n,)``, visited strand by strand (``order``: the offenders grouped by strand, in their own order within a
-    strand; only offenders of one strand reach the same points). ``longest``: the most points of a strand;
-    ``moved[j]`` is set where point j gets a nonzero displacement. Returns the number of points reached.
+    ``idx (n,)`` (on the strands ``strand_of (n,)``), visited strand by strand (``order``: the offenders grouped by
+    strand, in their own order within a strand; only offenders of one strand reach the same points). Distances along
+    a strand are those of ``coords * scale`` (each product as numpy forms it). ``longest``: the most points of a
+    strand; ``moved[j]`` is set where point j gets a nonzero displacement. Returns the number of points reached.
 
     A candidate's pass is ``key`` = 0 (the offender itself), 2^40 + m (offset +m) or 2^41 + m (offset -m)."""
     n = idx.size
@@ -35,10 +36,10 @@ def strand_moves(P, idx, order, delta, mag, piece, offsets, coords, pinned, radi
     n_touched = 0
     g = 0
     while g < n:
-        strand = piece[idx[order[g]]]
+        strand = strand_of[order[g]]
         a, b = offsets[strand], offsets[strand + 1]
         h = g
-        while h < n and piece[idx[order[h]]] == strand:
+        while h < n and strand_of[order[h]] == strand:
             h += 1
         for o in range(g, h):
             i = order[o]
@@ -55,7 +56,7 @@ def strand_moves(P, idx, order, delta, mag, piece, offsets, coords, pinned, radi
                         off += 1
                         if j < a or j >= b:
                             break
-                        dist = abs(coords[j] - coords[c])
+                        dist = abs(coords[j] * scale - coords[c] * scale)
                         if not dist < radius:
                             break
                         x = min(max(dist / radius, 0.0), 1.0)
@@ -88,18 +89,18 @@ def strand_moves(P, idx, order, delta, mag, piece, offsets, coords, pinned, radi
     return n_touched
 
 
-def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved):
+def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved, scale=1.0):
     """Add the spread displacements of the points ``idx`` to ``P (k, 3)`` in place, marking ``moved`` (see
-    :func:`strand_moves`); returns the number of points reached."""
+    :func:`strand_moves`; arc lengths ``coords * scale``); returns the number of points reached."""
     idx = np.ascontiguousarray(idx, np.int64)
     delta = np.ascontiguousarray(delta, np.float64).reshape(-1, 3)
-    piece = np.ascontiguousarray(structure.piece, np.int64)
     offsets = np.ascontiguousarray(structure.offsets, np.int64)
-    order = np.argsort(piece[idx], kind="stable")
+    strand_of = np.searchsorted(offsets, idx, "right") - 1  # the offenders' strands (no per-point strand array)
+    order = np.argsort(strand_of, kind="stable")
     mag = np.linalg.norm(delta, axis=1)
     longest = int(np.diff(offsets).max()) if offsets.size > 1 else 1
-    return strand_moves(P, idx, order, delta, mag, piece, offsets, np.ascontiguousarray(coords, np.float64),
-                        np.ascontiguousarray(pinned, bool), float(radius), max(longest, 1), moved)
+    return strand_moves(P, idx, order, delta, mag, strand_of, offsets, np.ascontiguousarray(coords, np.float64),
+                        float(scale), np.ascontiguousarray(pinned, bool), float(radius), max(longest, 1), moved)
 
 
 @njit
