@@ -20,7 +20,6 @@ stay exact everywhere else, and the report shows the residual where they gave wa
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..cage.quality import grow_rings
 
@@ -122,6 +121,8 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
             e += wp * float((D * D).sum())
             grad[pen] += 2.0 * wp * D
         return e, grad.ravel()
+
+    from scipy.optimize import minimize  # here, not at import: 50 ms of every hair run, and only 'flipfree' needs it
 
     z = X[var].ravel().copy()
     d_min = float(np.linalg.det(jacobians(X[var])).min())

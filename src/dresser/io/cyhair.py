@@ -127,22 +127,23 @@ def write(path, curves, **options):
     header = _HEADER.pack(b"HAIR", n, k, flags, int(d.get("segments", int(seg[0]) if uniform else 0)),
                           float(d.get("thickness", 1.0)), float(d.get("transparency", 0.0)), *color_d[:3],
                           info_b.ljust(88, b"\x00"))
+    # the arrays are written as they are (no bytes copies: a 3.2M-point groom's positions are 38 MB)
     if write_segments:
-        arrays.append(seg.astype("<u2").tobytes())
+        arrays.append(seg.astype("<u2"))
     P32 = np.ascontiguousarray(curves.P, "<f4")
-    arrays.append(P32.tobytes())
+    arrays.append(P32)
     if flags & _THICKNESS:
-        arrays.append(np.ascontiguousarray(width, "<f4").tobytes())
+        arrays.append(np.ascontiguousarray(width, "<f4"))
     if flags & _TRANSPARENCY:
-        arrays.append(np.ascontiguousarray(trans, "<f4").tobytes())
+        arrays.append(np.ascontiguousarray(trans, "<f4"))
     if flags & _COLOR:
-        arrays.append(np.ascontiguousarray(color[:, :3], "<f4").tobytes())
+        arrays.append(np.ascontiguousarray(color[:, :3], "<f4"))
     with open(path, "wb") as fh:
         fh.write(header)
         for a in arrays:
-            fh.write(a)
+            fh.write(memoryview(a).cast("B"))
     lost = []
-    if not np.array_equal(P32, curves.P):  # compared as float64: exactly when float32 held every value
+    if not _held_exactly(P32, curves.P):
         lost.append("float64 precision of positions (.hair stores float32)")
     if color is not None and color.ndim == 2 and color.shape[1] > 3:
         lost.append("colour alpha (.hair stores RGB)")
@@ -152,3 +153,10 @@ def write(path, curves, **options):
     if len(info.encode("latin-1", errors="replace")) > 87:
         lost.append("file information beyond 87 characters")
     return lost
+
+
+def _held_exactly(P32, P, rows=1 << 16):
+    """Whether float32 held every value of ``P`` (compared as float64, NaN never equal), block by block: no
+    float64 copy of the whole groom."""
+    return P32.shape == P.shape and all(np.array_equal(P32[i:i + rows], P[i:i + rows])
+                                        for i in range(0, P.shape[0], rows))
