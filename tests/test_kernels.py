@@ -308,6 +308,15 @@ def test_the_strand_spread_kernel_keeps_what_the_numpy_passes_keep():
         assert np.array_equal(scaled.apply(P, idx, delta), Spreader(s, coords * 1.37, radius, pinned=pinned).apply(
             P, idx, delta))
         assert np.array_equal(scaled.apply(P, idx, delta), P + scaled._strand_moves(P.shape[0], idx, delta))
+        # distance bounds follow the moves: lowered by each moved point's displacement plus the margin, elsewhere kept
+        bounds = rng.random(P.shape[0])
+        bounds[::7] = np.nan
+        Q, got = P.copy(), bounds.copy()
+        sp_.apply_in_place(Q, idx, delta, np.zeros(P.shape[0], bool), got, 1e-9)
+        step = np.linalg.norm(Q - P, axis=1)
+        moved_ = step > 0
+        assert moved_.any() and np.array_equal(got[~moved_], bounds[~moved_], equal_nan=True)
+        assert np.allclose(got[moved_], bounds[moved_] - step[moved_] - 1e-9, rtol=0, atol=1e-15, equal_nan=True)
 
 
 def test_ball_kernels_are_their_numpy_twins():

@@ -58,8 +58,10 @@ class Spreader:
         self.apply_in_place(P, idx, delta)
         return P
 
-    def apply_in_place(self, P, idx, delta, moved=None):
-        """Move ``P`` itself as :meth:`apply` would; ``moved (k,) bool``: set where a point gets a nonzero move."""
+    def apply_in_place(self, P, idx, delta, moved=None, bounds=None, margin=0.0):
+        """Move ``P`` itself as :meth:`apply` would; ``moved (k,) bool``: set where a point gets a nonzero move;
+        ``bounds (k,)``: lower bounds of the points' distances to a surface, lowered by each nonzero move's length
+        plus ``margin`` (the rounding of the move), so that they still bound the distances where the points went."""
         if len(idx) == 0:
             return
         if moved is None:
@@ -68,12 +70,17 @@ class Spreader:
             from ..kernels.spread import spread_strands
 
             if spread_strands is not None:  # compiled (dresser.kernels.spread): only the points reached are written
-                spread_strands(P, self.s, self._coords, self.pinned, self.radius, idx, delta, moved, self.scale)
+                spread_strands(P, self.s, self._coords, self.pinned, self.radius, idx, delta, moved, self.scale,
+                               bounds, margin)
                 return
             move = self._strand_moves(P.shape[0], np.asarray(idx), np.asarray(delta))
         else:
             move = self._card_moves(P.shape[0], idx, delta)
-        moved |= (move[:, 0] != 0) | (move[:, 1] != 0) | (move[:, 2] != 0)
+        now = (move[:, 0] != 0) | (move[:, 1] != 0) | (move[:, 2] != 0)
+        moved |= now
+        if bounds is not None:
+            rows = np.flatnonzero(now)
+            bounds[rows] -= np.sqrt(np.einsum("ij,ij->i", move[rows], move[rows])) + margin
         P += move
 
     def _card_moves(self, k, idx, delta):

@@ -67,6 +67,13 @@ class CellBalls:
         if self._point_lb is not None:
             self._point_lb[idx] = np.nan
 
+    @property
+    def point_bounds(self):
+        """(k,) the remembered lower bounds of the points' distances to the surface (NaN: not known), or None when
+        nothing is remembered. A caller that moves a point lowers its bound by the distance moved (the ball of the
+        lowered radius around the new position lies in the old empty ball) or forgets it (:meth:`forget`)."""
+        return self._point_lb
+
     def _measure(self, d, ins, X, need):
         """Distance and status of the points ``X[need]`` (distinct indices whose entries are unknown)."""
         if need.size:

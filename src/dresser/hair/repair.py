@@ -21,6 +21,12 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
     coords, arc_scale = (binding.source_arc, scale) if s.is_strands else (P.copy(), 1.0)
     radius = binding.params["falloff"] * h
     clearance = binding.params["clearance"] * h
+    # the remembered distance bounds of the tested points are lowered by every move (plus its rounding), so a point
+    # that moved less than its bound is still on the same side: only the others are tested again (see retest)
+    bounds = balls.point_bounds
+    # (the hair lies in the deformed cage, and moves a few edge lengths at most: the rounding of a move is below this)
+    extent = float(np.abs(balls.V).max()) if balls.V is not None else float(np.abs(P).max(initial=0.0))
+    margin = 1e-9 * h + 16 * np.finfo(np.float64).eps * (extent + 10 * h)
     root_in = root_known = root_dist = None
     t = time.perf_counter()
     # (a) roots back onto the target scalp at the same surface location and proportional offset
@@ -57,7 +63,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
                 target[again] += push_out(skin_t, target[again], 1e-4 * skin_t.diagonal, filled=True)
         delta = target - P[binding.root_points]
         free_roots = Spreader(s, coords, radius, pinned=np.zeros_like(pinned), scale=arc_scale)
-        free_roots.apply_in_place(P, binding.root_points, delta, moved)
+        free_roots.apply_in_place(P, binding.root_points, delta, moved, bounds, margin)
         counts["roots_moved"] = int((np.linalg.norm(delta, axis=1) > 0).sum())
     spread = Spreader(s, coords, radius, pinned=pinned, scale=arc_scale)
     timings["repair_roots"] = time.perf_counter() - t
@@ -84,6 +90,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
             direction = (C[deep] - P[i]) / np.maximum(dist[deep], 1e-300)[:, None]
             P[i] = C[deep] - direction * allowed[deep, None]
             moved[i] = True
+            balls.forget(i)
             tucked_dist[at[deep]] = np.nan
         return int(deep.sum())
 
@@ -103,17 +110,17 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         bad = check[point_in[check]]
         if k == rounds - 1 and bad.size:
             # last round: move what is still inside on its own, with a larger gap
-            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved)
+            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved, bounds, margin)
             counts["points_pushed"] += int(bad.size)
         elif bad.size:
-            spread.apply_in_place(P, bad, push_out(skin_t, P[bad], clearance), moved)
+            spread.apply_in_place(P, bad, push_out(skin_t, P[bad], clearance), moved, bounds, margin)
             counts["points_pushed"] += int(bad.size)
         pushes = segment_pushes(binding, P, skin_t, np.flatnonzero(seg_in), h, clearance)
         if pushes is not None:
             uniq, d = pushes
             seg = s.segment_pairs(uniq)
             ends = np.concatenate([seg[:, 0], seg[:, 1]])
-            spread.apply_in_place(P, ends, np.concatenate([d, d]), moved)
+            spread.apply_in_place(P, ends, np.concatenate([d, d]), moved, bounds, margin)
             counts["segments_pushed"] += int(uniq.size)
         if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
@@ -125,7 +132,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         if not bad.size and not crossing.size:
             break
         if bad.size:
-            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved)
+            _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved, bounds, margin)
             counts["points_pushed"] += int(bad.size)
         pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance)
         if pushes is not None:
@@ -133,7 +140,7 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
             seg = s.segment_pairs(uniq)
             for end in (0, 1):
                 free = ~pinned[seg[:, end]]
-                _add(P, seg[free, end], d[free], moved)
+                _add(P, seg[free, end], d[free], moved, bounds, margin)
             counts["segments_pushed"] += int(uniq.size)
         if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
@@ -172,8 +179,14 @@ def retest(binding, P, moved, balls, h, check, point_in, seg_in):
     moved[:] = False
     if not dirty.any():
         return False
-    balls.forget(np.flatnonzero(dirty))
+    # a moved point whose lowered bound is still positive cannot have crossed the skin: it keeps its state and bound
+    # (3.2M points: most of the ~1M points the roots' placement moves); the others are tested afresh
+    bounds = balls.point_bounds
+    moved_idx = np.flatnonzero(dirty)
+    balls.forget(moved_idx if bounds is None else moved_idx[~(bounds[moved_idx] > 0)])
     recheck = check[dirty[check]]
+    if bounds is not None:
+        recheck = recheck[np.isnan(bounds[recheck])]
     point_in[recheck] = balls.inside_at(P, recheck, binding.tets, remember=True)
     seg = binding.checked_segments
     sd = np.flatnonzero(dirty[seg[:, 0]] | dirty[seg[:, 1]])
@@ -187,11 +200,17 @@ def segments_inside(binding, P, balls, h, which_checked):
 
 # ------------------------------------------------------------------------------------------------
 
-def _add(P, rows, d, moved):
-    """``P[rows] += d`` (numpy's semantics: a row listed twice takes one of its sums), marking the rows that changed."""
+def _add(P, rows, d, moved, bounds=None, margin=0.0):
+    """``P[rows] += d`` (numpy's semantics: a row listed twice takes one of its sums), marking the rows that changed
+    and lowering their distance ``bounds`` by how far they went (plus ``margin``)."""
     old = P[rows]
     P[rows] = old + d
-    moved[rows[_rows_differ(np.ascontiguousarray(P[rows]), np.ascontiguousarray(old))]] = True
+    new = np.ascontiguousarray(P[rows])
+    changed = _rows_differ(new, np.ascontiguousarray(old))
+    moved[rows[changed]] = True
+    if bounds is not None and changed.any():
+        step = new[changed] - old[changed]
+        bounds[rows[changed]] -= np.sqrt(np.einsum("ij,ij->i", step, step)) + margin
 
 
 def _rows_differ(A, B):

@@ -19,15 +19,19 @@ _NONE = np.iinfo(np.int64).max
 
 
 @njit
-def strand_moves(P, idx, order, delta, mag, strand_of, offsets, coords, scale, pinned, radius, longest, moved):
+def strand_moves(P, idx, order, delta, mag, strand_of, offsets, coords, scale, pinned, radius, longest, moved,
+                 bounds, margin):
     """Add to ``P`` (in place) the spread of the displacements ``delta (n, 3)`` (norms ``mag``) of the points
     ``idx (n,)`` (on the strands ``strand_of (n,)``), visited strand by strand (``order``: the offenders grouped by
     strand, in their own order within a strand; only offenders of one strand reach the same points). Distances along
     a strand are those of ``coords * scale`` (each product as numpy forms it). ``longest``: the most points of a
-    strand; ``moved[j]`` is set where point j gets a nonzero displacement. Returns the number of points reached.
+    strand; ``moved[j]`` is set where point j gets a nonzero displacement, and (when ``bounds`` is not empty)
+    ``bounds[j]``, a lower bound of point j's distance to a surface, drops by the displacement's length plus
+    ``margin`` (so it still bounds the distance from where the point went). Returns the number of points reached.
 
     A candidate's pass is ``key`` = 0 (the offender itself), 2^40 + m (offset +m) or 2^41 + m (offset -m)."""
     n = idx.size
+    track = bounds.size > 0
     big = np.int64(1) << 40
     best = np.zeros(longest)
     key = np.full(longest, _NONE, np.int64)
@@ -80,6 +84,9 @@ def strand_moves(P, idx, order, delta, mag, strand_of, offsets, coords, scale, p
             if key[t] != _NONE:
                 if move[t, 0] != 0.0 or move[t, 1] != 0.0 or move[t, 2] != 0.0:
                     moved[a + t] = True
+                    if track:
+                        bounds[a + t] -= np.sqrt(move[t, 0] * move[t, 0] + move[t, 1] * move[t, 1]
+                                                 + move[t, 2] * move[t, 2]) + margin
                 for d in range(3):
                     P[a + t, d] += move[t, d]
                     move[t, d] = 0.0
@@ -89,9 +96,9 @@ def strand_moves(P, idx, order, delta, mag, strand_of, offsets, coords, scale, p
     return n_touched
 
 
-def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved, scale=1.0):
-    """Add the spread displacements of the points ``idx`` to ``P (k, 3)`` in place, marking ``moved`` (see
-    :func:`strand_moves`; arc lengths ``coords * scale``); returns the number of points reached."""
+def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved, scale=1.0, bounds=None, margin=0.0):
+    """Add the spread displacements of the points ``idx`` to ``P (k, 3)`` in place, marking ``moved`` and lowering
+    ``bounds`` (see :func:`strand_moves`; arc lengths ``coords * scale``); returns the number of points reached."""
     idx = np.ascontiguousarray(idx, np.int64)
     delta = np.ascontiguousarray(delta, np.float64).reshape(-1, 3)
     offsets = np.ascontiguousarray(structure.offsets, np.int64)
@@ -100,7 +107,8 @@ def spread_strands(P, structure, coords, pinned, radius, idx, delta, moved, scal
     mag = np.linalg.norm(delta, axis=1)
     longest = int(np.diff(offsets).max()) if offsets.size > 1 else 1
     return strand_moves(P, idx, order, delta, mag, strand_of, offsets, np.ascontiguousarray(coords, np.float64),
-                        float(scale), np.ascontiguousarray(pinned, bool), float(radius), max(longest, 1), moved)
+                        float(scale), np.ascontiguousarray(pinned, bool), float(radius), max(longest, 1), moved,
+                        np.zeros(0) if bounds is None else bounds, float(margin))
 
 
 @njit
