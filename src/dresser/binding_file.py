@@ -2,8 +2,8 @@
 
 A binding file is a zip (``.npz``) that cannot run code: ``binding.json`` (the format's version, the kind, the
 SHA-256 digests of the input files it was made from, and the binding as a tree of plain JSON) and one ``.npy``
-entry per array (read with ``allow_pickle=False``: numbers only, never Python objects). Never pickle: binding files
-travel between machines.
+entry per array (read with ``allow_pickle=False``: numbers only, never Python objects), stored with its data on 64
+bytes so that loading maps the file instead of reading it. Never pickle: binding files travel between machines.
 
 The tree encodes the binding's objects field by field: numpy arrays and scipy sparse matrices by reference to their
 entries, numbers with their numpy type, tuples, lists and dicts (keys encoded the same way), dresser's own data
@@ -359,8 +359,8 @@ def read_meta(path):
 def load(path, kind, inputs, *, options=None):
     """The binding saved at ``path``, checked against the files it was made from: ``inputs`` {name: (file path,
     the object read from it)} must have the digests it recorded, and ``options`` the options it was made with.
-    The arrays are read entry by entry straight into their arrays (the zip's CRC checked), never the whole file at
-    once."""
+    The stored entries are mapped (see :class:`_Mapping`; their CRC-32s checked on a side thread before this returns);
+    others are read entry by entry straight into their arrays (the zip's CRC checked), never the whole file at once."""
     given = path
     z, path = _open_zip(path)
     with z:
