@@ -281,7 +281,7 @@ def test_the_strand_spread_kernel_keeps_what_the_numpy_passes_keep():
     across many points: the compiled spread moves every point exactly as the numpy passes do."""
     from dresser.geometry.pieces import PieceStructure
     from dresser.geometry.pushout import Spreader
-    from dresser.kernels import available
+    from dresser.kernels import available, spread
     from dresser.model import Curves
 
     if not available():
@@ -317,6 +317,13 @@ def test_the_strand_spread_kernel_keeps_what_the_numpy_passes_keep():
         moved_ = step > 0
         assert moved_.any() and np.array_equal(got[~moved_], bounds[~moved_], equal_nan=True)
         assert np.allclose(got[moved_], bounds[moved_] - step[moved_] - 1e-9, rtol=0, atol=1e-15, equal_nan=True)
+        saved, spread.spread_strands = spread.spread_strands, None  # the numpy passes lower them the same
+        try:
+            Q2, got2 = P.copy(), bounds.copy()
+            sp_.apply_in_place(Q2, idx, delta, np.zeros(P.shape[0], bool), got2, 1e-9)
+        finally:
+            spread.spread_strands = saved
+        assert np.array_equal(Q2, Q) and np.allclose(got2, got, rtol=0, atol=1e-15, equal_nan=True)
 
 
 def test_ball_kernels_are_their_numpy_twins():
