@@ -140,6 +140,12 @@ def test_a_saved_strand_binding_gives_the_same_bytes_and_leaves_out_what_it_rebu
     proc = _cli(*argv, "-o", tmp_path / "loaded.tfx", "--binding", tmp_path / "b.npz")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "loaded.tfx").read_bytes() == (tmp_path / "fresh.tfx").read_bytes()
+    # another groom (its digest is checked beside the loading): refused as such, before the binding is used
+    other = list(argv)
+    other[4] = data / "hair/tressfx_head_max4/hair_free_16_guide.tfx"
+    proc = _cli(*other, "-o", tmp_path / "other.tfx", "--binding", tmp_path / "b.npz")
+    assert proc.returncode == 2 and "was made from another hair" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "other.tfx").exists()
 
 
 def test_arrays_come_back_bit_for_bit_from_their_smaller_forms(tmp_path):
