@@ -35,7 +35,7 @@ import scipy.sparse as sp
 
 from .deform.arap import ArapSolver
 from .deform.sparse_cholesky import Cholesky, _QdldlFactor
-from .errors import DresserError, FormatError, ValidationError
+from .errors import FormatError, ValidationError
 from .io._common import file_digest
 
 #: version 2: arrays in smaller lossless forms (see _Encoder.node); classes may leave out what they rebuild
@@ -368,9 +368,12 @@ def load(path, kind, inputs, *, options=None):
         if meta.get("kind") != kind:
             raise ValidationError(f"{path}: a {meta.get('kind')} binding, not a {kind} binding")
         recorded = meta.get("inputs", {})
-        for name in inputs:
+        for name, (p, _) in inputs.items():
             if name not in recorded:
                 raise ValidationError(f"{path}: was not made with a {name.replace('_', ' ')}")
+            if file_digest(p) != recorded[name]["sha256"]:
+                raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it was made "
+                                      f"from {recorded[name]['file']}, whose digest differs): bind again")
         if options is not None:
             for k, v in (meta.get("options") or {}).items():
                 if options.get(k) != v:
@@ -382,18 +385,7 @@ def load(path, kind, inputs, *, options=None):
         mapped = None if isinstance(given, (bytes, bytearray)) else _Mapping.of(path)
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=3, thread_name_prefix="dresser-load") as side:
-            # the inputs' digests on a side thread too (hashlib releases the lock: a 3.2M-point groom's file, ~0.1 s),
-            # checked before anything else is said about the file, and before the binding is returned
-            digests = {name: side.submit(file_digest, p) for name, (p, _) in inputs.items()}
-
-            def same_inputs():
-                for name, (p, _) in inputs.items():
-                    if digests[name].result() != recorded[name]["sha256"]:
-                        raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it "
-                                              f"was made from {recorded[name]['file']}, whose digest differs): bind "
-                                              "again")
-
+        with ThreadPoolExecutor(max_workers=2, thread_name_prefix="dresser-load") as side:
             checks = []
 
             def read(names):
@@ -409,21 +401,16 @@ def load(path, kind, inputs, *, options=None):
                     except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
                         raise FormatError(path, f"array {name}: {e}") from None
 
-            try:
-                entries = [n for n in z.namelist() if n.endswith(".npy")]
-                # the factorizations first: each is factored on a side thread while the other entries are read and
-                # the tree decoded (cholespy holds the interpreter lock for much of it, so the overlap is partial)
-                factors = _factor_nodes(meta.get("tree"))
-                first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
-                read([n for n in entries if n in first])
-                for node in factors:
-                    dec.pending[id(node)] = side.submit(dec.factor, node)
-                read([n for n in entries if n not in first])
-                binding = dec(meta["tree"])
-            except DresserError:
-                same_inputs()  # made from other inputs: that is what to say
-                raise
-            same_inputs()
+            entries = [n for n in z.namelist() if n.endswith(".npy")]
+            # the factorizations first: each is factored on a side thread while the other entries are read and the
+            # tree decoded (cholespy holds the interpreter lock for much of it, so the overlap is partial)
+            factors = _factor_nodes(meta.get("tree"))
+            first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
+            read([n for n in entries if n in first])
+            for node in factors:
+                dec.pending[id(node)] = side.submit(dec.factor, node)
+            read([n for n in entries if n not in first])
+            binding = dec(meta["tree"])
             for name, ok in checks:
                 if not ok.result():
                     raise FormatError(path, f"array {name}: damaged (its CRC-32 differs)")
