@@ -390,10 +390,11 @@ def load(path, kind, inputs, *, options=None):
 
             def read(names):
                 for name in names:
-                    a = mapped.array(z.getinfo(name)) if mapped is not None else None
+                    info = z.getinfo(name)
+                    a = mapped.array(info) if mapped is not None else None
                     if a is not None:  # mapped: its CRC is checked on a side thread (zlib releases the lock)
                         arrays[name[:-4]] = a
-                        checks.append((name, side.submit(mapped.crc_ok, z.getinfo(name))))
+                        checks.append((name, side.submit(mapped.crc_ok, info)))
                         continue
                     try:
                         with z.open(name) as f:
@@ -467,8 +468,8 @@ class _Mapping:
             return None  # read, to fail there with the reader's own words
         offset = start + f.tell()
         count = int(np.prod(shape, dtype=np.int64))
-        if dtype.hasobject or offset % max(dtype.alignment, 1) or offset % _ALIGN or \
-                offset + count * dtype.itemsize != end:
+        # (on _ALIGN bytes, the data is aligned for every dtype)
+        if dtype.hasobject or offset % _ALIGN or offset + count * dtype.itemsize != end:
             return None
         a = np.frombuffer(self.buf, dtype, count, offset)
         return a.reshape(shape, order="F" if fortran else "C")

@@ -18,6 +18,13 @@ def falloff(d, radius):
     return 0.5 * (1.0 + np.cos(np.pi * x))
 
 
+def lower_bounds(bounds, rows, steps, margin):
+    """Lower the distance bounds of the points ``rows`` (distinct) that moved by ``steps (r, 3)``: by each step's
+    length plus ``margin`` (its rounding), so that they still bound the distances from where the points went (the ball
+    of the lowered radius lies in the old empty ball)."""
+    bounds[rows] -= np.sqrt(np.einsum("ij,ij->i", steps, steps)) + margin
+
+
 class Spreader:
     """Spreads displacements of chosen points to their neighbours (same piece, within ``radius``).
 
@@ -80,7 +87,7 @@ class Spreader:
         moved |= now
         if bounds is not None:
             rows = np.flatnonzero(now)
-            bounds[rows] -= np.sqrt(np.einsum("ij,ij->i", move[rows], move[rows])) + margin
+            lower_bounds(bounds, rows, move[rows], margin)
         P += move
 
     def _card_moves(self, k, idx, delta):

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ..geometry.pushout import Spreader, push_out, segment_samples
+from ..geometry.pushout import Spreader, lower_bounds, push_out, segment_samples
 
 
 def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame, timings):
@@ -209,8 +209,9 @@ def _add(P, rows, d, moved, bounds=None, margin=0.0):
     changed = _rows_differ(new, np.ascontiguousarray(old))
     moved[rows[changed]] = True
     if bounds is not None and changed.any():
-        step = new[changed] - old[changed]
-        bounds[rows[changed]] -= np.sqrt(np.einsum("ij,ij->i", step, step)) + margin
+        # a row listed twice went once, to one of its sums: lowered once, by that step
+        at, first = np.unique(rows[changed], return_index=True)
+        lower_bounds(bounds, at, (new[changed] - old[changed])[first], margin)
 
 
 def _rows_differ(A, B):
