@@ -309,3 +309,28 @@ def test_hair_qa_status_lists_every_broken_guarantee(capsys):
         "2 of 10 scalp roots off the target scalp (more than 0.05 away)"]
     assert _hair_qa_status({"b": bad}, allow_imperfect=True) == 0
     assert capsys.readouterr().err.startswith("dresser: note: QA failed for b.tfx: ")
+
+
+_PAGES = """
+import os, sys
+import numpy
+from numpy._core import multiarray
+from dresser.cli import main
+code = main(["info", "--json", sys.argv[1]])
+print(multiarray._get_madvise_hugepage(), os.environ.get("NUMPY_MADVISE_HUGEPAGE"))
+"""
+
+
+@pytest.mark.skipif(not hasattr(getattr(np, "_core", None), "multiarray")
+                    or not hasattr(np._core.multiarray, "_get_madvise_hugepage"),
+                    reason="this numpy has no huge-page switch to read back")
+@pytest.mark.parametrize("given, expected", [(None, "False 0"), ("1", "True 1"), ("0", "False 0")])
+def test_the_command_line_gives_numpy_small_pages_unless_the_user_chose(data, given, expected, tmp_path):
+    # numpy's huge pages are faulted in from a virtual machine's host afresh (dresser.parallel.small_pages); the
+    # command line turns them off for itself and the workers it starts, and a user's own setting stands
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if given is not None:
+        env["NUMPY_MADVISE_HUGEPAGE"] = given
+    r = subprocess.run([sys.executable, "-c", _PAGES, str(data / "garments/neutral_default/fedora.obj")],
+                       capture_output=True, text=True, check=True, env=env, cwd=tmp_path)
+    assert r.stdout.strip().splitlines()[-1] == expected

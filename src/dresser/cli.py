@@ -905,6 +905,9 @@ def main(argv=None):
         parser.print_help()
         return EXIT_USAGE
     from .errors import DresserError
+    from .parallel import small_pages
+
+    small_pages()
 
     debug = bool(getattr(args, "debug", False))
     if debug:

@@ -1,4 +1,5 @@
-"""One shared thread pool for loops over fixed blocks of large arrays.
+"""How a dresser process uses the machine: one shared thread pool for loops over fixed blocks of large arrays, and
+the page size of numpy's large arrays (:func:`small_pages`).
 
 numpy releases the interpreter lock inside its elementwise passes, gathers and einsums, so blocks of a few thousand
 rows run side by side on the cores (the ARAP local step: 1.45x on two cores). The blocks never depend on the number
@@ -10,6 +11,35 @@ from __future__ import annotations
 import os
 
 _POOL = []
+
+#: numpy's switch for transparent huge pages (read once, when numpy is imported)
+HUGEPAGE_VARIABLE = "NUMPY_MADVISE_HUGEPAGE"
+
+
+def small_pages():
+    """Give numpy's large arrays ordinary 4 KiB pages in this process and the workers it starts, unless the user
+    chose (``NUMPY_MADVISE_HUGEPAGE`` set, 1 for huge pages). Returns whether this call changed anything.
+
+    numpy asks Linux for 2 MiB pages (``madvise``) for arrays of 4 MiB and more. A whole free 2 MiB block is exactly
+    what a virtual machine with free page reporting has handed back to its host, so every such page is faulted in
+    afresh from the host, while 4 KiB pages come from memory the guest still holds. A retarget touches about 1 GB
+    of new arrays: measured on the 2-core benchmark machine (a Firecracker virtual machine), a fresh process wrote
+    160 MB of new array in 0.06 s with 4 KiB pages and in 1.4-1.7 s with huge pages, and the 100k-strand retarget
+    took 4.4 s against 7.1 s (medians of 5, alternating; see docs/design.md). Where pages come back cheaply, huge
+    pages save about 0.17 s per GB of page faults (77 MB: 13 ms against 26 ms) and little else here: these arrays
+    are streamed, not searched at random. Called by the command line only: a library leaves
+    its host process's settings alone (set the variable to 0 there to the same effect)."""
+    if HUGEPAGE_VARIABLE in os.environ:
+        return False
+    os.environ[HUGEPAGE_VARIABLE] = "0"  # processes started from here (batch workers, Ray's) read it on importing numpy
+    import numpy
+
+    core = getattr(numpy, "_core", None) or getattr(numpy, "core", None)
+    setter = getattr(getattr(core, "multiarray", None), "_set_madvise_hugepage", None)
+    if setter is None:  # a numpy without the switch: nothing to change
+        return False
+    setter(False)
+    return True
 
 
 def pool():

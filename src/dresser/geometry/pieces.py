@@ -57,8 +57,6 @@ class PieceStructure:
     def lengths(self, P, arc=None):
         """Total segment length of every piece (strand length, or summed card edges). ``arc``: the strands'
         :meth:`arc_length` of ``P`` when already known (a strand's length is then its last point's)."""
-        e = self.segments
-        n_pieces = int(self.piece.max()) + 1
         if arc is not None and self.is_strands and self._consecutive_segments:
             counts = np.diff(self.offsets)
             return np.where(counts > 0, arc[np.maximum(self.offsets[1:] - 1, 0)], 0.0)
@@ -70,8 +68,9 @@ class PieceStructure:
             out = np.add.reduceat(np.concatenate([seg, [0.0]]), np.minimum(starts, P.shape[0] - 1))
             out[np.diff(self.offsets) == 0] = 0.0
             return out
+        e = self.segments
         seg = np.linalg.norm(P[e[:, 1]] - P[e[:, 0]], axis=1)
-        return np.bincount(self.piece[e[:, 0]], weights=seg, minlength=n_pieces)
+        return np.bincount(self.piece[e[:, 0]], weights=seg, minlength=int(self.piece.max()) + 1)
 
     def _steps(self, P):
         """(k - 1,) distances between neighbouring points, 0 across a strand boundary (strands only)."""
