@@ -25,7 +25,10 @@ here would be this script's. Each case runs ``--repeat`` times and the medians a
 (c) a binding saved once (``--save-binding`` on a one-target run), then a new process per repeat applying it to
     the target of (a) with ``--binding``;
 (d) the baseline measured in the same run: ``dresser convert groom.hair copy.hair``, the floor of starting dresser
-    and reading and writing the same file; printed with the ratio (a) / (d).
+    and reading and writing the same file; printed with the ratio (a) / (d);
+(e) case (a) without the report and with ``NUMPY_MADVISE_HUGEPAGE=1`` (numpy's own default, which the command line
+    turns off: :func:`dresser.parallel.small_pages`), each run right after one of (a); printed with the ratio (e) /
+    (a).
 
 Targets (printed PASS or MISS; a miss is reported, not an error): one target end to end <= 5 s, each further
 target <= 1.5 s, one target with a saved binding <= 2 s, peak memory of every process < 3 GB. A ``dresser hair``
@@ -309,14 +312,16 @@ def measure_groom(runner, folder, label, hair, one_target, repeat):
     # (d) the baseline first: the floor of starting dresser and reading and writing this file
     base = [runner.run(["convert", "-q", hair, folder / "copy.hair"]) for _ in range(repeat)]
 
-    # (a) one target, with the report
-    runs_a, reports = [], []
+    # (a) one target, with the report; (e) alternating with it, the same with numpy's huge pages
+    runs_a, reports, runs_e = [], [], []
+    huge = dict(os.environ, NUMPY_MADVISE_HUGEPAGE="1")
     for k in range(repeat):
         report = folder / f"a{k}.json"
         run = runner.run(hair_args(hair, one, folder / "a.hair", "--report", report))
         runs_a.append(run)
         if finished(run) and report.exists():
             reports.append(json.loads(report.read_text()))
+        runs_e.append(runner.run(hair_args(hair, one, folder / "e.hair"), env=huge))
 
     # (b) three targets in one process
     three_dir = folder / "three"
@@ -386,6 +391,12 @@ def measure_groom(runner, folder, label, hair, one_target, repeat):
     print_failures(base)
     if wall_a is not None and wall_d:
         print(f"    one target / convert = {wall_a / wall_d:.1f}x")
+    wall_e = wall(runs_e)
+    print(f"(e) (a) with numpy's huge pages (NUMPY_MADVISE_HUGEPAGE=1, no report; run after each (a)): "
+          f"{fmt_runs(runs_e)}")
+    print_failures(runs_e)
+    if wall_a is not None and wall_e is not None:
+        print(f"    huge pages / 4 KiB pages (dresser's choice) = {wall_e / wall_a:.2f}x")
 
     qa_failed = any(r.rc == 1 for r in [*runs_a, *runs_b, save, *runs_c])
     note = "  (but dresser's QA failed: see above)" if qa_failed else ""

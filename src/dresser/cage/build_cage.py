@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import ConvexHull, Delaunay, cKDTree
 
 from ..errors import ValidationError
 from ..geometry.bounds import box
@@ -160,6 +159,7 @@ def _hull_points(parts, v):
     (size ``v``, from the corner of the parts' common box) of every vertical column, whose hull holds every voxel of
     the column between them, hence every point, and lies within ``sqrt(3) v`` of the points' hull (3.2M hair points:
     0.4 s instead of 1.4 s for Qhull on all of them)."""
+    from scipy.spatial import ConvexHull  # here, as below: loading a saved binding needs Cage, not scipy.spatial
     parts = [np.asarray(p, np.float64) for p in parts if len(p)]
     if sum(p.shape[0] for p in parts) < 50000:
         P = np.vstack(parts)
@@ -203,6 +203,7 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
     count as ``inner * d + band * h`` away: the head's inside starts one level coarser and coarsens faster. Only the
     spacing depends on that side test, never whether a point is covered, so a rough test is enough.
     """
+    from scipy.spatial import ConvexHull, cKDTree
     hv = _hull_points([head_V] if others is None else [head_V, others], 0.5 * h)
     m = margin * h
     s_max = h * 2 ** levels
@@ -275,6 +276,7 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
     -------
     Cage
     """
+    from scipy.spatial import Delaunay
     h = float(edge_length)
     if not np.isfinite(h) or h <= 0:
         raise ValidationError(f"cage edge length must be positive, got {edge_length}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 from functools import cached_property
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def falloff(d, radius):
@@ -39,7 +38,12 @@ class Spreader:
             raise ValueError("a scale applies to the arc lengths of strands only")
         self.radius = radius
         self.pinned = np.zeros(coords.shape[0], bool) if pinned is None else pinned
-        self._tree = None if structure.is_strands else cKDTree(coords)
+        if structure.is_strands:  # strands spread along their arc length; cards by distance, through a tree
+            self._tree = None
+        else:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(coords)
 
     @cached_property
     def coords(self):

@@ -25,7 +25,6 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 #: coincident means closer than this fraction of the bounding-box diagonal
 WELD_TOLERANCE = 1e-6
@@ -82,6 +81,8 @@ def weld(V, tolerance=WELD_TOLERANCE):
     if n == 0:
         return np.zeros(0, np.int64)
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    from scipy.spatial import cKDTree  # here: a saved binding's retarget never welds
+
     pairs = cKDTree(V).query_pairs(max(tolerance * diag, 1e-300), output_type="ndarray")
     if pairs.size == 0:
         return np.arange(n, dtype=np.int64)
