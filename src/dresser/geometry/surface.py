@@ -237,13 +237,7 @@ class Surface:
         """Closest points on the filled copy (its kept AABB tree) and the side by the angle-weighted pseudonormal of
         the feature the closest point lies on: the triangle, an edge (the sum of its two triangles' normals) or a
         vertex (Baerentzen & Aanaes 2005). Barycentric coordinates below 1e-12 put the point on an edge or vertex."""
-        if "pseudonormals" not in self._trees:
-            FN = self._filled_normals()
-            VN = igl.per_vertex_normals(self.Vc, self.Fc, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE, FN)
-            EN, _, EMAP = igl.per_edge_normals(self.Vc, self.Fc, igl.PER_EDGE_NORMALS_WEIGHTING_TYPE_UNIFORM)
-            # edge k of a face: opposite corner k
-            self._trees["pseudonormals"] = tuple(np.ascontiguousarray(a) for a in (FN, VN, EN, EMAP.reshape(3, -1).T))
-        FN, VN, EN, EMAP = self._trees["pseudonormals"]
+        FN, VN, EN, EMAP = self._pseudonormals()
         d2, tri, C = self._squared_distance(True, Q)
         from ..kernels import surface as ks
 
@@ -269,6 +263,25 @@ class Surface:
         side = np.einsum("qd,qd->q", Q - C, normal)
         d = np.sqrt(d2)
         return np.where(side < 0, -d, d)
+
+    def _pseudonormals(self):
+        """The filled copy's face, vertex and edge normals, and every face's edges (built once)."""
+        if "pseudonormals" not in self._trees:
+            FN = self._filled_normals()
+            VN = igl.per_vertex_normals(self.Vc, self.Fc, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE, FN)
+            EN, _, EMAP = igl.per_edge_normals(self.Vc, self.Fc, igl.PER_EDGE_NORMALS_WEIGHTING_TYPE_UNIFORM)
+            # edge k of a face: opposite corner k
+            self._trees["pseudonormals"] = tuple(np.ascontiguousarray(a) for a in (FN, VN, EN, EMAP.reshape(3, -1).T))
+        return self._trees["pseudonormals"]
+
+    def prepare(self):
+        """Build now what the first inside test and closest-point query would: the decision on exact signs, the trees
+        of the skin and of its filled copy, and the pseudonormals (for a thread that would otherwise wait)."""
+        self._tree(False)
+        self._tree(True)
+        if self.exact_sign:
+            self._pseudonormals()
+        return self
 
     def _squared_distance(self, filled, Q):
         """(squared distances (q,), triangles (q,) int64, closest points (q, 3)) of the points ``Q`` to the skin or

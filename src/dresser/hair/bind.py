@@ -183,6 +183,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
         t = time.perf_counter()
         roots = _root_queries(skin, structure, P0, root_tolerance)
         timings["root_queries"] = time.perf_counter() - t
+        if not caged.done():  # while the cage is built: what the source queries after it would build first
+            skin.prepare()
         cage, timings["cage"] = caged.result()
     if progress is not None:
         progress("cage")
