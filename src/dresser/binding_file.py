@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .deform.arap import ArapSolver
+from .deform.factor_process import factor_cage_system
 from .deform.sparse_cholesky import Cholesky, _QdldlFactor
 from .errors import FormatError, ValidationError
 from .io._common import file_digest
@@ -152,14 +153,16 @@ class _Encoder:
 
 
 class _Decoder:
-    def __init__(self, path, arrays, inputs):
+    def __init__(self, path, arrays, inputs, cage_factors=()):
         self.path, self.arrays, self.inputs = path, arrays, inputs
         self.pending = {}  # id(factorization node) -> its factorization, under way (see load)
+        self.cage_factors = set(cage_factors)  # ids of the nodes that are an ArapSolver's factor
 
     def factor(self, t):
         """The factorization a ``$cholesky`` or ``$qdldl`` node stores the matrix of."""
         if "$cholesky" in t:
-            return Cholesky(self(t["$cholesky"]))
+            A = self(t["$cholesky"])
+            return factor_cage_system(A) if id(t) in self.cage_factors else Cholesky(A)
         return _QdldlFactor(self(t["$qdldl"]))  # qdldl's own factorization (a machine without the kernels)
 
     def fail(self, what):
@@ -381,7 +384,7 @@ def load(path, kind, inputs, *, options=None):
                                           f"{options.get(k)!r}: bind again")
         objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
         arrays = {}
-        dec = _Decoder(path, arrays, objects)
+        dec = _Decoder(path, arrays, objects, _cage_factors(meta.get("tree")))
         mapped = None if isinstance(given, (bytes, bytearray)) else _Mapping.of(path)
         from concurrent.futures import ThreadPoolExecutor
 
@@ -494,6 +497,13 @@ def _dicts(tree):
 def _factor_nodes(tree):
     """The factorization nodes (``$cholesky``, ``$qdldl``) of a binding's tree."""
     return [t for t in _dicts(tree) if "$cholesky" in t or "$qdldl" in t]
+
+
+def _cage_factors(tree):
+    """The ids of the factorization nodes that are an ArapSolver's ``factor`` (the cage's system)."""
+    name = f"{ArapSolver.__module__}:{ArapSolver.__qualname__}"
+    return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == name
+            and isinstance(t.get("fields"), dict) and isinstance(t["fields"].get("factor"), dict)}
 
 
 def _entry_keys(tree):

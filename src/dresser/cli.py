@@ -189,6 +189,11 @@ def _cmd_hair(args):
     from pathlib import Path
 
     from . import io
+    from .deform.factor_process import use_child_processes
+
+    # the cage's factorization in a child started now, beside this process's reading (cholespy holds the interpreter
+    # lock while it factors: in a thread it would stop this one)
+    use_child_processes(start=True)
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")

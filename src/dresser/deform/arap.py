@@ -24,6 +24,7 @@ import scipy.sparse as sp
 
 from ..errors import ValidationError
 from .polar import det9, polar_rotations9
+from .factor_process import factor_cage_system
 from .sparse_cholesky import Cholesky
 
 
@@ -92,6 +93,8 @@ class ArapSolver:
         cols = np.tile(T, (1, 4)).ravel()
         K = sp.csr_matrix((Kt.ravel(), (rows, cols)), shape=(n, n))
         K_ff = K[free][:, free].tocsc()
+        # factored first: in a child process (factor_process) it runs while the operators below are built
+        factor = factor_cage_system(K_ff)
         K_fc = K[free][:, fixed].tocsr()
         # grad_op (3t, n): row j t + k gives column j of tet k's deformation gradient, F_k[:, j] = (grad_op X)[j t + k];
         # rhs_op (n, 3t) = its transpose weighted by the volumes: the global step's sum_t vol_t G_t R_t^T
@@ -100,7 +103,6 @@ class ArapSolver:
         cols = np.broadcast_to(T[None], (3, t, 4))
         grad_op = sp.csr_matrix((G.transpose(2, 0, 1).ravel(), (rows.ravel(), cols.ravel())), shape=(3 * t, n))
         rhs_op = (grad_op.T @ sp.diags(np.tile(vol, 3))).tocsr()
-        factor = Cholesky(K_ff)
         for a in (X0, T, fixed, free, vol, G):
             a.flags.writeable = False
         return cls(X0, T, fixed, free, vol, G, K_fc, K_ff, grad_op, rhs_op, factor)
