@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io as _io
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -250,3 +251,31 @@ def test_entries_are_aligned_mapped_copy_on_write_and_crc_checked(tmp_path, monk
     got = binding_file.load(tmp_path / "plain.npz", "hair", {})
     assert not any(_mapped(a) for a in got.values())
     assert all(got[k].tobytes() == v.tobytes() for k, v in tree.items())
+
+
+def test_a_prefetched_cage_factorization_is_the_one_the_load_takes(hair_binding, data, tmp_path):
+    """``dresser hair --binding`` starts the cage's factorization before it reads its inputs (binding_file.prefetch);
+    the load of the same file takes it (the same solves), a changed or broken file is left to the load to report."""
+    from dresser import io
+    from dresser.deform.sparse_cholesky import Cholesky
+
+    tmp, argv = hair_binding
+    inputs = {"source_head": (argv[2], io.read(argv[2], kind="mesh")), "hair": (argv[4], io.read(argv[4]))}
+    binding_file._PREFETCHED.clear()
+    binding_file.prefetch(tmp / "b.npz")
+    (started,) = binding_file._PREFETCHED.values()
+    loaded = binding_file.load(tmp / "b.npz", "hair", inputs)
+    assert loaded.solver.factor is started and not binding_file._PREFETCHED
+    B = np.random.default_rng(0).normal(size=(started.n, 3))
+    assert np.array_equal(started.solve(B), Cholesky(started._matrix).solve(B))
+    # a file written again after its prefetch (its identity: path, size, time, inode) does not take it
+    copy = tmp_path / "copy.npz"
+    copy.write_bytes((tmp / "b.npz").read_bytes())
+    binding_file.prefetch(copy)
+    (early,) = binding_file._PREFETCHED.values()
+    os.utime(copy, ns=(1, 1))
+    assert binding_file.load(copy, "hair", inputs).solver.factor is not early
+    binding_file._PREFETCHED.clear()
+    for bad in (tmp_path / "missing.npz", argv[2]):  # not there, not a zip: nothing started, nothing raised
+        binding_file.prefetch(bad)
+    assert not binding_file._PREFETCHED

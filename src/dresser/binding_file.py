@@ -26,6 +26,7 @@ import importlib
 import io as _io
 import json
 import mmap
+import os
 import struct
 import zipfile
 import zlib
@@ -352,6 +353,37 @@ def _meta(z, name):
     return meta
 
 
+#: factorizations started by :func:`prefetch`: (the file's identity, the entries of the node) -> the factorization
+_PREFETCHED = {}
+
+
+def _identity(path):
+    st = os.stat(path)
+    return os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def prefetch(path):
+    """Start the cage factorization a saved binding stores now, before the inputs are read and checked: where child
+    processes factor (:mod:`dresser.deform.factor_process`), it then runs while they are. :func:`load` of the same,
+    unchanged file takes it; a file that cannot be read is left to :func:`load` to report."""
+    try:
+        z, name = _open_zip(path)
+        with z:
+            tree = _meta(z, name).get("tree")
+            cage = _cage_factors(tree)
+            nodes = [t for t in _factor_nodes(tree) if id(t) in cage]
+            arrays = {}
+            for node in nodes:
+                for key in _entry_keys(node):
+                    with z.open(f"{key}.npy") as f:  # the zip checks the entry's CRC as it is read
+                        arrays[key] = np.lib.format.read_array(f, allow_pickle=False)
+            dec = _Decoder(name, arrays, {}, cage)
+            for node in nodes:
+                _PREFETCHED[(_identity(name), frozenset(_entry_keys(node)))] = dec.factor(node)
+    except (FormatError, ValidationError, OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+        return
+
+
 def read_meta(path):
     """The binding file's header (version, kind, inputs, options) without its arrays; ``path`` may be the bytes."""
     z, name = _open_zip(path)
@@ -412,7 +444,12 @@ def load(path, kind, inputs, *, options=None):
             first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
             read([n for n in entries if n in first])
             for node in factors:
-                dec.pending[id(node)] = side.submit(dec.factor, node)
+                ready = (None if isinstance(given, (bytes, bytearray))
+                         else _PREFETCHED.pop((_identity(path), frozenset(_entry_keys(node))), None))
+                if ready is not None:  # started by prefetch from this very file
+                    dec.pending[id(node)] = side.submit(lambda f=ready: f)
+                else:
+                    dec.pending[id(node)] = side.submit(dec.factor, node)
             read([n for n in entries if n not in first])
             binding = dec(meta["tree"])
             for name, ok in checks:

@@ -194,6 +194,10 @@ def _cmd_hair(args):
     # the cage's factorization in a child started now, beside this process's reading (cholespy holds the interpreter
     # lock while it factors: in a thread it would stop this one)
     use_child_processes(start=True)
+    if args.binding:
+        from .binding_file import prefetch
+
+        prefetch(args.binding)  # its cage factored from now on, while the inputs are read and checked
 
     t0 = time.perf_counter()
     source = io.read(args.source_head, kind="mesh")

@@ -100,7 +100,8 @@ def factor_cage_system(A):
 
 
 def _can_run():
-    return (os.cpu_count() or 1) > 1 and _has_cholespy()
+    """Two cores or more, cholespy, and an interpreter to start (a frozen application's executable is not one)."""
+    return (os.cpu_count() or 1) > 1 and bool(sys.executable) and not getattr(sys, "frozen", False) and _has_cholespy()
 
 
 def _has_cholespy():
