@@ -207,13 +207,13 @@ def _read(stream, size):
 
 
 def _close(proc):
-    """End the child: its input closed, it leaves its loop (waited for, briefly)."""
+    """End the child and reap it. It holds nothing worth a graceful end (a factor, or a start under way), so it is
+    killed rather than waited for: a run that ends early does not wait for a child still importing numpy."""
     for f in (proc.stdin, proc.stdout):
         try:
             f.close()
         except OSError:
             pass
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
+    if proc.poll() is None:
         proc.kill()
+    proc.wait()
