@@ -14,7 +14,8 @@ integers that fit in 32 bits as int32, a mostly-zero float array as its other en
 comes back. What cannot be stored, or is cheaper to rebuild than to store, is rebuilt on loading: what a class lists
 in ``_unsaved`` (a hair binding's segments, pieces and arc lengths, rebuilt by its ``_rebuild_unsaved`` from the
 groom); the sparse Cholesky factorizations (the cage's ARAP system among them, from their stored
-matrices, read first and factored on a side thread while the other entries are read; files of the first version
+matrices, read first and factored on a side thread while the other entries are read (the cage's in a child process
+where the command line asks, and :func:`prefetch` starts it before the inputs are read); files of the first version
 store only the cage, and their solver is rebuilt from it), the skin surfaces' search trees (lazily, as after a fresh
 bind); the cage's Delaunay tetrahedralization is used only while binding and is not stored. The source head and asset are not stored
 either: they are read again from the files the binding names, after checking their digests.

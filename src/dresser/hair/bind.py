@@ -6,7 +6,7 @@ Data flow::
       skin      = Surface(source head, group or largest piece)  inside tests, closest points
       cage      = build_cage(head vertices, hair points, h)     head vertices are cage vertices
       W         = embed(cage, hair points)                      (k, n) barycentric weights
-      solver    = ArapSolver(cage, fixed = head vertices)       Cholesky of K_ff, once
+      solver    = ArapSolver(cage, fixed = head vertices)       Cholesky of K_ff, once (dresser hair: in a child)
       source    = per-point facts: inside the source skin and how deep, roots on the scalp (triangle, bary)
     binding.apply(target_head)                                  per target (apply.py)
       X         = solver.solve(target head vertices)            exact at the head vertices
