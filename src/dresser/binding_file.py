@@ -418,7 +418,9 @@ def load(path, kind, inputs, *, options=None):
         objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
         arrays = {}
         dec = _Decoder(path, arrays, objects, _cage_factors(meta.get("tree")))
-        mapped = None if isinstance(given, (bytes, bytearray)) else _Mapping.of(path)
+        from_file = not isinstance(given, (bytes, bytearray))
+        mapped = _Mapping.of(path) if from_file else None
+        file_id = _identity(path) if from_file else None  # what a prefetch of this file is filed under
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(max_workers=2, thread_name_prefix="dresser-load") as side:
@@ -445,8 +447,7 @@ def load(path, kind, inputs, *, options=None):
             first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
             read([n for n in entries if n in first])
             for node in factors:
-                ready = (None if isinstance(given, (bytes, bytearray))
-                         else _PREFETCHED.pop((_identity(path), frozenset(_entry_keys(node))), None))
+                ready = _PREFETCHED.pop((file_id, frozenset(_entry_keys(node))), None) if from_file else None
                 if ready is not None:  # started by prefetch from this very file
                     dec.pending[id(node)] = side.submit(lambda f=ready: f)
                 else:
@@ -539,7 +540,7 @@ def _factor_nodes(tree):
 
 def _cage_factors(tree):
     """The ids of the factorization nodes that are an ArapSolver's ``factor`` (the cage's system)."""
-    name = f"{ArapSolver.__module__}:{ArapSolver.__qualname__}"
+    name = _Encoder._class(ArapSolver)  # as the tree names it
     return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == name
             and isinstance(t.get("fields"), dict) and isinstance(t["fields"].get("factor"), dict)}
 

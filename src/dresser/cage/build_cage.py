@@ -160,6 +160,7 @@ def _hull_points(parts, v):
     the column between them, hence every point, and lies within ``sqrt(3) v`` of the points' hull (3.2M hair points:
     0.4 s instead of 1.4 s for Qhull on all of them)."""
     from scipy.spatial import ConvexHull  # here, as below: loading a saved binding needs Cage, not scipy.spatial
+
     parts = [np.asarray(p, np.float64) for p in parts if len(p)]
     if sum(p.shape[0] for p in parts) < 50000:
         P = np.vstack(parts)
@@ -204,6 +205,7 @@ def graded_lattice(head_V, others, h, *, levels=5, band=1.5, margin=2.0, exclusi
     spacing depends on that side test, never whether a point is covered, so a rough test is enough.
     """
     from scipy.spatial import ConvexHull, cKDTree
+
     hv = _hull_points([head_V] if others is None else [head_V, others], 0.5 * h)
     m = margin * h
     s_max = h * 2 ** levels
@@ -277,6 +279,7 @@ def build_cage(head_V, hair_P, edge_length, *, levels=5, band=1.5, margin=2.0, e
     Cage
     """
     from scipy.spatial import Delaunay
+
     h = float(edge_length)
     if not np.isfinite(h) or h <= 0:
         raise ValidationError(f"cage edge length must be positive, got {edge_length}")

@@ -121,13 +121,13 @@ class ChildCholesky(Cholesky):
         self._matrix = A
         self.n = A.shape[0]
         self.backend = "cholespy (child process)"
-        self._local = None  # the in-process factorization, once the child is given up
+        self._local = None  # the in-process factorization, made once the child is given up
         self._ready = False
         self._lock = threading.Lock()
         C = A.tocoo()  # the arrays and order Cholesky gives cholespy
         parts = [struct.pack("<qq", self.n, C.nnz), C.row.astype(np.int32), C.col.astype(np.int32),
                  C.data.astype(np.float64)]
-        self._proc = _SPARE.pop() if _SPARE else _start_child()
+        self._proc = _SPARE.pop() if _SPARE else _start_child()  # None: no child (started, or any more)
         if self._proc is None:
             return
         self._closer = weakref.finalize(self, _close, self._proc)
@@ -142,7 +142,7 @@ class ChildCholesky(Cholesky):
         vec = B.ndim == 1
         B2 = np.ascontiguousarray(B.reshape(self.n, -1))
         with self._lock:
-            X = self._child_solve(B2) if self._local is None and self._proc is not None else None
+            X = self._child_solve(B2) if self._proc is not None else None
             if X is None:
                 X = self._in_process().solve(B2)
         return X.reshape(-1) if vec else X
@@ -161,7 +161,7 @@ class ChildCholesky(Cholesky):
         except (OSError, ValueError) as e:
             _log.debug("factorization child gone (%s): factoring here", e)
             self._closer()
-            self._local = Cholesky(self._matrix)
+            self._proc = None
             return None
         return X
 
