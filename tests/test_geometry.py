@@ -276,3 +276,29 @@ def test_strand_structure_answers_as_its_segments():
     assert where.size and np.array_equal(where, np.flatnonzero(both[e[:, 0]] & both[e[:, 1]] &
                                                                (either[e[:, 0]] | either[e[:, 1]])))
     assert s.segments_where(both[:1], either[:1]).size == 0
+
+
+def test_box_is_the_exact_min_and_max_by_blocks():
+    """bounds.box reduces (n / w, 3 w) blocks first: the same values as a plain min / max for every size around the
+    block width (remainders, fewer points than a block), float32, a strided array, and NaN / inf propagated (the
+    .hair reader's one-pass finiteness check relies on that)."""
+    from dresser.geometry import bounds
+
+    rng = np.random.default_rng(7)
+    w = bounds._WIDE
+    for n in (1, 2, w - 1, w, w + 1, 3 * w + 5, 20 * w):
+        for dtype in (np.float64, np.float32):
+            P = (rng.standard_normal((n, 3)) * 100).astype(dtype)
+            P[-1] = (1e6, -1e6, 5e5)  # the extremes in the last point: the remainder after the blocks
+            P[n // 2, 2] = -1e6
+            lo, hi = bounds.box(P)
+            assert lo.dtype == dtype and np.array_equal(lo, P.min(axis=0)) and np.array_equal(hi, P.max(axis=0))
+    P = rng.standard_normal((10 * w + 3, 6))
+    lo, hi = bounds.box(P[:, ::2])  # not C-contiguous
+    assert np.array_equal(lo, P[:, ::2].min(axis=0)) and np.array_equal(hi, P[:, ::2].max(axis=0))
+    for bad in (np.nan, np.inf, -np.inf):
+        Q = rng.standard_normal((10 * w + 3, 3))
+        Q[7 * w + 1, 1] = bad
+        lo, hi = bounds.box(Q)
+        assert not (np.isfinite(lo).all() and np.isfinite(hi).all())
+        assert np.isfinite(lo[[0, 2]]).all() and np.isfinite(hi[[0, 2]]).all()

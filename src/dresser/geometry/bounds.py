@@ -1,15 +1,17 @@
 """Bounding boxes of millions of points, fast.
 
 ``P.min(axis=0)`` on a C-ordered ``(n, 3)`` array reduces with a stride of three and ran at 0.10 s for 3.2M points
-here; reducing ``(n / 32, 96)`` blocks first (contiguous rows, vectorized) and then the 32 partial results takes
-0.012 s and gives the same values (min and max are exact in any order).
+here; reducing ``(n / w, 3 w)`` blocks first (contiguous rows, vectorized) and then the ``w`` partial results gives
+the same values (min and max are exact in any order). With ``w = 512`` a box of 3.2M float64 points takes 10 ms on
+this machine (2026-12-24), against 28 ms with ``w = 32`` (rows of 96 values leave the loop overhead of numpy's reduce
+visible) and 64 ms for ``P.min(axis=0)`` alone; below 512 points the plain reduction is used.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-_WIDE = 32
+_WIDE = 512
 
 
 def box(P):
