@@ -37,8 +37,10 @@ printed per size, and the summary ends with "scaling: 100k->300k wall ratio X (p
 consecutive sizes. The figures are wall times: other work on the machine slows them (the load average is printed).
 
 Before the timed runs, one untimed warm-up process per groom style on a small groom fills numba's kernel cache
-(``src/dresser/kernels/__pycache__``) should a source have changed since it was written, so the figures are
-those of a second run. ``--cold-compile`` also times, once, case (a) for the smallest size with
+(``src/dresser/kernels/__pycache__``) should a source have changed since it was written, and Python's bytecode
+cache of dresser's modules (the warm-up runs without ``PYTHONDONTWRITEBYTECODE``, which some environments set: an
+installed package has its bytecode, an editable one without it compiles ~70 ms of sources in every process), so the
+figures are those of a second run. ``--cold-compile`` also times, once, case (a) for the smallest size with
 ``NUMBA_CACHE_DIR`` set to a fresh empty folder, so every kernel it uses is compiled: the first run after install.
 
 In process, unless ``--skip-libigl``: our ARAP solve against libigl's ``arap_precomputation`` + ``arap_solve`` on
@@ -500,10 +502,11 @@ def main(argv=None):
                   f"NUMBA_CACHE_DIR empty: {run.wall:.2f} s, peak {run.peak / GB:.2f} GB")
             print_failures([run])
 
-        print("\nwarm-up, not counted (fills numba's cache if a kernel's source changed):")
+        print("\nwarm-up, not counted (fills numba's and Python's caches if a source changed):")
         for name, grow, target in styles:
             hair = write_groom(tmp / "warm.hair", grow(head, WARM_UP_STRANDS, args.points))
-            run = runner.run(hair_args(hair, [target], tmp / "warm_out.hair", "--report", tmp / "warm.json"))
+            run = runner.run(hair_args(hair, [target], tmp / "warm_out.hair", "--report", tmp / "warm.json"),
+                             env={k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"})
             print(f"    {name}, {WARM_UP_STRANDS} strands onto {target.stem}: {run.wall:.2f} s")
             print_failures([run])
 
