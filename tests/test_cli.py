@@ -271,8 +271,6 @@ def test_a_closed_pipe_ends_quietly(data):
 def test_hair_qa_failure_is_said_and_exits_1(data, tmp_path, capsys):
     """Without the repair, the front groom onto the widened cranium leaves hair inside the skin: the run says so,
     one line per target, and exits 1; the result is still written to be looked at."""
-    import numpy as np
-
     head = io.read(data / "hair/tressfx_head_max4/head_max4.obj")
     V = head.V.copy()
     c = V.mean(axis=0)

@@ -178,10 +178,8 @@ def test_closed_manifold_and_clean_embedding_checks():
     flipped[0] = flipped[0, ::-1]
     assert not closed_manifold(flipped, 8)  # inconsistent orientation
     assert closed_manifold(F[:, ::-1], 8) and not clean_embedding(V, F[:, ::-1])  # inward
-    V2, F2 = np.vstack([V, V + 3.0]), np.vstack([F, F + 8])
-    assert not closed_manifold(F2, 16)  # two pieces
+    assert not closed_manifold(np.vstack([F, F + 8]), 16)  # two pieces
     # two cubes sharing one corner: every edge has two faces, but the shared vertex has two fans
-    V3 = np.vstack([V, V[1:] + 1.0])
     remap = np.concatenate([[0], np.arange(8, 15)])  # the second cube's corner 0 is the first cube's corner 6
     remap[0] = 6
     assert not closed_manifold(np.vstack([F, remap[F]]), 15)
