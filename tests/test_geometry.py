@@ -300,3 +300,14 @@ def test_box_is_the_exact_min_and_max_by_blocks():
         lo, hi = bounds.box(Q)
         assert not (np.isfinite(lo).all() and np.isfinite(hi).all())
         assert np.isfinite(lo[[0, 2]]).all() and np.isfinite(hi[[0, 2]]).all()
+
+
+def test_find_sorted_positions_and_hits():
+    from dresser.geometry.lookup import find_sorted
+
+    keys = np.array([2, 5, 5, 9, 14])
+    pos, found = find_sorted(keys, np.array([5, 0, 14, 15, 9, 3]))
+    assert found.tolist() == [True, False, True, False, True, False]
+    assert (keys[pos[found]] == np.array([5, 14, 9])).all() and ((0 <= pos) & (pos < keys.size)).all()
+    pos, found = find_sorted(np.zeros(0, np.int64), np.array([1, 2]))
+    assert pos.tolist() == [0, 0] and not found.any()

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ..geometry.lookup import find_sorted
+
 
 class Cholesky:
     """Factor a symmetric positive definite sparse matrix ``A (n, n)`` once; :meth:`solve` many times."""
@@ -80,8 +82,8 @@ class PatternedLDL:
     def positions(self, rows, cols):
         """Indices into the pattern's data of entries (rows, cols); -1 where an entry is not in the pattern."""
         key = np.asarray(cols, np.int64) * self.n + np.asarray(rows, np.int64)
-        pos = np.minimum(np.searchsorted(self._keys, key), self._keys.size - 1)
-        return np.where(self._keys[pos] == key, pos, -1)
+        pos, found = find_sorted(self._keys, key)
+        return np.where(found, pos, -1)
 
     def matrix(self, data):
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))

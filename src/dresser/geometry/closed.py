@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .intersections import mesh_crossings
+from .lookup import find_sorted
 
 
 def closed_manifold(F, n):
@@ -36,8 +37,8 @@ def closed_manifold(F, n):
     if (ks[1:] == ks[:-1]).any():  # an edge used twice in one direction: non-manifold or flipped
         return False
     rkey = b * n + a
-    pos = np.minimum(np.searchsorted(ks, rkey), ks.size - 1)
-    if not (ks[pos] == rkey).all():  # a half-edge without its reverse: open
+    pos, found = find_sorted(ks, rkey)
+    if not found.all():  # a half-edge without its reverse: open
         return False
     twin = order[pos]
     # around a vertex: from a corner, the corner of the same vertex across the incoming edge; its cycles are fans

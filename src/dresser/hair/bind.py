@@ -31,6 +31,7 @@ from ..errors import ValidationError
 from ..geometry import mean_edge_length
 from ..geometry.validate import check_near, check_solid
 from ..geometry.skin import find_skin, hair_roots
+from ..geometry.lookup import find_sorted
 from ..geometry.surface import Surface, skin_face_mask
 from ..model import Mesh, hair_points
 from ..geometry.pieces import PieceStructure
@@ -266,8 +267,7 @@ def _source_queries(skin, cage, structure, tets, P0, h, roots):
     # the depth of inside points: roots (on the scalp, often inside) were measured already
     root_dist = roots.pop("root_dist")
     all_roots = structure.roots  # ascending (a strand's first point), like ins
-    at = np.minimum(np.searchsorted(all_roots, ins), max(all_roots.size - 1, 0))
-    is_root = all_roots[at] == ins if all_roots.size else np.zeros(ins.size, bool)
+    at, is_root = find_sorted(all_roots, ins)
     depth_src[ins[is_root]] = root_dist[at[is_root]]
     rest = ins[~is_root]
     if rest.size:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.lookup import find_sorted
 from .repair import segments_inside
 
 
@@ -110,7 +111,6 @@ def _root_distances(binding, state, idx):
     out = np.full(idx.size, np.nan)
     roots = binding.root_points  # ascending (strand roots)
     if roots.size and idx.size:
-        at = np.minimum(np.searchsorted(roots, idx), roots.size - 1)
-        hit = roots[at] == idx
+        at, hit = find_sorted(roots, idx)
         out[hit] = state["root_dist"][at[hit]]
     return out
