@@ -10,6 +10,7 @@ import pytest
 
 from dresser import OutputError, io
 from dresser.cli import main
+from dresser.parallel import _multiarray
 
 # counts from the shared data README (and the files' own headers)
 EXPECTED = {
@@ -312,15 +313,16 @@ def test_hair_qa_status_lists_every_broken_guarantee(capsys):
 _PAGES = """
 import os, sys
 import numpy
-from numpy._core import multiarray
+import numpy._core  # on numpy 1 an empty stub: the switch is found past it (dresser.parallel._multiarray)
 from dresser.cli import main
+from dresser.parallel import _multiarray
+multiarray = _multiarray(numpy)
 code = main(["info", "--json", sys.argv[1]])
 print(multiarray._get_madvise_hugepage(), os.environ.get("NUMPY_MADVISE_HUGEPAGE"))
 """
 
 
-@pytest.mark.skipif(not hasattr(getattr(np, "_core", None), "multiarray")
-                    or not hasattr(np._core.multiarray, "_get_madvise_hugepage"),
+@pytest.mark.skipif(not hasattr(_multiarray(np), "_get_madvise_hugepage"),
                     reason="this numpy has no huge-page switch to read back")
 @pytest.mark.parametrize("given, expected", [(None, "False 0"), ("1", "True 1"), ("0", "False 0")])
 def test_the_command_line_gives_numpy_small_pages_unless_the_user_chose(data, given, expected, tmp_path):

@@ -34,12 +34,21 @@ def small_pages():
     os.environ[HUGEPAGE_VARIABLE] = "0"  # processes started from here (batch workers, Ray's) read it on importing numpy
     import numpy
 
-    core = getattr(numpy, "_core", None) or getattr(numpy, "core", None)
-    setter = getattr(getattr(core, "multiarray", None), "_set_madvise_hugepage", None)
+    setter = getattr(_multiarray(numpy), "_set_madvise_hugepage", None)
     if setter is None:  # a numpy without the switch: nothing to change
         return False
     setter(False)
     return True
+
+
+def _multiarray(numpy):
+    """numpy's ``multiarray`` module: ``numpy._core.multiarray`` (numpy 2) or ``numpy.core.multiarray`` (numpy 1, where
+    ``numpy._core`` is an empty stub once anything has imported it); None when neither is there."""
+    for name in ("_core", "core"):
+        module = getattr(getattr(numpy, name, None), "multiarray", None)
+        if module is not None:
+            return module
+    return None
 
 
 def pool():
