@@ -138,6 +138,36 @@ def test_python_dash_m_and_console_script(data):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
 
 
+_LEAVE = """
+import atexit, ctypes, sys
+libc = ctypes.CDLL(None)
+atexit.register(lambda: print("handler ran", flush=True))
+atexit.register(lambda: libc.printf(b"printed by C\\n"))  # C's stdio, a pipe: buffered until flushed
+print("before", end="")  # Python's stdout, not flushed
+sys.argv = ["dresser", *sys.argv[1:]]
+from dresser.cli import run
+run()
+print("not reached")
+"""
+
+
+@pytest.mark.parametrize("ok", [True, False])
+def test_the_command_leaves_with_mains_status_after_the_exit_handlers(data, ok):
+    """dresser.cli.run (the console script, python -m dresser) skips the interpreter's teardown: the status is
+    main's, the exit handlers run, and what Python and C buffered reaches the pipe."""
+    target = data / ("garments/neutral_default/fedora.obj" if ok else "nope.obj")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # which unbuffers C's stdio too
+    r = subprocess.run([sys.executable, "-c", _LEAVE, "info", "--json", str(target)], capture_output=True, text=True,
+                       env=env)
+    assert r.returncode == (0 if ok else 2), r.stderr
+    assert r.stdout.startswith("before") and "not reached" not in r.stdout
+    assert "handler ran" in r.stdout and "printed by C" in r.stdout
+    if ok:
+        assert json.loads(r.stdout[len("before"):r.stdout.rindex("}") + 1])["vertices"] == 634
+    else:
+        assert r.stderr.count("\n") == 1 and r.stderr.startswith("dresser: error: ")
+
+
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "info" in capsys.readouterr().out

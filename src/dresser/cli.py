@@ -953,6 +953,42 @@ def main(argv=None):
             return EXIT_INTERNAL
 
 
+def run():
+    """The ``dresser`` command (console script and ``python -m dresser``): :func:`main`, then leave without tearing
+    down the interpreter's objects one by one.
+
+    After the outputs are written, that teardown is all that is left: a production-size retarget holds ~1 GB in
+    arrays, and freeing them object by object took 0.07-0.09 s of a 1.8-3.3 s run (measured alternating, the 100k
+    benchmark groom), where the operating system takes the whole address space back at once. The exit handlers
+    still run (the factorization child reaped, temporary folders removed, Ray's shutdown, logging's flush), then
+    Python's and C's standard streams are flushed and the process ends with :func:`main`'s status. With ``--debug`` an exception
+    leaves the usual way, with its traceback. Library callers use :func:`main`, which returns."""
+    code = main()
+    _leave(code)
+
+
+def _leave(code):
+    import atexit
+    import os
+
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_handlers is None:  # not CPython: the ordinary exit
+        sys.exit(code)
+    run_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a reader gone (the pipe is pointed at /dev/null by then) or a closed stream
+            pass
+    try:  # what compiled libraries printed through C's stdio (an ordinary exit flushes it, os._exit does not)
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):
+        pass
+    os._exit(code if isinstance(code, int) else 1)
+
+
 EXIT_INTERNAL = 3
 EXIT_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a program that died writing to a closed pipe
 
@@ -991,4 +1027,4 @@ def _one_line(text):
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
