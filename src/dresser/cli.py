@@ -958,10 +958,11 @@ def run():
     down the interpreter's objects one by one.
 
     After the outputs are written, that teardown is all that is left: a production-size retarget holds ~1 GB in
-    arrays, and freeing them object by object took 0.07-0.09 s of a 1.8-3.3 s run (measured alternating, the 100k
-    benchmark groom), where the operating system takes the whole address space back at once. The exit handlers
-    still run (the factorization child reaped, temporary folders removed, Ray's shutdown, logging's flush), then
-    Python's and C's standard streams are flushed and the process ends with :func:`main`'s status. With ``--debug`` an exception
+    arrays, and freeing them object by object took 0.11-0.14 s between :func:`main` returning and the process ending,
+    against 0.02 s through ``os._exit``, where the operating system takes the whole address space back at once
+    (the 100k benchmark groom; alternating runs: 0.06-0.13 s less of a 1.7-3.3 s run). The exit handlers still run
+    (the factorization child reaped, temporary folders removed, Ray's shutdown, logging's flush), then Python's and
+    C's standard streams are flushed and the process ends with :func:`main`'s status. With ``--debug`` an exception
     leaves the usual way, with its traceback. Library callers use :func:`main`, which returns."""
     code = main()
     _leave(code)
