@@ -9,12 +9,16 @@ import os
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dresser import binding_file
 from dresser.cli import main
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import fuzz  # noqa: E402 (the forging helpers of the binding campaign)
 
 
 def _cli(*argv):
@@ -55,6 +59,13 @@ def test_the_file_is_numbers_and_json_and_names_what_it_was_made_from(hair_bindi
     text = json.dumps(meta["tree"])
     assert all(c.split(":")[0].startswith("dresser.") for c in _classes(meta["tree"]))
     assert "pickle" not in text
+    # every entry digested, and binding.json digested as a whole
+    import hashlib
+
+    with zipfile.ZipFile(tmp / "b.npz") as z:
+        assert meta["entries"] == {n: hashlib.sha256(z.read(n)).hexdigest() for n in names if n != "binding.json"}
+        assert all(z.getinfo(n).compress_type == zipfile.ZIP_STORED for n in meta["entries"])
+    assert meta["sha256"] == binding_file._meta_digest(meta)
 
 
 def _classes(t):
@@ -80,18 +91,16 @@ def test_a_binding_used_with_other_inputs_or_options_or_damaged_is_refused_in_on
     damaged.write_bytes((tmp / "b.npz").read_bytes()[:5000])
     proc = _cli(*argv, "-o", tmp_path / "z.obj", "--binding", damaged)
     assert proc.returncode == 2 and "not a dresser binding" in proc.stderr
-    # a file that names a class outside dresser is refused before anything is built
-    with zipfile.ZipFile(tmp / "b.npz") as z:
-        entries = {n: z.read(n) for n in z.namelist()}
-    meta = json.loads(entries["binding.json"])
+    # a file that names a class outside dresser is refused before anything is built, even with its digests made to
+    # match the change
+    entries, meta = fuzz.read_binding((tmp / "b.npz").read_bytes())
     meta["tree"]["$obj"] = "os:system"
-    entries["binding.json"] = json.dumps(meta).encode()
     evil = tmp_path / "evil.npz"
-    with zipfile.ZipFile(evil, "w") as z:
-        for n, b in entries.items():
-            z.writestr(n, b)
+    evil.write_bytes(fuzz.write_binding(entries, meta))
     proc = _cli(*argv, "-o", tmp_path / "w.obj", "--binding", evil)
-    assert proc.returncode == 2 and "names the class 'os:system'" in proc.stderr
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == (f"dresser: error: {evil}: not a valid dresser binding: binding: names the class "
+                                   f"'os:system', expected 'dresser.hair.bind:HairBinding'")
     for p in ("x.obj", "y.obj", "z.obj", "w.obj"):
         assert not (tmp_path / p).exists()
     assert all(len(line) for line in proc.stderr.strip().splitlines()) and len(proc.stderr.strip().splitlines()) == 1
@@ -149,57 +158,47 @@ def test_a_saved_strand_binding_gives_the_same_bytes_and_leaves_out_what_it_rebu
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "other.tfx").exists()
 
 
-def test_arrays_come_back_bit_for_bit_from_their_smaller_forms(tmp_path):
+def test_arrays_come_back_bit_for_bit_from_their_smaller_forms():
     """Row pointers as a sequence, 64-bit indices that fit in 32 bits, mostly-zero floats (a -0.0 and a NaN among
     them): each comes back with its dtype and every bit, and is stored smaller; what fits no smaller form is stored
     as it is."""
-    import scipy.sparse as sp
+    from dresser import binding_schema
 
     rng = np.random.default_rng(0)
     depth = np.zeros(50000)
     depth[rng.choice(50000, 300, replace=False)] = rng.random(300)
     depth[7], depth[8] = -0.0, np.nan
-    W = sp.random(20000, 500, density=0.002, format="csr", random_state=1)
-    W.indptr = W.indptr.astype(np.int64)
-    tree = {"tets": rng.integers(0, 2 ** 31 - 1, 30000), "wide": rng.integers(0, 2 ** 40, 30000),
-            "rows": np.arange(0, 4 * 30000 + 1, 4, dtype=np.int64), "same": np.full(10000, 5, np.int32),
-            "depth": depth, "dense": rng.random(30000), "small": np.arange(10), "W": W}
-    with open(tmp_path / "b.npz", "wb") as fh:
-        binding_file._write(fh, tree, "hair", {}, None)
-    got = binding_file.load(tmp_path / "b.npz", "hair", {})
-    for k, v in tree.items():
-        if k == "W":
-            assert (got[k] != v).nnz == 0  # (scipy picks the index dtype of a matrix it builds)
-            continue
-        assert got[k].dtype == v.dtype and got[k].shape == v.shape
-        assert got[k].tobytes() == v.tobytes(), k
-    with zipfile.ZipFile(tmp_path / "b.npz") as z:
-        sizes = {i.filename: i.file_size for i in z.infolist()}
-        meta = json.loads(z.read("binding.json"))
-    stored = sum(sizes.values())
-    raw = sum(v.nbytes for k, v in tree.items() if k != "W") + W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
-    assert stored < raw - tree["rows"].nbytes - tree["same"].nbytes - tree["tets"].nbytes // 2 - depth.nbytes // 2
-    text = json.dumps(meta["tree"])
+    arrays = {"tets": rng.integers(0, 2 ** 31 - 1, 30000), "wide": rng.integers(0, 2 ** 40, 30000),
+              "rows": np.arange(0, 4 * 30000 + 1, 4, dtype=np.int64), "same": np.full(10000, 5, np.int32),
+              "depth": depth, "dense": rng.random(30000), "small": np.arange(10)}
+    enc = binding_file._Encoder("hair", {})
+    nodes = {k: enc.node(v) for k, v in arrays.items()}
+    ctx = binding_schema.Context("b.npz", enc.arrays, {}, 1 << 30)
+    for k, v in arrays.items():
+        got = binding_schema.array_node(json.loads(json.dumps(nodes[k])), ctx, k)
+        assert got.dtype == v.dtype and got.shape == v.shape
+        assert got.tobytes() == v.tobytes(), k
+    stored = sum(a.nbytes for a in enc.arrays.values())
+    raw = sum(v.nbytes for v in arrays.values())
+    assert stored < raw - arrays["rows"].nbytes - arrays["same"].nbytes - arrays["tets"].nbytes // 2 - depth.nbytes // 2
+    text = json.dumps(nodes)
     assert '"$arange"' in text and '"$zeros"' in text and '"as": "int64"' in text
 
 
-def test_a_first_version_binding_still_loads(tmp_path):
-    """Files of format version 1 (every array an entry of its own, sparse parts named by entry) load as before."""
-    import scipy.sparse as sp
-
-    M = sp.csr_matrix(np.array([[1.0, 0.0], [2.0, 3.0]]))
-    arrays = {"a0": M.data, "a1": M.indices, "a2": M.indptr, "a3": np.arange(5000, dtype=np.int64)}
-    tree = {"$dict": [["m", {"$sparse": "csr", "shape": [2, 2], "data": "a0", "indices": "a1", "indptr": "a2"}],
-                      ["i", {"$a": "a3"}]]}
-    meta = {"format": "dresser-binding", "version": 1, "kind": "hair", "inputs": {}, "options": {}, "tree": tree}
-    with zipfile.ZipFile(tmp_path / "v1.npz", "w") as z:
-        z.writestr("binding.json", json.dumps(meta))
-        for k, a in arrays.items():
-            buf = _io.BytesIO()
-            np.lib.format.write_array(buf, a, allow_pickle=False)
-            z.writestr(f"{k}.npy", buf.getvalue())
-    got = binding_file.load(tmp_path / "v1.npz", "hair", {})
-    assert (got["m"] != M).nnz == 0 and np.array_equal(got["i"], arrays["a3"]) and got["i"].dtype == np.int64
+def test_bindings_of_earlier_versions_are_refused_with_a_line_that_says_to_bind_again(hair_binding, tmp_path):
+    """Versions 1 and 2 (no digests, any dresser class by name) are not read: one line says to bind again."""
+    tmp, argv = hair_binding
+    entries, meta = fuzz.read_binding((tmp / "b.npz").read_bytes())
+    for version in (1, 2):
+        old = {k: v for k, v in meta.items() if k not in ("entries", "sha256")}
+        old["version"] = version
+        path = tmp_path / f"v{version}.npz"
+        path.write_bytes(fuzz.write_binding(entries, old, redigest=False))
+        proc = _cli(*argv, "-o", tmp_path / "x.obj", "--binding", path)
+        assert proc.returncode == 2 and not (tmp_path / "x.obj").exists()
+        assert proc.stderr.strip() == (f"dresser: error: {path}: a binding of format version {version}, written by "
+                                       f"an earlier dresser; this one reads version 3 only: bind again "
+                                       f"(--save-binding)")
 
 
 def _mapped(a):
@@ -213,44 +212,38 @@ def _mapped(a):
     return False
 
 
-def test_entries_are_aligned_mapped_copy_on_write_and_crc_checked(tmp_path, monkeypatch):
+def test_entries_are_aligned_mapped_copy_on_write_and_digest_checked(hair_binding, tmp_path):
     """Every entry's data starts on 64 bytes, so a loaded binding's arrays lie over the file's pages: writable, and a
-    write never reaches the file. A flipped byte in an array is still found (its CRC-32, checked on a side thread)
-    and refused in one line; a file written without the alignment is read entry by entry, to the same arrays."""
+    write never reaches the file. A flipped byte in an array is found (its digest, checked on a side thread) and
+    refused in one line; an entry stored compressed or off the alignment is refused, not read."""
+    from dresser import io
     from dresser.errors import FormatError
 
-    rng = np.random.default_rng(5)
-    tree = {"dense": rng.random(30000), "rows": rng.random((7000, 3)), "wide": rng.integers(0, 2 ** 40, 5000),
-            "flags": rng.random(10001) < 0.5}
-    path = tmp_path / "b.npz"
-    with open(path, "wb") as fh:
-        binding_file._write(fh, tree, "hair", {}, None)
+    tmp, argv = hair_binding
+    path = tmp / "b.npz"
+    inputs = {"source_head": (argv[2], io.read(argv[2], kind="mesh")), "hair": (argv[4], io.read(argv[4]))}
     before = path.read_bytes()
-    with zipfile.ZipFile(path) as z:
-        mapping = binding_file._Mapping.of(path)
-        infos = [i for i in z.infolist() if i.filename.endswith(".npy")]
-        assert infos and all(mapping.array(i) is not None and mapping.crc_ok(i) for i in infos)
-    got = binding_file.load(path, "hair", {})
-    for k, v in tree.items():
-        assert got[k].dtype == v.dtype and got[k].tobytes() == v.tobytes(), k
-        assert _mapped(got[k]) and got[k].flags.writeable and got[k].flags.aligned, k
-    got["dense"][:] = 0.0
+    got = binding_file.load(path, "hair", inputs)
+    for a in (got.cage.X, got.W.data, got.solver.G, got.skin.N):
+        assert _mapped(a) and a.flags.writeable and a.flags.aligned
+    got.cage.X[:] = 0.0
     del got
     assert path.read_bytes() == before
     # one flipped bit in the middle of an array's data
-    at = before.index(tree["dense"][12345:12346].tobytes())
+    entries, meta = fuzz.read_binding(before)
+    name = max(entries, key=lambda k: len(entries[k]))
+    at = before.index(entries[name][len(entries[name]) // 2:len(entries[name]) // 2 + 16])
     flipped = bytearray(before)
-    flipped[at] ^= 0x10
+    flipped[at + 3] ^= 0x10
     (tmp_path / "flipped.npz").write_bytes(bytes(flipped))
-    with pytest.raises(FormatError, match="CRC-32"):
-        binding_file.load(tmp_path / "flipped.npz", "hair", {})
-    # as files were written before the alignment: read, not mapped, the same bits
-    monkeypatch.setattr(binding_file, "_alignment_extra", lambda *a: b"")
-    with open(tmp_path / "plain.npz", "wb") as fh:
-        binding_file._write(fh, tree, "hair", {}, None)
-    got = binding_file.load(tmp_path / "plain.npz", "hair", {})
-    assert not any(_mapped(a) for a in got.values())
-    assert all(got[k].tobytes() == v.tobytes() for k, v in tree.items())
+    with pytest.raises(FormatError, match=f"entry {name} differs from its digest"):
+        binding_file.load(tmp_path / "flipped.npz", "hair", inputs)
+    for how in ("compress", "misalign"):
+        bad = tmp_path / f"{how}.npz"
+        bad.write_bytes(fuzz.write_binding(entries, meta, **{how: {name}}))
+        with pytest.raises(FormatError, match=f"entry {name} is not stored as dresser stores its arrays"
+                                              if how == "compress" else f"entry {name}: its data is not aligned"):
+            binding_file.load(bad, "hair", inputs)
 
 
 def test_a_prefetched_cage_factorization_is_the_one_the_load_takes(hair_binding, data, tmp_path):

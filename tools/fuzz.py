@@ -614,6 +614,646 @@ def keep(file, name, was, found_by, convert_to=None, refresh=False):
     return manifest
 
 
+# -- bindings ------------------------------------------------------------------------------------------------------
+
+def read_binding(data):
+    """(entries {name: bytes} in the file's order, binding.json as a dict) of a saved binding's bytes."""
+    import zipfile
+
+    with zipfile.ZipFile(_io.BytesIO(data)) as z:
+        entries = {i.filename: z.read(i.filename) for i in z.infolist()}
+    return {k: v for k, v in entries.items() if k != "binding.json"}, json.loads(entries["binding.json"])
+
+
+def write_binding(entries, meta, redigest=True, compress=(), misalign=(), patch=None):
+    """A binding file's bytes from ``entries`` {name: .npy bytes} and ``meta`` as dresser writes one (entries
+    stored and aligned, then binding.json deflated). ``redigest``: the entries' and binding.json's digests made to
+    match, as a forger who knows the format would; otherwise kept as ``meta`` has them. ``compress``, ``misalign``:
+    entries written deflated, or without the alignment; ``patch`` (text, replacement): a change of binding.json's
+    text after it is made (nesting too deep for Python's own JSON writer)."""
+    import hashlib
+    import zipfile
+
+    from dresser import binding_file
+
+    meta = json.loads(json.dumps(meta))
+    if redigest:
+        meta["entries"] = {k: hashlib.sha256(v).hexdigest() for k, v in entries.items()}
+        meta["sha256"] = binding_file._meta_digest(meta)
+    buf = _io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for name, data in entries.items():
+            info = zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED if name in compress else zipfile.ZIP_STORED
+            if name not in compress and name not in misalign:
+                info.extra = binding_file._alignment_extra(buf.tell(), len(name), False)
+            z.writestr(info, data)
+        info = zipfile.ZipInfo("binding.json", (1980, 1, 1, 0, 0, 0))
+        info.compress_type = zipfile.ZIP_DEFLATED
+        text = json.dumps(meta, sort_keys=True)
+        if patch is not None:
+            text = text.replace(*patch)
+        z.writestr(info, text)
+    return buf.getvalue()
+
+
+def binding_cases(workdir):
+    """Small real bindings to damage, made here: strands and hair cards on a sphere head, and the fedora on the
+    bundled neutral body. Each case: name, kind, the command (without ``-o`` and ``--binding``), the binding's path,
+    the output extension and the output bytes the undamaged binding gives."""
+    import numpy as np
+
+    from dresser import Curves, Mesh, io
+    from dresser.cli import main
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    V, F = _sphere(320)
+    io.write(workdir / "head.obj", Mesh.from_triangles(V, F))
+    io.write(workdir / "target.obj", Mesh.from_triangles(V * np.array([1.2, 1.0, 1.1]), F))
+    top = np.flatnonzero(V[:, 1] > 0.35)[:24]
+    d = V[top] / np.linalg.norm(V[top], axis=1, keepdims=True)
+    k = 6
+    P = (V[top][:, None] + (0.02 + np.linspace(0, 0.5, k))[None, :, None] * d[:, None]).reshape(-1, 3)
+    io.write(workdir / "strands.tfx", Curves(P, np.full(top.size, k)), ascii=True)
+    # cards: a strip of quads along each strand, offset sideways
+    side = np.cross(d, [0.0, 0.0, 1.0])
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
+    rows = P.reshape(top.size, k, 3)
+    CV = np.concatenate([rows - 0.02 * side[:, None], rows + 0.02 * side[:, None]], axis=1).reshape(-1, 3)
+    quads = [[c * 2 * k + j, c * 2 * k + j + 1, c * 2 * k + k + j + 1, c * 2 * k + k + j]
+             for c in range(top.size) for j in range(k - 1)]
+    cards = Mesh(CV, np.asarray(quads, np.int64).ravel(), np.full(len(quads), 4, np.int64))
+    io.write(workdir / "cards.obj", cards)
+    data = ROOT / "tests/data"
+    hair = ["hair", "--source-head", workdir / "head.obj", "--target-head", workdir / "target.obj"]
+    garment = ["garment", "--source-body", data / "bodies/neutral_default/body_skin.obj", "--source-skeleton",
+               data / "bodies/neutral_default/skeleton_default.json", "--garment",
+               data / "garments/neutral_default/fedora.obj", "--target-body", data / "bodies/female_avg/body_skin.obj",
+               "--target-skeleton", data / "bodies/female_avg/skeleton_default.json"]
+    cases = []
+    for name, kind, argv, ext in (("strands", "hair", hair + ["--hair", workdir / "strands.tfx"], ".tfx"),
+                                  ("cards", "hair", hair + ["--hair", workdir / "cards.obj"], ".obj"),
+                                  ("fedora", "garment", garment, ".obj")):
+        argv = [str(a) for a in argv]
+        binding, out = workdir / f"{name}.npz", workdir / f"{name}-reference{ext}"
+        with contextlib.redirect_stdout(_io.StringIO()), contextlib.redirect_stderr(_io.StringIO()):
+            status = main(["-q", *argv, "-o", str(out), "--save-binding", str(binding)])
+        if status != 0:
+            raise RuntimeError(f"the {name} case does not bind (status {status})")
+        cases.append({"name": name, "kind": kind, "argv": argv, "binding": str(binding), "ext": ext,
+                      "reference": out.read_bytes()})
+    return cases
+
+
+def binding_trace(case):
+    """{entry: {"where": field, "index": the size its values index, or None}} of a case's binding, as the loader's
+    checks see it (which array indexes what, so that damage can go one past the end)."""
+    from dresser import binding_file, binding_schema, io
+
+    a = case["argv"]
+    names = ({"source_head": ("--source-head", "mesh"), "hair": ("--hair", None)} if case["kind"] == "hair" else
+             {"source_body": ("--source-body", "mesh"), "source_skeleton": ("--source-skeleton", "skeleton"),
+              "garment": ("--garment", "mesh")})
+    inputs = {n: io.read(a[a.index(opt) + 1], kind=kind, **({} if kind else {"prefer": "curves"}))
+              for n, (opt, kind) in names.items()}
+    z, buf, name = binding_file._open(case["binding"])
+    with z:
+        meta = binding_file._meta(z, name)
+        infos = binding_file._entries(z, buf, meta, name)
+        arrays = {e[:-4]: buf.array(i) for e, i in infos.items()}
+    ctx = binding_schema.Context(name, arrays, inputs, 1 << 40, factor=binding_file._factor)
+    ctx.trace = {}
+    binding_schema.load_tree(case["kind"], meta["tree"], ctx)
+    return {f"{k}.npy": v for k, v in ctx.trace.items()}
+
+
+_FOREIGN = ["os:system", "dresser.batch:Path", "dresser.register:cKDTree", "dresser.__main__:main",
+            "dresser.cli:main", "builtins:eval", "dresser.geometry.surface:Surface", "dresser.model.mesh:Mesh",
+            "dresser.hair.bind:HairResult", "subprocess:Popen", "dresser.binding_file:_Encoder"]
+_ARRAY_DAMAGES = ("index_by_one", "index_2_31", "negative", "int_min", "nan", "inf", "neg_inf", "huge", "drop_row",
+                  "extra_dim", "transpose", "reinterpret", "int32_to_64", "header_1e12", "truncated_entry")
+_TREE_DAMAGES = ("class", "dict_class", "arange_1e12", "arange_step", "zeros_1e12", "zeros_at", "float_nan",
+                 "float_inf", "float_huge", "np_type", "missing_field", "extra_field", "field_string", "field_array",
+                 "field_input", "sparse_shape", "sparse_format", "input_name", "deep_list", "deep_dict", "wide_list",
+                 "tuple_length", "skipped", "negative_option", "margin", "levels", "edge_length", "plausible")
+_FILE_DAMAGES = ("json_padding", "unused_bomb", "entry_deflated", "entry_misaligned", "duplicate_entry",
+                 "entry_renamed", "entry_missing", "no_json", "directory_count", "truncated", "bit_flips",
+                 "meta_digest", "entry_digest")
+
+
+def _npy(a):
+    import numpy as np
+
+    buf = _io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _damage_array(name, data, what, rng, trace):
+    """The .npy bytes of entry ``name`` damaged by ``what`` (None where that damage does not apply to it)."""
+    import numpy as np
+
+    a = np.load(_io.BytesIO(data), allow_pickle=False).copy()
+    flat = a.reshape(-1)
+    at = int(rng.integers(0, flat.size)) if flat.size else 0
+    size = (trace.get(name) or {}).get("index")
+    ints, floats = a.dtype.kind in "iu", a.dtype.kind == "f"
+    info = np.iinfo(a.dtype) if ints else None
+    if what in ("index_by_one", "index_2_31", "negative", "int_min"):
+        if not ints or not flat.size:
+            return None
+        value = {"index_by_one": size if size is not None else int(flat.max()) + 1,
+                 "index_2_31": (size or 0) + 2 ** 31, "negative": -1, "int_min": -2 ** 31}[what]
+        flat[at] = min(max(value, info.min), info.max)
+    elif what in ("nan", "inf", "neg_inf", "huge"):
+        if not floats or not flat.size:
+            return None
+        flat[at] = {"nan": np.nan, "inf": np.inf, "neg_inf": -np.inf, "huge": 1e300}[what]
+    elif what == "drop_row":
+        if not a.size:
+            return None
+        a = a[:-1]
+    elif what == "extra_dim":
+        a = a[..., None]
+    elif what == "transpose":
+        if a.ndim != 2 or a.shape[0] == a.shape[1]:
+            return None
+        a = np.ascontiguousarray(a.T)
+    elif what == "reinterpret":
+        to = {"f8": "i8", "i8": "f8", "i4": "f4", "f4": "i4", "b1": "u1"}.get(a.dtype.str[1:])
+        if to is None:
+            return None
+        a = a.view(to)
+    elif what == "int32_to_64":
+        if a.dtype != np.int32:
+            return None
+        a = a.astype(np.int64)
+    elif what == "header_1e12":
+        header = {"descr": a.dtype.str, "fortran_order": False, "shape": (10 ** 12,)}
+        buf = _io.BytesIO()
+        np.lib.format.write_array_header_1_0(buf, header)
+        return buf.getvalue() + np.ascontiguousarray(a).tobytes()
+    elif what == "truncated_entry":
+        return data[:max(0, len(data) - 1 - int(rng.integers(0, max(1, len(data) // 2))))]
+    return _npy(a)
+
+
+def _nodes(tree, pred):
+    """Every dict node of ``tree`` for which ``pred(node)`` holds."""
+    out, stack = [], [tree]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, dict):
+            if pred(t):
+                out.append(t)
+            stack.extend(t.values())
+        elif isinstance(t, list):
+            stack.extend(t)
+    return out
+
+
+def _damage_tree(meta, what, rng):
+    """``meta`` (a copy, changed in place) damaged by ``what``; False where that damage does not apply."""
+    tree = meta["tree"]
+
+    def pick(pred):
+        found = _nodes(tree, pred)
+        return found[int(rng.integers(0, len(found)))] if found else None
+
+    objs = _nodes(tree, lambda t: "$obj" in t)
+    obj = objs[int(rng.integers(0, len(objs)))]
+    fields = obj["fields"]
+    field = sorted(fields)[int(rng.integers(0, len(fields)))] if fields else None
+    if what == "class":
+        obj["$obj"] = _FOREIGN[int(rng.integers(0, len(_FOREIGN)))]
+    elif what == "dict_class":
+        d = pick(lambda t: "$dict" in t)
+        if d is None:
+            return False
+        d["$class"] = ["dresser.model._frozen:FrozenDict", "collections:OrderedDict", "dresser.batch:Job"][
+            int(rng.integers(0, 3))]
+    elif what in ("arange_1e12", "arange_step"):
+        d = pick(lambda t: "$arange" in t)
+        if d is None:
+            return False
+        if what == "arange_1e12":
+            d["$arange"][2] = 10 ** 12
+        else:
+            d["$arange"][1] = 2 ** 40
+    elif what in ("zeros_1e12", "zeros_at"):
+        d = pick(lambda t: "$zeros" in t)
+        if d is None:
+            return False
+        if what == "zeros_1e12":
+            d["$zeros"] = 10 ** 12
+        else:
+            d["$zeros"] = 1
+    elif what in ("float_nan", "float_inf", "float_huge"):
+        d = pick(lambda t: "$float" in t)
+        if d is None:
+            return False
+        d["$float"] = {"float_nan": "nan", "float_inf": "inf", "float_huge": "1e300"}[what]
+    elif what == "np_type":
+        d = pick(lambda t: "$np" in t or "$type" in t or "dtype" in t)
+        if d is None:
+            return False
+        key = "$np" if "$np" in d else "$type" if "$type" in d else "dtype"
+        d[key] = ["object", "float128", "O", "str_", "void"][int(rng.integers(0, 5))]
+    elif what == "missing_field":
+        if field is None:
+            return False
+        del fields[field]
+    elif what == "extra_field":
+        fields[["__class__", "__dict__", "_x", "factor_"][int(rng.integers(0, 4))]] = {"$a": "a0"}
+    elif what in ("field_string", "field_array", "field_input"):
+        if field is None:
+            return False
+        fields[field] = {"field_string": "x", "field_array": {"$a": "a0"},
+                         "field_input": {"$input": "hair"}}[what]
+    elif what in ("sparse_shape", "sparse_format"):
+        d = pick(lambda t: "$sparse" in t)
+        if d is None:
+            return False
+        if what == "sparse_shape":
+            d["shape"][int(rng.integers(0, 2))] += int(rng.choice([1, -1, 2 ** 31]))
+        else:
+            d["$sparse"] = ["coo", "bsr", "dia", "csr" if d["$sparse"] == "csc" else "csc"][int(rng.integers(0, 4))]
+    elif what == "input_name":
+        d = pick(lambda t: "$input" in t)
+        if d is None:
+            return False
+        d["$input"] = ["target_head", "../hair", "garment" if d["$input"] != "garment" else "hair"][
+            int(rng.integers(0, 3))]
+    elif what in ("deep_list", "deep_dict", "wide_list"):
+        # the deep ones are written as text (see write_binding's patch): 100000 levels
+        deep = list(range(2_000_000)) if what == "wide_list" else f"@@{what}@@"
+        d = pick(lambda t: "$dict" in t) or obj
+        if "$dict" in d:
+            d["$dict"].append(["deep", deep])
+        else:
+            d["fields"]["timings"] = deep
+    elif what == "tuple_length":
+        d = pick(lambda t: "$tuple" in t)
+        if d is None:
+            return False
+        d["$tuple"].append(0)
+    elif what == "skipped":
+        if field is None:
+            return False
+        obj.setdefault("skipped", []).append(field)
+        del fields[field]
+    elif what == "plausible":  # a value in its valid range, another than saved: only the digests can tell
+        for o in objs:
+            for k in ("margin", "body_edge"):
+                if k in o["fields"]:
+                    o["fields"][k] = {"$float": repr(float(o["fields"][k]["$float"]) * 0.5)}
+                    return True
+            params = o["fields"].get("params")
+            if isinstance(params, dict) and "$dict" in params:
+                for item in params["$dict"]:
+                    if item[0] == "clearance":
+                        item[1] = {"$float": "0.05"}
+                        return True
+        return False
+    elif what in ("negative_option", "margin", "levels", "edge_length"):
+        name = {"negative_option": None, "margin": "margin", "levels": "levels", "edge_length": "edge_length"}[what]
+        hit = False
+        for o in objs:
+            for k, v in list(o["fields"].items()):
+                if (name is None and isinstance(v, dict) and "$float" in v) or k == name:
+                    o["fields"][k] = {"$float": ["-1.0", "inf", "1e300", "-0.5"][int(rng.integers(0, 4))]}
+                    hit = True
+            params = o["fields"].get("params")
+            if isinstance(params, dict) and "$dict" in params:
+                for item in params["$dict"]:
+                    if item[0] == name or (name is None and isinstance(item[1], dict) and "$float" in item[1]):
+                        item[1] = {"$float": ["-1.0", "inf", "1e300", "-0.5"][int(rng.integers(0, 4))]} \
+                            if name != "levels" else int(rng.choice([-1, 99, 10 ** 9]))
+                        hit = True
+        return hit
+    return True
+
+
+def _bomb(size=1_600_000_000):
+    """A deflated entry of ``size`` zero bytes (a few MB), made once per process."""
+    if "bomb" not in _BOMB:
+        import zlib
+
+        c = zlib.compressobj(9, zlib.DEFLATED, -15)
+        chunk = bytes(1 << 24)
+        parts = [c.compress(chunk) for _ in range(size >> 24)]
+        _BOMB["bomb"] = (b"".join(parts) + c.flush(), size)
+    return _BOMB["bomb"]
+
+
+_BOMB = {}
+
+
+def _with_bomb(data):
+    """The binding's bytes with an unused entry that inflates to 1.6 GB added (its zip record written by hand)."""
+    import zipfile
+    import zlib
+
+    comp, size = _bomb()
+    z = zipfile.ZipFile(_io.BytesIO(data))
+    infos = z.infolist()
+    z.close()
+    out = _io.BytesIO()
+    with zipfile.ZipFile(_io.BytesIO(data)) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in infos:
+            dst.writestr(info, src.read(info.filename))
+        crc = zlib.crc32(bytes(1 << 24))
+        for _ in range((size >> 24) - 1):
+            crc = zlib.crc32(bytes(1 << 24), crc)
+        info = zipfile.ZipInfo("a999.npy", (1980, 1, 1, 0, 0, 0))
+        info.compress_type = zipfile.ZIP_DEFLATED
+        # the compressed bytes as they are: zipfile would inflate nothing, so its record is written by hand
+        dst.fp.write(b"")
+        offset = dst.fp.tell()
+        info.header_offset = offset
+        info.CRC, info.compress_size, info.file_size = crc, len(comp), size
+        info.flag_bits = 0
+        dst.fp.write(info.FileHeader(zip64=False))
+        dst.fp.write(comp)
+        dst.start_dir = dst.fp.tell()
+        dst.filelist.append(info)
+        dst.NameToInfo[info.filename] = info
+    return out.getvalue()
+
+
+def binding_variants(case, count, seed, trace=None):
+    """``count`` damaged copies of a case's binding (deterministic for a seed): (label, flavour, bytes). Flavour
+    'forged': the digests made to match (as a forger who knows the format would: only the loader's checks stand);
+    'stale': the digests left as saved; 'raw': the bytes damaged as they are; 'plausible': forged, a value changed
+    within its valid range (only the digests tell such a file from a saved one: any honest result is right)."""
+    import numpy as np
+    import struct
+
+    rng = np.random.default_rng(seed)
+    data = Path(case["binding"]).read_bytes()
+    entries, meta = read_binding(data)
+    trace = binding_trace(case) if trace is None else trace
+    kinds = [("array", w) for w in _ARRAY_DAMAGES] + [("tree", w) for w in _TREE_DAMAGES] + \
+            [("file", w) for w in _FILE_DAMAGES]
+    out = []
+    tries = 0
+    while len(out) < count and tries < 50 * count:
+        tries += 1
+        group, what = kinds[int(rng.integers(0, len(kinds)))]
+        flavour = "forged" if rng.random() < 0.7 else "stale"
+        if group == "array":
+            name = sorted(entries)[int(rng.integers(0, len(entries)))]
+            if what.startswith("index") and (trace.get(name) or {}).get("index") is None and rng.random() < 0.8:
+                continue  # most index damage on arrays that index something
+            damaged = _damage_array(name, entries[name], what, rng, trace)
+            if damaged is None:
+                continue
+            out.append((f"{what} in {name} ({(trace.get(name) or {}).get('where', '?')})", flavour,
+                        write_binding({**entries, name: damaged}, meta, redigest=flavour == "forged")))
+        elif group == "tree":
+            m = json.loads(json.dumps(meta))
+            if not _damage_tree(m, what, rng) or m == meta:
+                continue
+            if what == "plausible":
+                flavour = "plausible"
+            patch = None
+            if what in ("deep_list", "deep_dict"):
+                opened, closed = ("[", "]") if what == "deep_list" else ('{"$tuple": [', "]}")
+                patch = (f'"@@{what}@@"', opened * 100_000 + closed * 100_000)
+            out.append((what, flavour, write_binding(entries, m, redigest=flavour != "stale", patch=patch)))
+        else:
+            name = sorted(entries)[int(rng.integers(0, len(entries)))]
+            if what == "json_padding":
+                text = json.dumps(meta, sort_keys=True)
+                blob = write_binding(entries, meta)
+                out.append((what, "forged", _replace_json(blob, text[:-1] + " " * 200_000_000 + "}")))
+            elif what == "unused_bomb":
+                out.append((what, "forged", _with_bomb(write_binding(entries, meta))))
+            elif what in ("entry_deflated", "entry_misaligned"):
+                arg = {"compress" if what == "entry_deflated" else "misalign": {name}}
+                out.append((f"{what} {name}", "forged", write_binding(entries, meta, **arg)))
+            elif what == "duplicate_entry":
+                blob = write_binding(entries, meta)
+                out.append((f"{what} {name}", "forged", _append_entry(blob, name, entries[name])))
+            elif what == "entry_renamed":
+                new = ["../x.npy", "a0.npy.npy", "/tmp/x.npy", "binding.json.npy", "a-1.npy"][int(rng.integers(0, 5))]
+                e = {(new if k == name else k): v for k, v in entries.items()}
+                out.append((f"{what} {name} -> {new}", flavour, write_binding(e, meta, redigest=flavour == "forged")))
+            elif what == "entry_missing":
+                e = {k: v for k, v in entries.items() if k != name}
+                out.append((f"{what} {name}", flavour, write_binding(e, meta, redigest=flavour == "forged")))
+            elif what == "no_json":
+                import zipfile
+
+                buf = _io.BytesIO()
+                with zipfile.ZipFile(buf, "w") as z:
+                    for k, v in entries.items():
+                        z.writestr(k, v)
+                out.append((what, "raw", buf.getvalue()))
+            elif what == "directory_count":
+                blob = bytearray(data)
+                at = bytes(blob).rfind(b"PK\x05\x06")
+                blob[at + 8:at + 12] = struct.pack("<HH", 0xFFFF, 0xFFFF)
+                blob[at + 12:at + 16] = struct.pack("<I", 0x7FFFFFFF)
+                out.append((what, "raw", bytes(blob)))
+            elif what == "truncated":
+                out.append((what, "raw", data[:int(rng.integers(0, len(data)))]))
+            elif what == "bit_flips":
+                blob = bytearray(data)
+                for _ in range(int(rng.integers(1, 9))):
+                    i = int(rng.integers(0, len(blob)))
+                    blob[i] ^= 1 << int(rng.integers(0, 8))
+                out.append((what, "raw", bytes(blob)))
+            elif what == "meta_digest":
+                m = dict(meta, sha256="0" * 64)
+                out.append((what, "stale", write_binding(entries, m, redigest=False)))
+            elif what == "entry_digest":
+                m = json.loads(json.dumps(meta))
+                m["entries"][name] = "0" * 64
+                m["sha256"] = __import__("dresser.binding_file", fromlist=["_meta_digest"])._meta_digest(m)
+                out.append((f"{what} {name}", "stale", write_binding(entries, m, redigest=False)))
+    return out
+
+
+def _replace_json(blob, text):
+    import zipfile
+
+    out = _io.BytesIO()
+    with zipfile.ZipFile(_io.BytesIO(blob)) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            dst.writestr(info, text if info.filename == "binding.json" else src.read(info.filename))
+    return out.getvalue()
+
+
+def _append_entry(blob, name, data):
+    import warnings
+    import zipfile
+
+    out = _io.BytesIO(blob)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zipfile warns of the duplicate name: that is the damage
+        with zipfile.ZipFile(out, "a") as z:
+            z.writestr(name, data[::-1])
+    return out.getvalue()
+
+
+def _binding_worker():
+    """Read variants (JSON: argv, binding, output) on stdin, run each through the command line in this process, and
+    answer one JSON verdict per line on stdout (the binding campaign's child process)."""
+    import resource
+
+    limit = int(os.environ.get("DRESSER_FUZZ_AS_BYTES", 6 * 2**30))
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    from dresser.cli import main
+
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    for line in sys.stdin:
+        job = json.loads(line)
+        with _captured_stderr() as err:
+            try:
+                status = main(["-q", *job["argv"], "-o", job["output"], "--binding", job["binding"]])
+            except SystemExit as e:
+                status = e.code
+            except BaseException as e:  # noqa: BLE001 - a leak is what this looks for
+                status = f"raised {type(e).__name__}: {e}"
+        result = Path(job["output"])
+        verdict = {"status": status, "stderr": err.getvalue()[-3000:],
+                   "output": result.read_bytes().hex() if result.exists() and result.stat().st_size < 50_000_000
+                   else None, "left": result.exists(),
+                   "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+        if result.exists():
+            result.unlink()
+        out.write(json.dumps(verdict) + "\n")
+        out.flush()
+
+
+def judge_binding(verdict, case, flavour, path):
+    """What is wrong with the command's answer to a damaged binding, or '' when it is right: refused in one line
+    naming the binding (exit 2, nothing written), or, for a forged damage that does not matter, the undamaged
+    result."""
+    status, lines = verdict["status"], [x for x in verdict["stderr"].splitlines() if x.strip()]
+    if status == 2:
+        if len(lines) != 1 or not lines[0].startswith(f"dresser: error: {path}: "):
+            return f"refused with {len(lines)} lines: {lines[-1] if lines else ''}"
+        if verdict["left"]:
+            return "refused but left an output"
+        return ""
+    if status in (0, 1):
+        same = verdict["output"] is not None and bytes.fromhex(verdict["output"]) == case["reference"]
+        if flavour == "plausible":  # a valid value in a forged binding: any result of it, honestly reported
+            return ""
+        if flavour != "forged":
+            return f"ran (status {status}) although its digests do not match"
+        if status == 1 or not same:
+            return f"status {status} with {'the same' if same else 'a changed'} output"
+        return ""
+    return f"status {status}: {lines[-1] if lines else ''}"
+
+
+class _BindingWorker(_Worker):
+    def __init__(self):
+        self.proc = subprocess.Popen([sys.executable, __file__, "binding-worker"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        self.job = None
+        self.started = 0.0
+        self.first = True
+
+    def give(self, job, size):
+        self.job = job
+        self.started = time.monotonic()
+        self.proc.stdin.write(json.dumps({k: job[k] for k in ("argv", "binding", "output")}) + "\n")
+        self.proc.stdin.flush()
+
+    def deadline(self):
+        return self.started + BINDING_SECONDS + (60.0 if self.first else 0.0)
+
+
+#: seconds a damaged binding's run may take before it counts as a hang
+BINDING_SECONDS = 60.0
+
+
+def binding_campaign(count, seed, findings=None, workers=2, cases=None, quiet=False):
+    """``count`` damaged bindings, spread over the cases (:func:`binding_cases`), each run through ``dresser hair``
+    or ``dresser garment --binding`` in worker processes; a finding is a death by a signal, an internal error, a
+    hang, a refusal that is not one line naming the binding or that leaves an output, or a run (exit 0 or 1) that
+    does not give the undamaged result. Returns the summary (counts per damage and flavour, the findings)."""
+    scratch = Path(tempfile.mkdtemp(prefix="dresser-bindings-"))
+    try:
+        cases = cases or binding_cases(scratch / "cases")
+        jobs = []
+        for i, case in enumerate(cases):
+            share = count // len(cases) + (i < count % len(cases))
+            for j, (label, flavour, data) in enumerate(binding_variants(case, share, seed + i)):
+                jobs.append({"case": case["name"], "label": label, "flavour": flavour, "data": data,
+                             "argv": case["argv"], "binding": str(scratch / f"{case['name']}-{j:04d}.npz"),
+                             "output": str(scratch / f"{case['name']}-{j:04d}-out{case['ext']}")})
+        by_name = {c["name"]: c for c in cases}
+        summary = {"variants": len(jobs), "seed": seed, "status": {}, "flavours": {}, "findings": []}
+        pool = [_BindingWorker() for _ in range(max(1, workers))]
+        todo, busy, t0 = list(reversed(jobs)), {}, time.monotonic()
+
+        def record(job, verdict):
+            Path(job["binding"]).unlink(missing_ok=True)
+            key = str(verdict.get("status"))
+            summary["status"][key] = summary["status"].get(key, 0) + 1
+            fl = summary["flavours"].setdefault(job["flavour"], {})
+            fl[key] = fl.get(key, 0) + 1
+            problem = verdict.get("what") or judge_binding(verdict, by_name[job["case"]], job["flavour"],
+                                                           job["binding"])
+            if problem:
+                kept = None
+                if findings is not None:
+                    Path(findings).mkdir(parents=True, exist_ok=True)
+                    kept = Path(findings) / Path(job["binding"]).name
+                    kept.write_bytes(job["data"])
+                summary["findings"].append({"case": job["case"], "damage": job["label"], "flavour": job["flavour"],
+                                            "problem": problem, "kept": str(kept) if kept else None})
+
+        try:
+            while todo or busy:
+                for w in pool:
+                    if w.job is None and todo:
+                        job = todo.pop()
+                        Path(job["binding"]).write_bytes(job["data"])
+                        w.give(job, len(job["data"]))
+                        busy[w.proc.stdout.fileno()] = w
+                ready, _, _ = select.select(list(busy), [], [], 1.0)
+                for fd in ready:
+                    w = busy.pop(fd)
+                    line = w.proc.stdout.readline()
+                    if line:
+                        verdict = json.loads(line)
+                        w.first = False
+                    else:  # the process died: a signal (a crash of compiled code) or the address-space limit
+                        code = w.proc.wait()
+                        verdict = {"status": code, "what": f"process died (status {code})"}
+                        pool[pool.index(w)] = _BindingWorker()
+                    record(w.job, verdict)
+                    w.job = None
+                now = time.monotonic()
+                for fd, w in list(busy.items()):
+                    if now > w.deadline():
+                        busy.pop(fd)
+                        w.kill()
+                        record(w.job, {"status": "hang", "what": f"hang: no answer in {now - w.started:.0f} s"})
+                        pool[pool.index(w)] = _BindingWorker()
+                if not quiet and sys.stderr.isatty():
+                    done = len(jobs) - len(todo) - len(busy)
+                    print(f"\r{done}/{len(jobs)} bindings, {len(summary['findings'])} findings", end="",
+                          file=sys.stderr)
+        finally:
+            for w in pool:
+                w.kill()
+        summary["seconds"] = round(time.monotonic() - t0, 1)
+        if not quiet and sys.stderr.isatty():
+            print(file=sys.stderr)
+        return summary
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
 # -- atheris -------------------------------------------------------------------------------------------------------
 
 def run_atheris(target, argv):
@@ -679,7 +1319,14 @@ def main(argv=None):
     gc_.add_argument("--cases", type=int, default=60)
     gc_.add_argument("--seed", type=int, default=1)
     gc_.add_argument("--findings", default="fuzz-findings-geometry")
+    b = sub.add_parser("bindings", help="damaged saved bindings through dresser hair / garment --binding")
+    b.add_argument("--variants", type=int, default=600)
+    b.add_argument("--seed", type=int, default=1)
+    b.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    b.add_argument("--findings", default="fuzz-findings-bindings")
+    b.add_argument("--json", help="write the summary here")
     sub.add_parser("worker")
+    sub.add_parser("binding-worker")
     args, rest = p.parse_known_args(argv)
     if args.cmd == "seeds":
         print("\n".join(write_seeds()))
@@ -699,6 +1346,17 @@ def main(argv=None):
         return 1 if s["findings"] else 0
     elif args.cmd == "worker":
         _worker()
+    elif args.cmd == "binding-worker":
+        _binding_worker()
+    elif args.cmd == "bindings":
+        s = binding_campaign(args.variants, args.seed, Path(args.findings), args.workers)
+        if args.json:
+            Path(args.json).write_text(json.dumps(s, indent=1))
+        print(f"{s['variants']} damaged bindings in {s['seconds']} s: exit status {s['status']}; by flavour "
+              f"{s['flavours']}; {len(s['findings'])} findings")
+        for f in s["findings"]:
+            print(f"  {f['case']} {f['flavour']} {f['damage']}: {f['problem'][:200]}  kept {f['kept']}")
+        return 1 if s["findings"] else 0
     elif args.cmd == "check":
         workdir = tempfile.mkdtemp()
         bad = 0

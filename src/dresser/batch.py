@@ -4,15 +4,17 @@ Data flow::
 
     read_jobs      CSV (header) or JSON Lines; every row is the command line of one ``dresser hair`` / ``dresser
                    garment`` run with one target (columns named after its options), parsed by the command line's own
-                   parser, paths relative to the job file, outputs relative to DIR; a row that does not parse is a
-                   failed job with its one-line error
+                   parser, paths relative to the job file, what it writes relative to DIR; a row that does not parse,
+                   writes outside DIR (unless --allow-outside), or writes a file another row reads or writes is a
+                   failed job with its one-line error (refused: it never runs)
     select, plan   --shard K/N keeps every N-th job; --resume drops the jobs whose recorded state
                    (DIR/.batch/<job>.json: the input files' digests, the options, the output's digest) still matches
                    the files; the rest is grouped by what its binding depends on (kind, source, asset, options)
     run            one task per group (split so that every worker has one when there are fewer groups than workers):
                    read the source and the asset once, then per job read its target, check it as the command line
                    does, bring it into the asset's units, bind once per distinct input, apply, write the output
-                   atomically, and record the job's state file atomically; an error fails that job alone (one line)
+                   atomically (making its missing folders only then), and record the job's state file atomically; an
+                   error fails that job alone (one line) and takes away the files and folders it added
     summary        DIR/summary.json (every job: status, error, output, QA headline numbers, time, ran or skipped)
                    and DIR/index.html, rewritten atomically as jobs finish; exit status 1 when a job failed or its QA
                    found a guarantee broken
@@ -35,9 +37,13 @@ from pathlib import Path
 from .errors import DresserError, FormatError
 from .io._common import file_digest
 
-#: the options that name files (relative to the job file) and the output (relative to DIR)
+#: the options that name files a row reads (relative to the job file)
 PATH_OPTIONS = {"hair", "source_head", "target_head", "source_body", "source_skeleton", "garment", "target_body",
                 "target_skeleton", "tight", "correspondence", "binding"}
+#: the options that name files a row writes: relative to DIR, and inside it unless --allow-outside
+WRITE_OPTIONS = ("output", "save_binding", "report", "report_html")
+#: the batch's own files in DIR, which no row may write
+OWN_FILES = ("summary.json", "index.html")
 #: options of one command that decide its binding (jobs that agree on them share one)
 BIND_OPTIONS = {"hair": ("source_head", "hair", "head_group", "edge_length", "levels", "units", "binding"),
                 "garment": ("source_body", "source_skeleton", "garment", "tight", "tight_group", "margin",
@@ -55,14 +61,18 @@ class Job:
     error: str = ""
     key: tuple = ()
     inputs: list = field(default_factory=list)
+    writes: list = field(default_factory=list)  # (what, cell, path): every file the job writes, as it writes it
 
 
 def _one_line(text):
     return " ".join(str(text).split())
 
 
-def read_jobs(path, out_dir):
-    """The jobs of a CSV (with a header) or JSON Lines file. A row that cannot be a command is a job with an error."""
+def read_jobs(path, out_dir, *, allow_outside=False, report_html=False):
+    """The jobs of a CSV (with a header) or JSON Lines file. A row that cannot be a command, or may not write what it
+    names (see :func:`_refusal` and :func:`_refuse_clashes`), is a job with an error.
+
+    ``report_html``: every job also writes its page beside its output (``<output>.html``)."""
     from .io._common import read_bytes
 
     path = Path(path)
@@ -94,21 +104,15 @@ def read_jobs(path, out_dir):
     if not rows:
         raise FormatError(path, "holds no jobs")
     base = path.resolve().parent
-    jobs = [_job(i, row, base, Path(out_dir)) for i, row in enumerate(rows)]
-    first = {}
-    for job in jobs:  # two jobs writing one file: the later ones fail (the first keeps it)
-        if job.error:
-            continue
-        out = os.path.normpath(os.path.abspath(job.args.output))
-        if out in first:
-            job.error = f"row {job.index + 1}: writes {job.args.output}, as row {first[out] + 1} does"
-        else:
-            first[out] = job.index
+    root = os.path.realpath(out_dir)
+    jobs = [_job(i, row, base, root, allow_outside, report_html) for i, row in enumerate(rows)]
+    _refuse_clashes(jobs)
     return jobs
 
 
 def _argv(row, base, out_dir):
-    """The command line of a row: ``kind`` is the command, every other non-empty column an option."""
+    """The command line of a row: ``kind`` is the command, every other non-empty column an option; what it reads is
+    relative to ``base`` (the job file's folder), what it writes to ``out_dir``."""
     kind = str(row.get("kind", "")).strip()
     if kind not in ("hair", "garment"):
         raise DresserError(f"kind {kind!r}: expected hair or garment")
@@ -118,9 +122,9 @@ def _argv(row, base, out_dir):
             continue
         name = str(key).strip().replace("-", "_")
         opt = "--" + name.replace("_", "-")
-        if name in ("output", "save_binding"):  # what a job writes goes under DIR
-            out = Path(str(value))
-            argv += ["-o" if name == "output" else opt, str(out if out.is_absolute() else out_dir / out)]
+        if name in WRITE_OPTIONS:  # what a job writes goes under DIR (an absolute path stays as it is, checked later)
+            # joined as text: a trailing separator keeps meaning a folder, as on the command line
+            argv += ["-o" if name == "output" else opt, os.path.join(str(out_dir), str(value))]
             continue
         if isinstance(value, bool) or str(value).strip().lower() in ("true", "false", "yes", "no"):
             if isinstance(value, bool) and value or str(value).strip().lower() in ("true", "yes"):
@@ -141,20 +145,26 @@ def _argv(row, base, out_dir):
     return kind, argv
 
 
-def _job(index, row, base, out_dir):
+def _job(index, row, base, root, allow_outside=False, report_html=False):
     from .cli import build_parser, _UsageError
 
     job = Job(index, dict(row))
     try:
-        job.kind, argv = _argv(row, base, out_dir)
+        job.kind, argv = _argv(row, base, root)
         parser = build_parser()
         job.args = parser.parse_args(argv)
         job.args.quiet = True
+        job.args.batch_page = bool(report_html)
         targets = job.args.target_head if job.kind == "hair" else job.args.target_body
         if len(targets) != 1:
             raise DresserError(f"{len(targets)} targets in one row: a batch row has one target")
         job.key = (job.kind,) + tuple(str(getattr(job.args, k, None)) for k in BIND_OPTIONS[job.kind])
         job.inputs = _inputs(job)
+        job.writes = _writes(job, {str(k).strip().replace("-", "_"): v for k, v in row.items()}, root)
+        for what, cell, path in job.writes:
+            reason = _refusal(what, cell, path, root, allow_outside)
+            if reason:
+                raise DresserError(reason)
     except _UsageError as e:
         job.error = f"row {index + 1}: {_one_line(e)}"
     except SystemExit:
@@ -165,6 +175,11 @@ def _job(index, row, base, out_dir):
 
 
 def _inputs(job):
+    return [path for _, path in _named_inputs(job)]
+
+
+def _named_inputs(job):
+    """(option, path) of every file the job reads."""
     a = job.args
     names = (["source_head", "hair", "target_head", "correspondence", "binding"] if job.kind == "hair" else
              ["source_body", "source_skeleton", "garment", "target_body", "target_skeleton", "tight", "binding"])
@@ -172,8 +187,107 @@ def _inputs(job):
     for n in names:
         v = getattr(a, n, None)
         for item in (v if isinstance(v, list) else [v] if v else []):
-            out.append(str(item))
+            out.append((n, str(item)))
     return out
+
+
+def _writes(job, cells, root):
+    """(what, cell, path) of every file the job writes, and the job's options set to those paths: a ``{target}``
+    pattern or a folder in ``output``, ``report`` or ``report_html`` becomes the file the command line would write
+    for the row's one target; ``cells`` are the row's columns by option name, ``root`` the output folder."""
+    from .cli import _output_paths
+
+    a = job.args
+    targets = a.target_head if job.kind == "hair" else a.target_body
+    a.output = str(_output_paths(a.output, a.hair if job.kind == "hair" else a.garment, targets)[0])
+    for name in ("report", "report_html"):
+        pattern = getattr(a, name, None)
+        if pattern and "{target}" in pattern:
+            setattr(a, name, str(_output_paths(pattern, pattern, targets)[0]))
+    writes = [(name, str(cells.get(name, "")), getattr(a, name)) for name in WRITE_OPTIONS if getattr(a, name, None)]
+    if a.batch_page:
+        page = str(page_path(a.output))
+        writes.append(("report page", os.path.relpath(page, root), page))
+    return writes
+
+
+def _refusal(what, cell, path, root, allow_outside=False):
+    """Why a row may not write ``path`` (its ``what`` cell says ``cell``), or ''. Its real path (the symlinks of the
+    part that exists followed, the rest taken as written) must lie in the output folder ``root`` (a real path), or
+    anywhere with ``allow_outside``; never on ``root`` itself, in its state folder or on the batch's own files."""
+    real = os.path.realpath(path)
+    via = [f"it resolves to {real}"] if real != os.path.normpath(path) else []  # a symlink led elsewhere: say where
+    state = os.path.join(root, STATE)
+    if real == root:
+        return f"{what} {cell} is the output folder {root} itself"
+    if _within(real, state):
+        return f"{what} {cell} is in the batch's state folder {state}" + "".join(f" ({v})" for v in via)
+    if os.path.dirname(real) == root and os.path.basename(real) in OWN_FILES:
+        return f"{what} {cell} is the batch's own {real}"
+    if not allow_outside and not _within(real, root):
+        hint = "; ".join(via + ["pass --allow-outside to allow it"])
+        return f"{what} {cell} is outside the output folder {root} ({hint})"
+    return ""
+
+
+def _within(path, folder):
+    """``path`` is ``folder`` or lies under it (both absolute and normalised)."""
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def _refuse_clashes(jobs):
+    """Fail each job that would write a file another job writes or reads, or one of its own inputs; files are compared
+    by real path (and by device and inode where they exist), so a symlinked folder or a hard link is the same file.
+
+    A job writing a file that another job reads fails whichever comes first (that file is an input: it is kept, and
+    the reader runs); of two jobs writing one file the later fails (the first keeps it)."""
+    from .io._common import split_object
+
+    readers = {}
+    for job in jobs:
+        if job.args is not None and job.kind:  # refused jobs still protect their inputs
+            for name, path in _named_inputs(job):
+                readers.setdefault(_file_key(split_object(path)[0]), []).append((job, name, path))
+    writers = {}
+    for job in jobs:
+        if job.error:
+            continue
+        mine = {}
+        for what, _, path in job.writes:
+            key = _file_key(path)
+            reason = _clash(job, what, path, readers.get(key, ()), mine.get(key), writers.get(key))
+            if reason:
+                job.error = f"row {job.index + 1}: {reason}"
+                break
+            mine[key] = what
+        else:
+            writers.update((key, (job, path)) for key, path in ((_file_key(p), p) for _, _, p in job.writes))
+
+
+def _clash(job, what, path, readers, mine, writer):
+    """Why ``job`` may not write ``path`` (its ``what``), given the jobs that read that file, what of its own the job
+    already writes there, and the earlier job that writes it; or ''."""
+    for other, name, inp in readers:
+        if other is job:
+            return f"{what} {path} is the input {inp}: refusing to overwrite an input"
+    for other, name, _ in readers:
+        return f"writes {path}, which row {other.index + 1} reads (its {name})"
+    if mine:
+        return f"{what} {path} is also its {mine}"
+    if writer:
+        other, theirs = writer
+        return f"writes {path}, as row {other.index + 1} does" + (f" (as {theirs})" if theirs != path else "")
+    return ""
+
+
+def _file_key(path):
+    """What identifies the file at ``path``: its device and inode where it exists, else its real path."""
+    real = os.path.realpath(path)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return ("path", real)
+    return ("file", st.st_dev, st.st_ino)
 
 
 def _options(job):
@@ -201,7 +315,7 @@ def _fresh(out_dir, job):
         if state.get("output_digest") != file_digest(out):
             return None
         return state
-    except (OSError, ValueError, TypeError, AttributeError):
+    except (OSError, ValueError, TypeError, AttributeError, DresserError):  # (the job then runs and says what is wrong)
         return None
 
 
@@ -211,10 +325,12 @@ def _fresh(out_dir, job):
 def bind_group(job, out_dir):
     """The saved-binding bytes of a job's binding (for the Ray engine to share through its object store), or None
     when that job cannot bind (the tasks then bind themselves and report the error job by job)."""
+    added = _Added()
     try:
-        data, _ = (_hair_job if job.kind == "hair" else _garment_job)(job, {"only_bind": True})
+        data, _ = (_hair_job if job.kind == "hair" else _garment_job)(job, {"only_bind": True}, added)
         return data
     except Exception:  # the apply tasks meet the same error and record it per job
+        added.undo()
         return None
 
 
@@ -225,8 +341,9 @@ def run_group(jobs, out_dir, shared_binding=None):
     shared = {"shared_binding": shared_binding} if shared_binding else {}
     for job in jobs:
         t0 = time.perf_counter()
+        added = _Added()
         try:
-            rep, failures = (_hair_job if job.kind == "hair" else _garment_job)(job, shared)
+            rep, failures = (_hair_job if job.kind == "hair" else _garment_job)(job, shared, added)
             status = "qa-failed" if failures else "ok"
             rec = {"status": status, "error": "; ".join(failures) if failures else "", "qa": _headline(job.kind, rep)}
         except DresserError as e:
@@ -237,12 +354,61 @@ def run_group(jobs, out_dir, shared_binding=None):
             rec = {"status": "failed", "error": _one_line(f"internal error: {type(e).__name__}: {e}"), "qa": None}
         rec.update(job=job.index, kind=job.kind, output=str(job.args.output), seconds=round(time.perf_counter() - t0, 3),
                    binding="shared" if shared_binding else ("file" if job.args.binding else "bound"))
-        if rec["status"] != "failed" and getattr(job.args, "batch_page", False):
-            rec["page"] = os.path.relpath(page_path(job.args.output), out_dir)
-        if rec["status"] != "failed":
+        if rec["status"] == "failed":
+            added.undo()
+        else:
+            page = page_path(job.args.output) if getattr(job.args, "batch_page", False) else job.args.report_html
+            if page:
+                rec["page"] = os.path.relpath(page, out_dir)
             _record_state(out_dir, job, rec)
         records.append(rec)
     return records
+
+
+class _Added:
+    """What a job adds to the disk: the folders it makes for its files (only just before writing into them) and the
+    files that were not there; :meth:`undo` takes them away again when the job fails."""
+
+    def __init__(self):
+        self.folders, self.files = [], []
+
+    def before_writing(self, path):
+        """Make the missing folders of ``path``, a file about to be written, and note the file if it is new."""
+        path = Path(path)
+        missing, folder = [], path.parent
+        while not folder.is_dir() and folder != folder.parent:
+            missing.append(folder)
+            folder = folder.parent
+        for folder in reversed(missing):
+            try:
+                folder.mkdir()
+            except FileExistsError:  # made by a job beside this one in the meantime: that job's, not this one's
+                continue
+            self.folders.append(folder)
+        if not os.path.lexists(path):
+            self.files.append(path)
+
+    def undo(self):
+        """Remove the new files, then the folders made, deepest first, each only while it is empty (a job beside this
+        one may have written into it since)."""
+        for path in reversed(self.files):
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                pass
+        for folder in reversed(self.folders):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+
+
+def _check_writes(job):
+    """Before any work: every file the job writes can be made where it goes (see ``cli._check_writable``)."""
+    from .cli import _check_writable
+
+    for _, _, path in job.writes:
+        _check_writable(path)
 
 
 def _record_state(out_dir, job, rec):
@@ -267,19 +433,21 @@ def _cached(shared, key, make):
     return value
 
 
-def _hair_job(job, shared):
+def _hair_job(job, shared, added):
     from . import cli, io
     from .pipeline import hair_failures, hair_onto
 
     a = job.args
+    _check_writes(job)
     source = _cached(shared, ("source", a.source_head), lambda: io.read(a.source_head, kind="mesh"))
     hair = _cached(shared, ("hair", a.hair), lambda: io.read(a.hair, prefer="curves"))
     target = io.read(a.target_head[0], kind="mesh")
     hair_j, source_j, (target_j,), (stand_in,), units, inputs = cli._hair_inputs(a, source, hair, [target])
     out = Path(a.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cli._check_outputs([out], inputs, hair_j, a.hair)
+    cli._check_outputs([out], inputs, hair_j, a.hair, make_folders=True)
     bkey = ("binding", id(source), id(hair), _geometry_key(source_j), _geometry_key(hair_j))
+    if a.save_binding and bkey not in shared:  # the binding is made, and saved, in this call
+        added.before_writing(a.save_binding)
     binding = _cached(shared, bkey, lambda: cli._hair_binding(a, source_j, hair_j, inputs,
                                                               load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
@@ -297,8 +465,9 @@ def _hair_job(job, shared):
         result = dataclasses.replace(result, metadata=hair_j.metadata)
     rep.update(source_head=str(a.source_head), target_head=str(a.target_head[0]), hair=str(a.hair), output=str(out),
                units=units)
+    added.before_writing(out)
     io.write(out, result, inputs=inputs)
-    _reports(a, rep, inputs, lambda: _hair_page(binding, a, target_j, res))
+    _reports(a, rep, inputs, lambda: _hair_page(binding, a, target_j, res), added)
     return rep, hair_failures(rep)
 
 
@@ -309,16 +478,22 @@ def _hair_page(binding, a, target, res):
                      title=f"{Path(a.hair).name}: hair retarget", target_group=a.target_group)
 
 
-def _reports(a, rep, inputs, page):
-    """The job's JSON report (a ``report`` column) and, with ``--report-html``, its page beside the output."""
+def _reports(a, rep, inputs, page, added):
+    """The job's JSON report (a ``report`` column) and its page: where a ``report_html`` column says, and with
+    ``--report-html`` beside the output. ``page()`` makes the page; ``added`` (:class:`_Added`) makes the folders."""
     if a.report:
         from .io._common import write_json
 
+        added.before_writing(a.report)
         write_json(a.report, rep, inputs)
-    if getattr(a, "batch_page", False):
+    pages = [p for p in (a.report_html, page_path(a.output) if getattr(a, "batch_page", False) else None) if p]
+    if pages:
         from .report import write_page
 
-        write_page(page_path(a.output), page(), inputs)
+        made = page()
+        for path in pages:
+            added.before_writing(path)
+            write_page(path, made, inputs)
 
 
 def page_path(output):
@@ -326,11 +501,12 @@ def page_path(output):
     return out.with_name(out.name + ".html")
 
 
-def _garment_job(job, shared):
+def _garment_job(job, shared, added):
     from . import cli, io
     from .pipeline import garment_failures
 
     a = job.args
+    _check_writes(job)
     source = _cached(shared, ("source", a.source_body), lambda: io.read(a.source_body, kind="mesh"))
     skel = _cached(shared, ("skel", a.source_skeleton), lambda: io.read(a.source_skeleton, kind="skeleton"))
     garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
@@ -339,10 +515,11 @@ def _garment_job(job, shared):
     garment_j, source_j, skel_j, (body_j,), (tskel_j,), units, inputs = cli._garment_inputs(
         a, garment, source, skel, [body], [tskel])
     out = Path(a.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cli._check_outputs([out], inputs, garment_j, a.garment)
+    cli._check_outputs([out], inputs, garment_j, a.garment, make_folders=True)
     tight = cli._read_tight(a, garment_j)
     bkey = ("binding", id(source), id(garment), _geometry_key(source_j), _geometry_key(garment_j), _geometry_key(skel_j))
+    if a.save_binding and bkey not in shared:  # the binding is made, and saved, in this call
+        added.before_writing(a.save_binding)
     binding = _cached(shared, bkey, lambda: cli._garment_binding(a, source_j, skel_j, garment_j, tight, inputs,
                                                                  load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
@@ -356,9 +533,10 @@ def _garment_job(job, shared):
         import dataclasses
 
         result = dataclasses.replace(result, metadata=garment_j.metadata)
+    added.before_writing(out)
     io.write(out, result, inputs=inputs)
     rep = cli._garment_report(res, a, a.target_body[0], out, units)
-    _reports(a, rep, inputs, lambda: _garment_page(binding, a, body_j, res))
+    _reports(a, rep, inputs, lambda: _garment_page(binding, a, body_j, res), added)
     return rep, garment_failures(rep)
 
 
@@ -420,31 +598,35 @@ def plan(jobs, workers):
 
 
 def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_html=False, progress=None,
-        engine="local", address=None):
+        engine="local", address=None, allow_outside=False):
     """Run a batch; returns the summary (also written to DIR/summary.json and DIR/index.html).
 
     ``engine``: 'local' (a process pool of ``workers``) or 'ray' (the tasks on the Ray cluster at ``address``, one
-    task per binding group: every node needs dresser installed and the job's files at the same paths)."""
+    task per binding group: every node needs dresser installed and the job's files at the same paths).
+    ``allow_outside``: rows may write outside DIR (absolute paths as given, relative ones from DIR)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
+    from .cli import _check_writable
+
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    for own in ("summary.json", f"{STATE}/job.json"):  # before any work, not when the first job is recorded
+        _check_writable(out_dir / own)
     t0 = time.perf_counter()
-    jobs = read_jobs(job_file, out_dir)
+    jobs = read_jobs(job_file, out_dir, allow_outside=allow_outside, report_html=report_html)
     workers = max(1, int(workers or os.cpu_count() or 1))
     chosen = select(jobs, shard)
     records = {}
     todo = []
     for job in chosen:
-        if job.error:
+        if job.error:  # refused: its row is no command, or may not write what it names
             records[job.index] = {"job": job.index, "kind": job.kind or str(job.row.get("kind", "")), "status": "failed",
                                   "error": job.error, "output": str(getattr(job.args, "output", "") or ""),
-                                  "qa": None, "seconds": 0.0, "ran": False}
+                                  "qa": None, "seconds": 0.0, "ran": False, "refused": True}
             if progress:
-                progress(f"job {job.index + 1}: failed")
+                progress(f"job {job.index + 1}: refused")
             continue
-        job.args.batch_page = bool(report_html)
         state = _fresh(out_dir, job) if resume else None
         if state is not None:
             records[job.index] = {k: state[k] for k in ("job", "kind", "status", "error", "output", "qa", "seconds")
@@ -547,19 +729,24 @@ def _summary(jobs, chosen, records, shard, seconds):
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     return {"jobs": len(jobs), "chosen": len(chosen), "shard": None if shard is None else f"{shard[0]}/{shard[1]}",
             "finished": len(rows), "counts": counts, "ran": sum(1 for r in rows if r.get("ran")),
-            "skipped": sum(1 for r in rows if r.get("skipped")), "seconds": round(seconds, 3),
+            "skipped": sum(1 for r in rows if r.get("skipped")), "refused": sum(1 for r in rows if r.get("refused")),
+            "seconds": round(seconds, 3),
             "results": sorted(rows, key=lambda r: r["job"])}
 
 
 def _page(summary):
+    """DIR/index.html: every cell is escaped text; a job's page is a link only where it is a relative file path."""
     import html
+
+    from .report.markup import csp_meta, file_link, raw_text_element
 
     def cell(v):
         return html.escape("" if v is None else str(v))
 
-    lines = ["<!doctype html><meta charset='utf-8'><title>dresser batch</title>",
-             "<style>body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
-             "padding:3px 8px;text-align:left}.failed,.qa-failed{background:#fde2e2}.ok{background:#e6f4e6}</style>",
+    style = ("body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
+             "padding:3px 8px;text-align:left}.failed,.qa-failed{background:#fde2e2}.ok{background:#e6f4e6}")
+    lines = [f"<!doctype html><html lang='en'><head>{csp_meta(styles=[style])}<meta charset='utf-8'>"
+             f"<title>dresser batch</title>{raw_text_element('style', style)}</head><body>",
              f"<h1>dresser batch</h1><p>{cell(summary['finished'])} of {cell(summary['chosen'])} jobs finished "
              f"({cell(summary['counts'])}); {cell(summary['ran'])} ran, {cell(summary['skipped'])} skipped; "
              f"{cell(summary['seconds'])} s</p>",
@@ -567,11 +754,9 @@ def _page(summary):
              "<th>s</th></tr>"]
     for r in summary["results"]:
         qa = ", ".join(f"{k} {v}" for k, v in (r.get("qa") or {}).items())
-        out = cell(r["output"])
-        if r.get("page"):
-            out = f"<a href='{html.escape(r['page'], quote=True)}'>{out}</a>"
-        lines.append(f"<tr class='{cell(r['status'])}'><td>{r['job'] + 1}</td><td>{cell(r['kind'])}</td>"
+        out = file_link(r["page"], r["output"]) if r.get("page") else cell(r["output"])
+        lines.append(f"<tr class='{cell(r['status'])}'><td>{cell(r['job'] + 1)}</td><td>{cell(r['kind'])}</td>"
                      f"<td>{cell(r['status'])}{' (skipped)' if r.get('skipped') else ''}</td><td>{out}"
                      f"</td><td>{cell(qa)}</td><td>{cell(r['error'])}</td><td>{cell(r['seconds'])}</td></tr>")
-    lines.append("</table>")
+    lines.append("</table></body></html>")
     return "\n".join(lines) + "\n"

@@ -1,33 +1,40 @@
 """Saved bindings: ``dresser hair ... --save-binding B`` / ``--binding B`` (garments the same).
 
-A binding file is a zip (``.npz``) that cannot run code: ``binding.json`` (the format's version, the kind, the
-SHA-256 digests of the input files it was made from, and the binding as a tree of plain JSON) and one ``.npy``
-entry per array (read with ``allow_pickle=False``: numbers only, never Python objects), stored with its data on 64
-bytes so that loading maps the file instead of reading it. Never pickle: binding files travel between machines.
+A binding file is a zip (``.npz``) of data only: one ``.npy`` entry per array (numbers and booleans, never Python
+objects), stored uncompressed with its data on 64 bytes so that loading maps the file instead of reading it, and
+``binding.json``: the format's version, the kind, the SHA-256 digests of the input files it was made from, the
+options, the binding as a tree of plain JSON, the SHA-256 of every entry, and the SHA-256 of all of that.
 
-The tree encodes the binding's objects field by field: numpy arrays and scipy sparse matrices by reference to their
-entries, numbers with their numpy type, tuples, lists and dicts (keys encoded the same way), dresser's own data
-classes by module and name (only classes defined in ``dresser`` are rebuilt, and only by setting their fields: no
-constructor, no code of the file's choosing runs). Large arrays are stored in a smaller lossless form where one fits
-(format version 2; version 1 files still load): an arithmetic sequence as its start, step and length, 64-bit
-integers that fit in 32 bits as int32, a mostly-zero float array as its other entries and their places; every bit
-comes back. What cannot be stored, or is cheaper to rebuild than to store, is rebuilt on loading: what a class lists
-in ``_unsaved`` (a hair binding's segments, pieces and arc lengths, rebuilt by its ``_rebuild_unsaved`` from the
-groom); the sparse Cholesky factorizations (the cage's ARAP system among them, from their stored
-matrices, read first and factored on a side thread while the other entries are read (the cage's in a child process
-where the command line asks, and :func:`prefetch` starts it before the inputs are read); files of the first version
-store only the cage, and their solver is rebuilt from it), the skin surfaces' search trees (lazily, as after a fresh
-bind); the cage's Delaunay tetrahedralization is used only while binding and is not stored. The source head and asset are not stored
-either: they are read again from the files the binding names, after checking their digests.
+A binding file is untrusted: it travels between machines. Loading it checks, in this order and before anything of it
+is used: that it is a regular file; the zip's declared entry count and directory size; binding.json's size (read
+with a bound), nesting, duplicate keys and non-numbers; the version, kind, inputs and options; the digest of
+binding.json; that every entry is a stored, aligned ``.npy`` inside the file, with a sane header and a declared size
+that matches its data, that the tree uses every entry and no other, and that all entries together stay within a
+budget proportional to the inputs. Then the tree is decoded against :mod:`dresser.binding_schema` (an allow-list of
+dresser's own binding classes, built by setting declared fields; every array's dtype, shape, finiteness and index
+ranges checked) while the entries' digests are verified on a side thread; a binding whose contents differ from its
+digests is refused, whatever else it holds.
+
+The tree encodes the binding's objects field by field: arrays by reference to their entries (or in a smaller lossless
+form: an arithmetic sequence as its start, step and length, 64-bit integers that fit in 32 bits as int32, a
+mostly-zero float array as its other entries and their places; every bit comes back), sparse matrices by their three
+arrays, numbers with their numpy type, tuples, lists and dicts. What a class lists in ``_unsaved`` is rebuilt on
+loading from the checked rest (a hair binding's segments and arc lengths from the groom; a garment's pieces and edge
+rings from the garment; its step-2 factorization from the stored pattern, ordering and matrix); the sparse Cholesky
+factorizations are stored as their matrices and factored again (the cage's on a side thread while the other entries
+are read, in a child process where the command line asks, and :func:`prefetch` starts it before the inputs are
+read). The source head or body and the asset are not stored: they are read again from the files the binding names,
+after checking their digests.
 """
 
 from __future__ import annotations
 
-import importlib
+import hashlib
 import io as _io
 import json
 import mmap
 import os
+import re
 import struct
 import zipfile
 import zlib
@@ -35,31 +42,33 @@ import zlib
 import numpy as np
 import scipy.sparse as sp
 
-from .deform.arap import ArapSolver
+from . import binding_schema as schema
 from .deform.factor_process import factor_cage_system
 from .deform.sparse_cholesky import Cholesky, _QdldlFactor
 from .errors import FormatError, ValidationError
 from .io._common import file_digest
 
-#: version 2: arrays in smaller lossless forms (see _Encoder.node); classes may leave out what they rebuild
-VERSION = 2
-READS = (1, 2)
+#: version 3: an allow-listed schema, entry digests and the file's own digest (versions 1 and 2 are refused)
+VERSION = 3
+READS = (3,)
 KINDS = ("hair", "garment")
-#: numpy scalar and type objects a tree may name
-_NP_TYPES = {t.__name__: t for t in (np.float64, np.float32, np.int64, np.int32, np.int16, np.int8, np.uint8,
-                                      np.uint32, np.uint64, np.bool_)}
-#: fields not stored (rebuilt on use or only needed while binding: the cage's tetrahedralization, and the simplex of
-#: every hair point in it, which locate the points once; 3.2M points: 13 MB of the file and 26 MB when loaded)
-_SKIP = {("dresser.geometry.surface", "Surface"): {"_trees"},
-         ("dresser.cage.build_cage", "Cage"): {"tri", "point_simplex"}}
-
+_NP_TYPES = schema.NP_TYPES
 
 #: arrays from this many entries on are stored in a smaller lossless form where one fits (see _Encoder.node)
 _COMPACT_MIN = 4096
+#: the most binding.json may hold once inflated, and the most entries and central directory a file may declare
+MAX_META_BYTES = 16 << 20
+MAX_ENTRIES = 100_000
+MAX_DIRECTORY_BYTES = 16 << 20
+#: the arrays of a binding (entries and what their compact forms inflate to) may take this many times the bytes of
+#: the input arrays they were made from, and never less than the floor: a hair binding takes 2-6 times its inputs
+BUDGET_RATIO, BUDGET_FLOOR = 64, 256 << 20
+_ENTRY = re.compile(r"a(0|[1-9][0-9]{0,8})\.npy")
 
 
 class _Encoder:
-    def __init__(self, refs):
+    def __init__(self, kind, refs):
+        self.kind = kind
         self.refs = refs  # id(object) -> input name
         self.arrays = {}
         self._seen = {}  # id(array) -> its node: an array referenced twice is stored once
@@ -69,8 +78,8 @@ class _Encoder:
         """The key of a new entry holding ``a`` as it is."""
         key = f"a{len(self.arrays)}"
         arr = np.asarray(a)
-        if arr.dtype == object:
-            raise ValidationError("a binding holds an array of Python objects: it cannot be saved")
+        if arr.dtype.str[1:] not in schema.DTYPES:
+            raise ValidationError(f"a binding holds an array of {arr.dtype}: it cannot be saved")
         self.arrays[key] = np.ascontiguousarray(arr)
         return key
 
@@ -112,6 +121,8 @@ class _Encoder:
         if isinstance(o, (int, float)) and not isinstance(o, np.generic):
             return {"$float": repr(o)} if isinstance(o, float) else o
         if isinstance(o, np.generic):
+            if type(o).__name__ not in _NP_TYPES:
+                raise ValidationError(f"a binding holds a {type(o).__name__}: it cannot be saved")
             return {"$np": type(o).__name__, "v": repr(o.item()) if isinstance(o, np.floating) else o.item()}
         if isinstance(o, np.ndarray):
             return self.node(o)
@@ -123,148 +134,31 @@ class _Encoder:
             if o.__name__ in _NP_TYPES and _NP_TYPES[o.__name__] is o:
                 return {"$type": o.__name__}
             raise ValidationError(f"a binding holds the type {o!r}: it cannot be saved")
-        # an ArapSolver is stored field by field below (its operators: ~10 % of a groom's binding, and rebuilding
-        # them took 0.4 s of each run that loads one); its factorization is a Cholesky, factored again on loading
+        # a factorization is stored as its matrix and factored again on loading
         if isinstance(o, (Cholesky, _QdldlFactor)):
             if getattr(o, "_matrix", None) is None:
                 raise ValidationError("a binding's factorization has no matrix kept: it cannot be saved")
-            return {"$cholesky" if isinstance(o, Cholesky) else "$qdldl": self(o._matrix)}
+            return {"$cholesky" if isinstance(o, Cholesky) else "$qdldl": self(o._matrix.tocsc())}
         if isinstance(o, tuple):
             return {"$tuple": [self(x) for x in o]}
         if isinstance(o, list):
             return [self(x) for x in o]
-        if isinstance(o, dict):
-            out = {"$dict": [[self(k), self(v)] for k, v in o.items()]}
-            if type(o) is not dict:
-                out["$class"] = self._class(type(o))
-            return out
+        if type(o) is dict:
+            return {"$dict": [[self(k), self(v)] for k, v in o.items()]}
         cls = type(o)
-        name = self._class(cls)
+        name = schema.class_name(self.kind, cls)
         fields = getattr(o, "__dict__", None)
-        if fields is None:
-            raise ValidationError(f"a binding holds a {cls.__module__}.{cls.__qualname__}: it cannot be saved")
-        skip = _SKIP.get((cls.__module__, cls.__qualname__), set()) | set(getattr(cls, "_unsaved", ()))
+        if name is None or fields is None:
+            raise ValidationError(f"a {self.kind} binding holds a {cls.__module__}.{cls.__qualname__}: it cannot "
+                                  f"be saved")
+        spec = schema.schema(self.kind)[1][name]
+        skip = set(spec.defaults) | spec.unsaved
+        unknown = sorted(set(fields) - skip - set(spec.fields))
+        if unknown:
+            raise ValidationError(f"a {cls.__qualname__} of a binding holds {unknown[0]!r}, which a saved binding "
+                                  f"does not: it cannot be saved")
         return {"$obj": name, "fields": {k: self(v) for k, v in fields.items() if k not in skip},
                 "skipped": sorted(skip & set(fields))}
-
-    @staticmethod
-    def _class(cls):
-        if not cls.__module__.split(".")[0] == "dresser":
-            raise ValidationError(f"a binding holds a {cls.__module__}.{cls.__qualname__}: it cannot be saved")
-        return f"{cls.__module__}:{cls.__qualname__}"
-
-
-class _Decoder:
-    def __init__(self, path, arrays, inputs, cage_factors=()):
-        self.path, self.arrays, self.inputs = path, arrays, inputs
-        self.pending = {}  # id(factorization node) -> its factorization, under way (see load)
-        self.cage_factors = set(cage_factors)  # ids of the nodes that are an ArapSolver's factor
-
-    def factor(self, t):
-        """The factorization a ``$cholesky`` or ``$qdldl`` node stores the matrix of."""
-        if "$cholesky" in t:
-            A = self(t["$cholesky"])
-            return factor_cage_system(A) if id(t) in self.cage_factors else Cholesky(A)
-        return _QdldlFactor(self(t["$qdldl"]))  # qdldl's own factorization (a machine without the kernels)
-
-    def fail(self, what):
-        raise FormatError(self.path, f"not a dresser binding: {what}")
-
-    def cls(self, name):
-        mod, _, qual = str(name).partition(":")
-        if mod.split(".")[0] != "dresser" or not qual or "." in qual:
-            self.fail(f"names the class {name!r}")
-        try:
-            c = getattr(importlib.import_module(mod), qual)
-        except (ImportError, AttributeError):
-            self.fail(f"names the class {name!r}, which this dresser does not have")
-        if not isinstance(c, type):
-            self.fail(f"{name!r} is not a class")
-        return c
-
-    def __call__(self, t):
-        if t is None or isinstance(t, (bool, int, str)):
-            return t
-        if isinstance(t, list):
-            return [self(x) for x in t]
-        if not isinstance(t, dict):
-            self.fail(f"a {type(t).__name__} in its tree")
-        if "$input" in t:
-            if t["$input"] not in self.inputs:
-                self.fail(f"refers to the input {t['$input']!r}")
-            return self.inputs[t["$input"]]
-        if "$float" in t:
-            return float(t["$float"])
-        if "$np" in t:
-            typ = _NP_TYPES.get(t["$np"]) or self.fail(f"numpy type {t['$np']!r}")
-            return typ(float(t["v"]) if np.issubdtype(typ, np.floating) else t["v"])
-        if "$a" in t:
-            if t["$a"] not in self.arrays:
-                self.fail(f"array {t['$a']!r} is missing")
-            a = self.arrays[t["$a"]]
-            if "as" in t:  # stored in fewer bits (see _Encoder.node)
-                if t["as"] != "int64" or a.dtype != np.int32:
-                    self.fail(f"array {t['$a']!r} stored as {a.dtype} for {t['as']!r}")
-                a = a.astype(np.int64)
-            return a
-        if "$arange" in t or "$zeros" in t:
-            return self._compact(t)
-        if "$sparse" in t:
-            ctor = {"csr": sp.csr_matrix, "csc": sp.csc_matrix}.get(t["$sparse"]) or self.fail("a sparse format")
-            # version 1 names the entries; version 2 holds array nodes
-            parts = [self.arrays.get(t.get(k)) if isinstance(t.get(k), str) else self(t.get(k))
-                     for k in ("data", "indices", "indptr")]
-            try:
-                return ctor(tuple(parts), shape=tuple(t["shape"]))
-            except (KeyError, ValueError, TypeError):
-                self.fail("a damaged sparse matrix")
-        if "$type" in t:
-            return _NP_TYPES.get(t["$type"]) or self.fail(f"type {t['$type']!r}")
-        if "$arap" in t:
-            a = t["$arap"]
-            try:
-                return ArapSolver.build(self(a["X0"]), self(a["T"]), self(a["fixed"]))
-            except (KeyError, TypeError, ValueError, ValidationError) as e:
-                self.fail(f"its cage cannot be factored again ({e})")
-        if "$cholesky" in t or "$qdldl" in t:
-            return self.pending.pop(id(t)).result() if id(t) in self.pending else self.factor(t)
-        if "$tuple" in t:
-            return tuple(self(x) for x in t["$tuple"])
-        if "$dict" in t:
-            items = [(self(k), self(v)) for k, v in t["$dict"]]
-            items = [(tuple(k) if isinstance(k, list) else k, v) for k, v in items]
-            return self.cls(t["$class"])(items) if "$class" in t else dict(items)
-        if "$obj" in t:
-            c = self.cls(t["$obj"])
-            obj = object.__new__(c)
-            for k, v in t.get("fields", {}).items():
-                object.__setattr__(obj, k, self(v))
-            unsaved = tuple(getattr(c, "_unsaved", ()))
-            for k in t.get("skipped", []):
-                if k not in unsaved:
-                    object.__setattr__(obj, k, {} if k == "_trees" else None)
-            if unsaved:  # what the class leaves out of a saved binding, it rebuilds from the rest
-                try:
-                    obj._rebuild_unsaved()
-                except (AttributeError, KeyError, TypeError, ValueError, IndexError) as e:
-                    self.fail(f"its {c.__name__} cannot be completed ({e})")
-            return obj
-        self.fail("an unknown node in its tree")
-
-    def _compact(self, t):
-        """An array stored in a smaller lossless form (see :meth:`_Encoder.node`)."""
-        typ = _NP_TYPES.get(t.get("dtype")) or self.fail(f"numpy type {t.get('dtype')!r}")
-        try:
-            if "$arange" in t:
-                start, step, n = (int(x) for x in t["$arange"])
-                return np.arange(start, start + step * n, step, typ) if step else np.full(n, start, typ)
-            n = int(t["$zeros"])
-            at, v = self(t["at"]), self(t["v"])
-            out = np.zeros(n, typ)
-            out[at] = v
-            return out
-        except (KeyError, ValueError, TypeError, IndexError):
-            self.fail("a damaged array")
 
 
 def dumps(binding, kind, inputs, *, options=None):
@@ -274,29 +168,51 @@ def dumps(binding, kind, inputs, *, options=None):
     return buf.getvalue()
 
 
+class _Hashing:
+    """A writable stream that passes its bytes on and digests them."""
+
+    def __init__(self, out):
+        self.out, self.sha = out, hashlib.sha256()
+
+    def write(self, b):
+        self.sha.update(b)
+        return self.out.write(b)
+
+
 def _write(fileobj, binding, kind, inputs, options):
-    """The binding file into ``fileobj`` (seekable), array by array: no copy of the whole file in memory."""
+    """The binding file into ``fileobj`` (seekable), array by array: no copy of the whole file in memory. The
+    entries come first, each digested as it is written, then binding.json with their digests."""
     if kind not in KINDS:
         raise ValidationError(f"binding kind {kind!r}")
-    enc = _Encoder({id(obj): name for name, (_, obj) in inputs.items() if obj is not None})
+    enc = _Encoder(kind, {id(obj): name for name, (_, obj) in inputs.items() if obj is not None})
     tree = enc(binding)
-    meta = {"format": "dresser-binding", "version": VERSION, "kind": kind,
-            "inputs": {name: {"file": str(p), "sha256": file_digest(p)} for name, (p, _) in inputs.items()},
-            "options": options or {}, "tree": tree}
+    digests = {}
     with zipfile.ZipFile(fileobj, "w", zipfile.ZIP_DEFLATED) as z:
-        info = zipfile.ZipInfo("binding.json", (1980, 1, 1, 0, 0, 0))
-        info.compress_type = zipfile.ZIP_DEFLATED
-        z.writestr(info, json.dumps(meta, sort_keys=True, indent=None))
         for key in sorted(enc.arrays, key=lambda k: int(k[1:])):
             arr = enc.arrays[key]
             info = zipfile.ZipInfo(f"{key}.npy", (1980, 1, 1, 0, 0, 0))
-            # stored, not deflated: a 3.2M-point groom's binding is 385-428 MB either way within 40 %, and inflating
-            # it took 1.2 s of every run that loads it; stored entries are mapped, not even copied (see load)
+            # stored, not deflated: entries are mapped, not even copied, on loading (see _Buffer)
             info.compress_type = zipfile.ZIP_STORED
             zip64 = arr.nbytes > 2**31 - 2**20
             info.extra = _alignment_extra(fileobj.tell(), len(info.filename.encode("ascii")), zip64)
             with z.open(info, "w", force_zip64=zip64) as out:
-                np.lib.format.write_array(out, arr, allow_pickle=False)
+                h = _Hashing(out)
+                np.lib.format.write_array(h, arr, allow_pickle=False)
+            digests[info.filename] = h.sha.hexdigest()
+        meta = {"format": "dresser-binding", "version": VERSION, "kind": kind,
+                "inputs": {name: {"file": str(p), "sha256": file_digest(p)} for name, (p, _) in inputs.items()},
+                "options": options or {}, "tree": tree, "entries": digests}
+        meta["sha256"] = _meta_digest(meta)
+        info = zipfile.ZipInfo("binding.json", (1980, 1, 1, 0, 0, 0))
+        info.compress_type = zipfile.ZIP_DEFLATED
+        z.writestr(info, json.dumps(meta, sort_keys=True, indent=None))
+
+
+def _meta_digest(meta):
+    """The SHA-256 of binding.json's contents without its own digest, in one canonical text."""
+    rest = {k: v for k, v in meta.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(rest, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                                     allow_nan=False).encode("ascii")).hexdigest()
 
 
 #: the data of every entry starts at a multiple of this in the file (a .npy header pads the data to 64 bytes from
@@ -325,34 +241,245 @@ def save(path, binding, kind, inputs, *, options=None, protect=()):
             _write(fh, binding, kind, inputs, options)
 
 
-def _open_zip(path):
-    """(a ZipFile over the binding, the name to report): ``path`` a file (read entry by entry, never whole) or the
-    binding's bytes."""
-    if isinstance(path, (bytes, bytearray)):
-        return zipfile.ZipFile(_io.BytesIO(path)), "<shared binding>"
-    from .io._common import check_file
+# ---------------------------------------------------------------------------------------------------------------------
+# reading: the container, its limits and its header
 
-    p = check_file(path)
+class _Buffer:
+    """The binding's bytes: a file mapped copy-on-write (its arrays are writable as read ones are, and a write never
+    reaches the file; a file replaced while mapped keeps its old contents mapped, bindings are saved by rename), or
+    a writable copy of the bytes given."""
+
+    def __init__(self, buf):
+        self.buf = buf
+
+    @classmethod
+    def of(cls, source, name):
+        if isinstance(source, (bytes, bytearray)):
+            return cls(bytearray(source))
+        try:
+            with open(source, "rb") as f:
+                if os.fstat(f.fileno()).st_size == 0:
+                    raise FormatError(name, "file is empty")
+                try:
+                    return cls(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY))
+                except (OSError, ValueError):  # a file system that cannot map: read it
+                    return cls(bytearray(f.read()))
+        except OSError as e:
+            raise FormatError(name, f"cannot be read ({e.strerror})") from None
+
+    def span(self, info):
+        """(start, end) of a stored entry's bytes in the buffer, or None where they are not plainly there."""
+        if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1 or info.compress_size != info.file_size:
+            return None
+        h = info.header_offset
+        if h < 0 or h + 30 > len(self.buf) or self.buf[h:h + 4] != b"PK\x03\x04":
+            return None
+        name_length, extra_length = struct.unpack("<HH", self.buf[h + 26:h + 30])
+        if bytes(self.buf[h + 30:h + 30 + name_length]) != info.filename.encode("ascii", "replace"):
+            return None
+        start = h + 30 + name_length + extra_length
+        end = start + info.file_size
+        return (start, end) if end <= len(self.buf) else None
+
+    def array(self, info):
+        """The entry ``info`` (a .npy) as an array over the buffer; raises ValueError naming what is wrong."""
+        span = self.span(info)
+        if span is None:
+            raise ValueError("not a stored entry inside the file (dresser stores its arrays uncompressed)")
+        start, end = span
+        f = _io.BytesIO(self.buf[start:min(end, start + 4096)])
+        try:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f, max_header_size=2000)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f, max_header_size=2000)
+            else:
+                raise ValueError(f"a .npy version {version}")
+        except (SyntaxError, EOFError, TypeError) as e:
+            raise ValueError(f"a damaged .npy header ({' '.join(str(e).split())[:80]})") from None
+        if dtype.hasobject or dtype.str[1:] not in schema.DTYPES or dtype.byteorder not in "=|<":
+            raise ValueError(f"an array of {dtype}")
+        if len(shape) > 4 or any(n < 0 for n in shape):
+            raise ValueError(f"an array of shape {shape}")
+        offset = start + f.tell()
+        count = 1
+        for n in shape:
+            count *= int(n)
+        if offset % _ALIGN or offset + count * dtype.itemsize != end:
+            raise ValueError(f"{end - offset} bytes of data for an array of shape {shape} and {dtype}"
+                             if offset % _ALIGN == 0 else "its data is not aligned as dresser writes it")
+        a = np.frombuffer(self.buf, dtype, count, offset)
+        return a.reshape(shape, order="F" if fortran else "C")
+
+    def digest_ok(self, info, want):
+        start, end = self.span(info)
+        return hashlib.sha256(memoryview(self.buf)[start:end]).hexdigest() == want
+
+
+def _check_directory(buf, name):
+    """Refuse a zip whose end record declares more entries or a larger directory than a binding has, before the zip
+    reader builds one object per declared entry."""
+    tail = bytes(buf[max(0, len(buf) - 65557):])
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or at + 22 > len(tail):
+        raise FormatError(name, "not a dresser binding (a zip with binding.json)")
+    entries, size = struct.unpack("<H", tail[at + 10:at + 12])[0], struct.unpack("<I", tail[at + 12:at + 16])[0]
+    if entries == 0xFFFF or size == 0xFFFFFFFF:  # zip64: its own end record, named by the locator before this one
+        loc = at - 20
+        if loc >= 0 and tail[loc:loc + 4] == b"PK\x06\x07":
+            end64 = struct.unpack("<Q", tail[loc + 8:loc + 16])[0]
+            if end64 + 56 <= len(buf) and bytes(buf[end64:end64 + 4]) == b"PK\x06\x06":
+                entries, size = struct.unpack("<QQ", bytes(buf[end64 + 32:end64 + 40]) + bytes(buf[end64 + 40:
+                                                                                                    end64 + 48]))
+    if entries > MAX_ENTRIES or size > MAX_DIRECTORY_BYTES:
+        raise FormatError(name, f"not a dresser binding: its zip directory declares {entries} entries in {size} "
+                                f"bytes (a binding holds at most {MAX_ENTRIES})")
+
+
+def _open(source):
+    """(the zip, its buffer, the name to report): ``source`` a path (a regular file, mapped) or the binding's
+    bytes."""
+    if isinstance(source, (bytes, bytearray)):
+        name = "<shared binding>"
+    else:
+        from .io._common import check_file
+
+        name = check_file(source)
+    buf = _Buffer.of(source, name)
+    _check_directory(buf.buf, name)
     try:
-        return zipfile.ZipFile(p), p
-    except zipfile.BadZipFile:
-        raise FormatError(p, "not a dresser binding (a zip with binding.json)") from None
-    except OSError as e:
-        raise FormatError(p, f"cannot be read ({e.strerror})") from None
+        z = zipfile.ZipFile(_MapReader(buf.buf))
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, struct.error, OverflowError):
+        raise FormatError(name, "not a dresser binding (a zip with binding.json)") from None
+    return z, buf, name
+
+
+class _MapReader(_io.RawIOBase):
+    """The mapping as a seekable read-only stream, for the zip reader's directory (no second open of the file)."""
+
+    def __init__(self, buf):
+        self.buf, self.pos = buf, 0
+
+    def readable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, pos, whence=0):
+        self.pos = {0: pos, 1: self.pos + pos, 2: len(self.buf) + pos}[whence]
+        return self.pos
+
+    def tell(self):
+        return self.pos
+
+    def readinto(self, b):
+        chunk = self.buf[self.pos:self.pos + len(b)]
+        b[:len(chunk)] = chunk
+        self.pos += len(chunk)
+        return len(chunk)
+
+
+def _no_constants(text):
+    raise ValueError(f"{text} is not a number")
+
+
+def _unique_keys(pairs):
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        raise ValueError("a key given twice")
+    return out
 
 
 def _meta(z, name):
+    """binding.json, read with a bound and checked (format, version, its own digest)."""
+    not_binding = FormatError(name, "not a dresser binding (a zip with binding.json)")
     try:
-        meta = json.loads(z.read("binding.json").decode("utf-8"))
-    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError):
-        raise FormatError(name, "not a dresser binding (a zip with binding.json)") from None
+        info = z.getinfo("binding.json")
+        if info.file_size > MAX_META_BYTES:
+            raise FormatError(name, f"not a dresser binding: binding.json of {info.file_size} bytes (at most "
+                                    f"{MAX_META_BYTES})")
+        with z.open(info) as f:
+            raw = f.read(MAX_META_BYTES + 1)
+        if len(raw) > MAX_META_BYTES:
+            raise FormatError(name, f"not a dresser binding: binding.json of more than {MAX_META_BYTES} bytes")
+        meta = json.loads(raw.decode("utf-8"), parse_constant=_no_constants, object_pairs_hook=_unique_keys)
+    except FormatError:
+        raise
+    except RecursionError:
+        raise FormatError(name, "not a dresser binding: binding.json is nested too deeply") from None
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, ValueError, OSError, EOFError, NotImplementedError,
+            RuntimeError, zlib.error):
+        raise not_binding from None
     if not isinstance(meta, dict) or meta.get("format") != "dresser-binding":
         raise FormatError(name, "not a dresser binding")
-    if meta.get("version") not in READS:
-        raise FormatError(name, f"binding format version {meta.get('version')!r}; this dresser reads "
+    version = meta.get("version")
+    if isinstance(version, int) and not isinstance(version, bool) and 1 <= version < VERSION:
+        raise FormatError(name, f"a binding of format version {version}, written by an earlier dresser; this one "
+                                f"reads version {VERSION} only: bind again (--save-binding)")
+    if version not in READS:
+        raise FormatError(name, f"binding format version {str(version)[:20]!r}; this dresser reads "
                                 f"{' and '.join(map(str, READS))}")
+    try:
+        ok = isinstance(meta.get("sha256"), str) and _meta_digest(meta) == meta["sha256"]
+    except (ValueError, TypeError, RecursionError):
+        ok = False
+    if not ok:
+        raise FormatError(name, "not a valid dresser binding: binding.json differs from its digest (changed after "
+                                "it was saved): bind again")
+    if meta.get("kind") not in KINDS or not isinstance(meta.get("inputs"), dict) or not isinstance(
+            meta.get("options"), dict) or not isinstance(meta.get("entries"), dict):
+        raise FormatError(name, "not a valid dresser binding: a damaged header")
     return meta
 
+
+def _entries(z, buf, meta, name):
+    """{entry name: ZipInfo} of the arrays, every one checked: a name dresser writes, once, stored inside the file, a
+    digest recorded, used by the tree (and every entry the tree uses present)."""
+    infos = {}
+    for info in z.infolist():
+        if info.filename == "binding.json":
+            continue
+        if not _ENTRY.fullmatch(info.filename) or info.filename in infos:
+            raise FormatError(name, f"not a valid dresser binding: an entry named {info.filename[:60]!r}"
+                                    + (" twice" if info.filename in infos else ""))
+        if buf.span(info) is None:
+            raise FormatError(name, f"not a valid dresser binding: entry {info.filename} is not stored as dresser "
+                                    f"stores its arrays (uncompressed, inside the file)")
+        infos[info.filename] = info
+    recorded = meta["entries"]
+    if set(recorded) != set(infos) or not all(isinstance(v, str) for v in recorded.values()):
+        missing = sorted(set(recorded) ^ set(infos))
+        raise FormatError(name, f"not a valid dresser binding: entry {missing[0][:60] if missing else '?'} is "
+                                f"{'missing' if missing and missing[0] in recorded else 'not recorded'}")
+    used = {f"{t['$a']}.npy" for t in _dicts(meta["tree"]) if isinstance(t.get("$a"), str)}
+    if used != set(infos):
+        extra = sorted(set(infos) - used) or sorted(used - set(infos))
+        raise FormatError(name, f"not a valid dresser binding: entry {extra[0][:60]} is "
+                                f"{'not used by its tree' if extra[0] in infos else 'missing'}")
+    return infos
+
+
+def _budget(inputs):
+    """The bytes a binding made from these input objects may hold: :data:`BUDGET_RATIO` times their arrays'."""
+    total = 0
+    for obj in inputs.values():
+        for v in getattr(obj, "__dict__", {}).values():
+            if isinstance(v, np.ndarray):
+                total += v.nbytes
+    return max(BUDGET_FLOOR, BUDGET_RATIO * total)
+
+
+def read_meta(path):
+    """The binding file's header (version, kind, inputs, options) without its arrays; ``path`` may be the bytes."""
+    z, _, name = _open(path)
+    with z:
+        return _meta(z, name)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# loading
 
 #: factorizations started by :func:`prefetch`: (the file's identity, the entries of the node) -> the factorization
 _PREFETCHED = {}
@@ -363,162 +490,132 @@ def _identity(path):
     return os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino
 
 
+def _factor(kind, A, cage):
+    """The factorization a ``$cholesky`` (or ``$qdldl``) node stores the checked matrix ``A`` of."""
+    if kind == "$qdldl":
+        return _QdldlFactor(A)  # qdldl's own factorization (a machine without the kernels)
+    return factor_cage_system(A) if cage else Cholesky(A)
+
+
+def _standalone_matrix(node, arrays, name):
+    """The matrix of a factorization node, checked on its own (square, its structure, finite entries), before it is
+    factored ahead of the rest of the tree."""
+    ctx = schema.Context(name, arrays, {}, BUDGET_FLOOR)
+    where = "binding.solver.factor"
+    kind = next(iter(node)) if isinstance(node, dict) and len(node) == 1 else None
+    m = node.get(kind) if kind in ("$cholesky", "$qdldl") else None
+    if not isinstance(m, dict) or set(m) != {"$sparse", "shape", "data", "indices", "indptr"} or \
+            m["$sparse"] != "csc":
+        ctx.fail(where, "expected a factorization")
+    shape = m["shape"]
+    if not isinstance(shape, list) or len(shape) != 2 or shape[0] != shape[1] or not isinstance(shape[0], int) or \
+            isinstance(shape[0], bool) or not 0 < shape[0] < 2 ** 31:
+        ctx.fail(where, "a factorization of a matrix that is not square")
+    parts = [schema.array_node(m[k], ctx, where) for k in ("data", "indices", "indptr")]
+    return kind, schema.sparse_matrix("csc", tuple(shape), *parts, ctx=ctx, where=where)
+
+
 def prefetch(path):
     """Start the cage factorization a saved binding stores now, before the inputs are read and checked: where child
     processes factor (:mod:`dresser.deform.factor_process`), it then runs while they are. :func:`load` of the same,
-    unchanged file takes it; a file that cannot be read is left to :func:`load` to report."""
+    unchanged file takes it; a file that cannot be read, or whose matrix fails its checks, is left to :func:`load`
+    to report."""
     try:
-        z, name = _open_zip(path)
+        z, buf, name = _open(path)
         with z:
-            tree = _meta(z, name).get("tree")
-            cage = _cage_factors(tree)
-            nodes = [t for t in _factor_nodes(tree) if id(t) in cage]
-            arrays = {}
-            for node in nodes:
-                for key in _entry_keys(node):
-                    with z.open(f"{key}.npy") as f:  # the zip checks the entry's CRC as it is read
-                        arrays[key] = np.lib.format.read_array(f, allow_pickle=False)
-            dec = _Decoder(name, arrays, {}, cage)
-            for node in nodes:
-                _PREFETCHED[(_identity(name), frozenset(_entry_keys(node)))] = dec.factor(node)
-    except (FormatError, ValidationError, OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+            meta = _meta(z, name)
+            infos = _entries(z, buf, meta, name)
+            cage = _cage_factors(meta["tree"])
+            for node in [t for t in _factor_nodes(meta["tree"]) if id(t) in cage]:
+                keys = _entry_keys(node)
+                arrays = {k: buf.array(infos[f"{k}.npy"]) for k in keys}
+                kind, A = _standalone_matrix(node, arrays, name)
+                _PREFETCHED[(_identity(name), frozenset(keys))] = _factor(kind, A, True)
+    except (FormatError, ValidationError, OSError, ValueError, KeyError, TypeError, EOFError, RuntimeError,
+            zipfile.BadZipFile):
         return
 
 
-def read_meta(path):
-    """The binding file's header (version, kind, inputs, options) without its arrays; ``path`` may be the bytes."""
-    z, name = _open_zip(path)
-    with z:
-        return _meta(z, name)
-
-
 def load(path, kind, inputs, *, options=None):
-    """The binding saved at ``path``, checked against the files it was made from: ``inputs`` {name: (file path,
-    the object read from it)} must have the digests it recorded, and ``options`` the options it was made with.
-    The stored entries are mapped (see :class:`_Mapping`; their CRC-32s checked on a side thread before this returns);
-    others are read entry by entry straight into their arrays (the zip's CRC checked), never the whole file at once."""
+    """The binding saved at ``path`` (or given as its bytes), checked as the module docstring says, and against the
+    files it was made from: ``inputs`` {name: (file path, the object read from it)} must have the digests it
+    recorded, and ``options`` the options it was made with."""
     given = path
-    z, path = _open_zip(path)
+    z, buf, path = _open(path)
     with z:
         meta = _meta(z, path)
         if meta.get("kind") != kind:
             raise ValidationError(f"{path}: a {meta.get('kind')} binding, not a {kind} binding")
-        recorded = meta.get("inputs", {})
+        recorded = meta["inputs"]
         for name, (p, _) in inputs.items():
-            if name not in recorded:
+            entry = recorded.get(name)
+            if not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str):
                 raise ValidationError(f"{path}: was not made with a {name.replace('_', ' ')}")
-            if file_digest(p) != recorded[name]["sha256"]:
+            if file_digest(p) != entry["sha256"]:
                 raise ValidationError(f"{path}: was made from another {name.replace('_', ' ')} than {p} (it was made "
-                                      f"from {recorded[name]['file']}, whose digest differs): bind again")
+                                      f"from {str(entry.get('file'))[:200]}, whose digest differs): bind again")
+        extra = sorted(set(recorded) - set(inputs))
+        if extra:
+            raise ValidationError(f"{path}: was made with a {extra[0][:40].replace('_', ' ')}, which this run does "
+                                  f"not give: bind again")
         if options is not None:
-            for k, v in (meta.get("options") or {}).items():
+            for k, v in meta["options"].items():
                 if options.get(k) != v:
-                    raise ValidationError(f"{path}: was made with {k.replace('_', '-')} {v!r}, this run asks for "
-                                          f"{options.get(k)!r}: bind again")
+                    raise ValidationError(f"{path}: was made with {k[:40].replace('_', '-')} {repr(v)[:80]}, this run "
+                                          f"asks for {options.get(k)!r}: bind again")
+        infos = _entries(z, buf, meta, path)
         objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
+        budget = _budget(objects)
+        total = sum(i.file_size for i in infos.values())
+        if total > budget:
+            raise FormatError(path, f"not a valid dresser binding: {total} bytes of arrays for inputs that give at "
+                                    f"most {budget}")
         arrays = {}
-        dec = _Decoder(path, arrays, objects, _cage_factors(meta.get("tree")))
-        from_file = not isinstance(given, (bytes, bytearray))
-        mapped = _Mapping.of(path) if from_file else None
-        file_id = _identity(path) if from_file else None  # what a prefetch of this file is filed under
+        for entry, info in infos.items():
+            try:
+                arrays[entry[:-4]] = buf.array(info)
+            except ValueError as e:
+                raise FormatError(path, f"not a valid dresser binding: entry {entry}: {e}") from None
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(max_workers=2, thread_name_prefix="dresser-load") as side:
-            checks = []
+            # every entry's digest, on a side thread (hashlib releases the interpreter lock)
+            digests = side.submit(lambda: [e for e, i in infos.items() if not buf.digest_ok(i, meta["entries"][e])])
 
-            def read(names):
-                for name in names:
-                    info = z.getinfo(name)
-                    a = mapped.array(info) if mapped is not None else None
-                    if a is not None:  # mapped: its CRC is checked on a side thread (zlib releases the lock)
-                        arrays[name[:-4]] = a
-                        checks.append((name, side.submit(mapped.crc_ok, info)))
-                        continue
-                    try:
-                        with z.open(name) as f:
-                            arrays[name[:-4]] = np.lib.format.read_array(f, allow_pickle=False)
-                    except (ValueError, zipfile.BadZipFile, OSError, EOFError) as e:
-                        raise FormatError(path, f"array {name}: {e}") from None
-
-            entries = [n for n in z.namelist() if n.endswith(".npy")]
-            # the factorizations first: each is factored on a side thread while the other entries are read and the
-            # tree decoded (cholespy holds the interpreter lock for much of it, so the overlap is partial)
-            factors = _factor_nodes(meta.get("tree"))
-            first = {f"{k}.npy" for node in factors for k in _entry_keys(node)}
-            read([n for n in entries if n in first])
-            for node in factors:
-                ready = _PREFETCHED.pop((file_id, frozenset(_entry_keys(node))), None) if from_file else None
-                if ready is not None:  # started by prefetch from this very file
-                    dec.pending[id(node)] = side.submit(lambda f=ready: f)
-                else:
-                    dec.pending[id(node)] = side.submit(dec.factor, node)
-            read([n for n in entries if n not in first])
-            binding = dec(meta["tree"])
-            for name, ok in checks:
-                if not ok.result():
-                    raise FormatError(path, f"array {name}: damaged (its CRC-32 differs)")
-            return binding
-
-
-class _Mapping:
-    """A binding file mapped into memory: its stored, aligned entries become arrays over the file's pages (no copy,
-    no fresh memory; reading 246 MB of entries took 0.2-1.9 s here, mostly the first touch of fresh pages).
-    Copy-on-write: the arrays are writable as read ones are, and a write never reaches the file. A file replaced
-    while mapped keeps its old contents mapped (bindings are saved by rename)."""
-
-    def __init__(self, buf):
-        self.buf = buf
-
-    @classmethod
-    def of(cls, path):
-        """The mapping of the binding file ``path`` (None where it cannot be mapped: then every entry is read)."""
-        try:
-            with open(path, "rb") as f:
-                return cls(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY))
-        except (OSError, ValueError):
-            return None
-
-    def _span(self, info):
-        """(start, end) of the entry's stored bytes in the file, or None where they are not plainly there."""
-        if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1:
-            return None
-        h = info.header_offset
-        if h + 30 > len(self.buf) or self.buf[h:h + 4] != b"PK\x03\x04":
-            return None
-        name_length, extra_length = struct.unpack("<HH", self.buf[h + 26:h + 30])
-        start = h + 30 + name_length + extra_length
-        end = start + info.file_size
-        return (start, end) if end <= len(self.buf) else None
-
-    def array(self, info):
-        """The entry ``info`` (a .npy) as an array over the mapping, or None where it is not a plain aligned array
-        (written before entries were aligned, compressed, or with a header this does not read): read it then."""
-        span = self._span(info)
-        if span is None:
-            return None
-        start, end = span
-        f = _io.BytesIO(self.buf[start:min(end, start + 65536)])
-        try:
-            version = np.lib.format.read_magic(f)
-            if version == (1, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
-            elif version == (2, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
-            else:
+            def changed():
+                bad = digests.result()
+                if bad:
+                    return FormatError(path, f"not a valid dresser binding: entry {bad[0]} differs from its digest "
+                                             f"(changed after it was saved): bind again")
                 return None
-        except (ValueError, SyntaxError, EOFError):
-            return None  # read, to fail there with the reader's own words
-        offset = start + f.tell()
-        count = int(np.prod(shape, dtype=np.int64))
-        # (on _ALIGN bytes, the data is aligned for every dtype)
-        if dtype.hasobject or offset % _ALIGN or offset + count * dtype.itemsize != end:
-            return None
-        a = np.frombuffer(self.buf, dtype, count, offset)
-        return a.reshape(shape, order="F" if fortran else "C")
 
-    def crc_ok(self, info):
-        start, end = self._span(info)
-        return zlib.crc32(memoryview(self.buf)[start:end]) & 0xFFFFFFFF == info.CRC
+            ctx = schema.Context(path, arrays, objects, budget - total, factor=_factor)
+            try:
+                # the factorizations first, each checked on its own and factored on a side thread while the tree is
+                # decoded (cholespy holds the interpreter lock for much of it, so the overlap is partial)
+                from_file = not isinstance(given, (bytes, bytearray))
+                file_id = _identity(path) if from_file else None  # what a prefetch of this file is filed under
+                cage = _cage_factors(meta["tree"])
+                for node in _factor_nodes(meta["tree"]):
+                    ready = _PREFETCHED.pop((file_id, frozenset(_entry_keys(node))), None) if from_file else None
+                    if ready is not None:  # started by prefetch from this very file
+                        ctx.pending[id(node)] = side.submit(lambda f=ready: f)
+                    else:
+                        fkind, A = _standalone_matrix(node, arrays, path)
+                        ctx.pending[id(node)] = side.submit(_factor, fkind, A, id(node) in cage)
+                binding = schema.load_tree(kind, meta["tree"], ctx)
+            except FormatError:
+                err = changed()  # a changed entry is the better reason to give
+                if err is not None:
+                    raise err from None
+                raise
+            finally:
+                for f in ctx.pending.values():
+                    f.cancel()
+            err = changed()
+            if err is not None:
+                raise err
+            return binding
 
 
 def _dicts(tree):
@@ -535,20 +632,18 @@ def _dicts(tree):
 
 def _factor_nodes(tree):
     """The factorization nodes (``$cholesky``, ``$qdldl``) of a binding's tree."""
-    return [t for t in _dicts(tree) if "$cholesky" in t or "$qdldl" in t]
+    return [t for t in _dicts(tree) if len(t) == 1 and ("$cholesky" in t or "$qdldl" in t)]
 
 
 def _cage_factors(tree):
     """The ids of the factorization nodes that are an ArapSolver's ``factor`` (the cage's system)."""
-    name = _Encoder._class(ArapSolver)  # as the tree names it
-    return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == name
+    return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == "dresser.deform.arap:ArapSolver"
             and isinstance(t.get("fields"), dict) and isinstance(t["fields"].get("factor"), dict)}
 
 
 def _entry_keys(tree):
     """The entries (array keys) a subtree refers to."""
-    return {v for t in _dicts(tree) for k, v in t.items() if k in ("$a", "data", "indices", "indptr")
-            and isinstance(v, str)}
+    return {t["$a"] for t in _dicts(tree) if isinstance(t.get("$a"), str)}
 
 
 def obtain(kind, inputs, options, bind, *, load_from=None, save_to=None, protect=()):

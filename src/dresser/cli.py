@@ -169,11 +169,13 @@ def _check_targets(source, paths, meshes, what, hint=""):
             raise TopologyError(f"{path}: {e}{hint}") from None
 
 
-def _check_outputs(outputs, inputs, obj, obj_path):
-    """Before any work: every output has a known format that holds ``obj`` and is not an input."""
+def _check_outputs(outputs, inputs, obj, obj_path, make_folders=False):
+    """Before any work: every output has a known format that holds ``obj``, is not an input, and can be written where
+    it goes (its folder exists and may be written into; with ``make_folders``, as a batch makes them when it writes, a
+    missing folder is fine where the nearest existing folder above it may be written into)."""
     from . import io
     from .errors import UnsupportedError
-    from .io._common import check_output
+    from .io._common import check_output, refuse_overwriting_inputs
 
     kind = io.kind_of(obj)
     for out in outputs:
@@ -181,7 +183,32 @@ def _check_outputs(outputs, inputs, obj, obj_path):
         if kind not in fmt.kinds:
             raise UnsupportedError(f"{out}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind} "
                                    f"(read from {obj_path})")
-        check_output(out, inputs)
+        if make_folders:
+            refuse_overwriting_inputs(out, inputs)
+        else:
+            check_output(out, inputs)
+        _check_writable(out)
+
+
+def _check_writable(path):
+    """OutputError unless a file can be made at ``path``: the nearest existing folder above it is a folder that this
+    process may write into (the folders still missing below it can then be made). The error names that folder."""
+    import os
+
+    from .errors import OutputError
+    from .io._common import resolve
+
+    folder = resolve(path).parent
+    while not os.path.lexists(folder) and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"output folder {folder} is not a folder (writing {path})")
+    # access() asks the kernel what the write will meet (permission bits, ACLs, a read-only mount, an immutable
+    # folder) without touching the folder; a probe file would change the folder's time and outlive a killed run
+    effective = os.access in os.supports_effective_ids
+    if not os.access(folder, os.W_OK | os.X_OK, effective_ids=effective):
+        why = "read-only file system" if os.statvfs(folder).f_flag & os.ST_RDONLY else "permission denied"
+        raise OutputError(f"cannot write into {folder} ({why})")
 
 
 def _cmd_hair(args):
@@ -289,6 +316,7 @@ def _check_binding_paths(args, inputs):
 
     if args.save_binding:
         check_output(args.save_binding, [*inputs, *([args.binding] if args.binding else [])])
+        _check_writable(args.save_binding)
 
 
 def _binding_options(args, kind):
@@ -385,6 +413,7 @@ def _check_reports(patterns, targets, inputs):
         if pattern:
             for out in (_output_paths(pattern, pattern, targets) if "{target}" in pattern else [pattern]):
                 check_output(out, inputs)
+                _check_writable(out)
 
 
 def _finish(args, reports, paths, targets, results, inputs, t0, make_page):
@@ -677,15 +706,16 @@ def _cmd_batch(args):
     jobs = batch.read_jobs(args.jobs, args.output)  # the job file is checked before anything is written
     with bar(len(batch.select(jobs, shard)), "batch", enabled(args.quiet)) as step:
         summary = batch.run(args.jobs, args.output, workers=args.workers, resume=args.resume, shard=shard,
-                            report_html=args.report_html, progress=step, engine=args.engine, address=args.address)
+                            report_html=args.report_html, progress=step, engine=args.engine, address=args.address,
+                            allow_outside=args.allow_outside)
     bad = [r for r in summary["results"] if r["status"] != "ok"]
     if not args.quiet:
         c = summary["counts"]
         print(f"{args.output}/summary.json: {summary['finished']} jobs: {c.get('ok', 0)} ok, {c.get('failed', 0)} "
-              f"failed, {c.get('qa-failed', 0)} with QA failures; {summary['ran']} ran, {summary['skipped']} skipped "
-              f"(resumed); {summary['seconds']:.1f} s")
+              f"failed ({summary['refused']} refused), {c.get('qa-failed', 0)} with QA failures; {summary['ran']} ran, "
+              f"{summary['skipped']} skipped (resumed); {summary['seconds']:.1f} s")
     for r in bad:
-        what = "QA failed" if r["status"] == "qa-failed" else "failed"
+        what = "QA failed" if r["status"] == "qa-failed" else "refused" if r.get("refused") else "failed"
         _say(f"dresser: job {r['job'] + 1} {what}: {r['error']}")
     return 1 if bad else 0
 
@@ -850,7 +880,8 @@ def build_parser():
     bat.add_argument("jobs", metavar="JOBS", help="CSV with a header (or .jsonl): kind, the command's options as "
                                                   "columns (source_head, hair, target_head, output, ...)")
     bat.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the outputs, summary.json and "
-                                                                         "index.html")
+                                                                         "index.html; what a row writes is relative "
+                                                                         "to it")
     bat.add_argument("--workers", type=_number("--workers", low=1, high=1024, integer=True), metavar="N",
                      help="worker processes (default: every core)")
     bat.add_argument("--resume", action="store_true",
@@ -858,6 +889,11 @@ def build_parser():
     bat.add_argument("--shard", metavar="K/N", help="run only the K-th of N deterministic shares of the jobs")
     bat.add_argument("--report-html", action="store_true", help="a report page beside every output, linked from "
                                                                 "index.html")
+    bat.add_argument("--allow-outside", action="store_true",
+                     help="let rows write outside DIR: the columns that name what a row writes (output, report, "
+                          "report_html, save_binding) are relative to DIR and, without this, must stay inside it "
+                          "(symlinks followed) or the row is refused; with it absolute paths are honoured and relative "
+                          "ones may leave DIR")
     bat.add_argument("--engine", choices=("local", "ray"), default="local",
                      help="local worker processes (default) or an existing Ray cluster (extra [ray])")
     bat.add_argument("--address", metavar="HOST:PORT", help="the Ray cluster's head (with --engine ray)")

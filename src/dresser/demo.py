@@ -17,6 +17,7 @@ import numpy as np
 from . import io
 from .hair import bind_hair
 from .report import hair_page, write_page
+from .report.markup import csp_meta, file_link, raw_text_element
 from .io._common import write_json, write_text
 
 
@@ -139,29 +140,33 @@ def _save_garment(out, source, target, garment, res, filename):
 
 
 def _page(records, seconds):
+    """The overview page: every name is escaped text; results, reports and pages are links only where their names
+    are relative file paths (``report.markup.file_link``)."""
+    e = html.escape
     rows = []
     keys = ["points", "new_penetrations", "inside_on_purpose", "crossing_segments", "roots_on_scalp",
             "root_offset_max_rel", "length_ratio_over_scale", "inverted_tets", "hair_points_in_inverted_tets", "seconds"]
-    head = "".join(f"<th>{html.escape(k.replace('_', ' '))}</th>" for k in keys)
+    head = "".join(f"<th>{e(k.replace('_', ' '))}</th>" for k in keys)
     pages = list(dict.fromkeys(r["page"] for r in records))
-    links = "".join(f'<li><a href="{html.escape(p)}">{html.escape(p)}</a></li>' for p in pages)
+    links = "".join(f"<li>{file_link(p)}</li>" for p in pages)
     for r in records:
         cells = "".join(f"<td>{_fmt(r['qa'][k])}</td>" for k in keys)
-        rows.append(f"<tr><td>{html.escape(r['label'])}</td><td>{html.escape(r['source_head'])} &rarr; "
-                    f"{html.escape(r['target_head'])}</td><td><a href=\"{html.escape(r['output'])}\">"
-                    f"{html.escape(r['output'])}</a></td>{cells}<td><a href=\"{html.escape(r['report'])}\">json</a> &middot; "
-                    f"<a href=\"{html.escape(r['page'])}\">3D</a></td></tr>")
+        rows.append(f"<tr><td>{e(r['label'])}</td><td>{e(r['source_head'])} &rarr; {e(r['target_head'])}</td>"
+                    f"<td>{file_link(r['output'])}</td>{cells}<td>{file_link(r['report'], 'json')} &middot; "
+                    f"{file_link(r['page'], '3D')}</td></tr>")
+    style = ("body{font:14px system-ui,sans-serif;margin:2em}table{border-collapse:collapse}\n"
+             "td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}td:nth-child(-n+3){text-align:left}")
     return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>dresser demo</title>
-<style>body{{font:14px system-ui,sans-serif;margin:2em}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}td:nth-child(-n+3){{text-align:left}}</style>
+<html lang="en"><head>{csp_meta(styles=[style])}
+<meta charset="utf-8"><title>dresser demo</title>
+{raw_text_element("style", style)}
 </head><body>
 <h1>dresser demo</h1>
 <p>Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the scalp,
 no new penetration); a garment transferred by proportional scaling and shape-preserving optimization, never inside the
-skin. Finished in {seconds} s. For the garment, "new penetrations" counts vertices inside the target skin, "inside on
-purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The numbers below are
-the QA reports' own.</p>
+skin. Finished in {e(str(seconds))} s. For the garment, "new penetrations" counts vertices inside the target skin,
+"inside on purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The numbers
+below are the QA reports' own.</p>
 <p>Interactive reports (3D view of source, target and result, QA tables, histograms; they work offline):</p>
 <ul>{links}</ul>
 <table><tr><th>groom</th><th>heads</th><th>result</th>{head}<th>report</th></tr>

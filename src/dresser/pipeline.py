@@ -66,7 +66,8 @@ def hair_summary(rep):
     pen, roots = rep["penetrating_points"], rep["root_offset"]
     return (f"{rep['points']} points; new penetrations {pen['new']} (source had {pen['source']} inside on purpose); "
             f"inverted tets {rep['inverted_tets']}; roots on scalp {roots['on_scalp']}, max offset "
-            f"{roots['max']:.3g}; length ratio {rep['length_ratio']['median']:.3f} (head scale {rep['head_scale']:.3f})")
+            f"{roots['max']:.3g}; length ratio {_ratio(rep['length_ratio']['median'])} "
+            f"(head scale {rep['head_scale']:.3f})")
 
 
 def garment_summary(rep):
@@ -113,3 +114,7 @@ def garment_failures(rep):
     if sx["final"] > sx["source"]:
         what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
     return what
+
+
+def _ratio(value):
+    return "-" if value is None else f"{value:.3f}"

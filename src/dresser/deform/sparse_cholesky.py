@@ -63,21 +63,38 @@ class PatternedLDL:
     :class:`Cholesky`.
     """
 
+    #: left out of a saved binding (:mod:`dresser.binding_file`): the lookup keys and the symbolic analysis follow
+    #: from the pattern and the ordering (``_perm``), and are rebuilt from them on loading
+    _unsaved = ("_keys", "_symbolic")
+
     def __init__(self, pattern):
         P = sp.csc_matrix(pattern)
         P.sum_duplicates()
         P.sort_indices()
         self.n = P.shape[0]
         self.indptr, self.indices = P.indptr.copy(), P.indices.copy()
-        cols = np.repeat(np.arange(self.n), np.diff(self.indptr))
-        self._keys = cols.astype(np.int64) * self.n + self.indices  # column-major order: sorted
+        self._index = np.int32 if self.n < 2 ** 31 else np.int64
+        self._perm = None  # the fill-reducing ordering, once analysed
         self._symbolic = None
+        self._keys = self._lookup_keys()
         try:
             import qdldl  # noqa: F401 (only whether it is there)
         except ImportError:
             self.backend = "cholespy"
         else:
             self.backend = "qdldl"
+
+    def _lookup_keys(self):
+        cols = np.repeat(np.arange(self.n), np.diff(self.indptr))
+        return cols.astype(np.int64) * self.n + self.indices  # column-major order: sorted
+
+    def _rebuild_unsaved(self):
+        from ..kernels import available
+
+        self._keys = self._lookup_keys()
+        self._symbolic = None
+        if self._perm is not None and self.backend == "qdldl" and available():
+            self._symbolic = self._symbolic_of(self._perm)
 
     def positions(self, rows, cols):
         """Indices into the pattern's data of entries (rows, cols); -1 where an entry is not in the pattern."""
@@ -102,15 +119,21 @@ class PatternedLDL:
         from ..kernels.ldl import etree, postorder
 
         perm = np.asarray(qdldl.Solver(self.matrix(np.asarray(data, np.float64))).factors()[2], np.int64)
-        self._index = np.int32 if self.n < 2 ** 31 else np.int64
         layout = self._layout(perm)
-        perm = perm[postorder(etree(*layout[:2])[0])]
+        self._perm = perm[postorder(etree(*layout[:2])[0])]
+        self._symbolic = self._symbolic_of(self._perm)
+        return self
+
+    def _symbolic_of(self, perm):
+        """The analysis for the (postordered) ordering ``perm (n,)``: the layout, the elimination tree, the column
+        pointers of L and the two threads' split (see :meth:`analyse`)."""
+        from ..kernels.ldl import etree
+
         Ap, Ai, source = self._layout(perm)
         parent, counts = etree(Ap, Ai)
         Lp = np.zeros(self.n + 1, np.int64)
         np.cumsum(counts, out=Lp[1:])
-        self._symbolic = (Ap, Ai, source, Lp, parent, perm, _split(parent, counts))
-        return self
+        return (Ap, Ai, source, Lp, parent, perm, _split(parent, counts))
 
     def _layout(self, perm):
         """The upper triangle of P A P^T (row i of it is row perm[i] of A): Ap, Ai and the pattern's data index of

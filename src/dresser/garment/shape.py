@@ -68,6 +68,13 @@ class ShapeSystem:
     """The target-independent part of step 2 for one garment: frames, the eliminated shape stiffness and its
     factorization (built once per binding and per weights; :meth:`solve` per target)."""
 
+    #: left out of a saved binding (:mod:`dresser.binding_file`): the factorization, made again from the stored
+    #: pattern, ordering and matrix on loading (the same numbers)
+    _unsaved = ("chol",)
+
+    def _rebuild_unsaved(self):
+        self.chol = self.ldl.factor(self.base_data)
+
     def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=()):
         k = src_V.shape[0]
         m = F.shape[0]

@@ -153,6 +153,14 @@ class GarmentBinding:
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
     cache: dict = field(default_factory=dict, repr=False)  # topology facts built on first use (edge rings)
 
+    #: left out of a saved binding (:mod:`dresser.binding_file`): the garment's pieces and edge rings follow from
+    #: the garment, and are rebuilt from it on loading
+    _unsaved = ("structure", "cache")
+
+    def _rebuild_unsaved(self):
+        object.__setattr__(self, "structure", PieceStructure.of(self.garment))
+        object.__setattr__(self, "cache", {("rings", 2): ring_neighbourhood(self.garment.F, self.garment.n_vertices, 2)})
+
     def spreader(self):
         """The repairs' :class:`Spreader` (built once): a push reaches three body edges over its piece, or one and a
         half garment edges on a garment coarser than that (a push must carry the neighbours of the face it
@@ -612,11 +620,11 @@ def _body_skin(body, garment, group):
 def read_tight(path):
     """Vertex indices from a file: one per line, or a JSON list."""
     import json
-    from pathlib import Path
 
     from ..errors import FormatError
+    from ..io._common import decode_text, read_bytes
 
-    text = Path(path).read_text()
+    text = decode_text(path, read_bytes(path))
     try:
         if text.lstrip().startswith("["):
             values = json.loads(text)

@@ -95,9 +95,11 @@ def qa_report(binding, P, skin_t, balls, scale, h, info, residual, inside_before
                               "after_repair": int(seg_after.sum())},
         "deeper_than_proportional": deeper,
         "root_offset": roots,
-        "length_ratio": {"p05": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
-                         "p95": float(np.percentile(ratio, 95)),
-                         "median_over_head_scale": float(np.median(ratio) / scale)},
+        # strands of one point have no length: then there is no ratio to give (None)
+        "length_ratio": {"p05": _percentile(ratio, 5), "median": _percentile(ratio, 50),
+                         "p95": _percentile(ratio, 95),
+                         "median_over_head_scale": None if not ratio.size else float(np.median(ratio) / scale),
+                         "pieces": int(ratio.size)},
         "repair": counts,
         "head_bbox_diagonal": diag,
         "source_skin": binding.params.get("skin"),
@@ -114,3 +116,8 @@ def _root_distances(binding, state, idx):
         at, hit = find_sorted(roots, idx)
         out[hit] = state["root_dist"][at[hit]]
     return out
+
+
+def _percentile(values, q):
+    """The ``q``-th percentile of ``values``, or None for none."""
+    return float(np.percentile(values, q)) if values.size else None

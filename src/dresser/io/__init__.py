@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
 from ..geometry.bounds import box
-from ._common import Note, atomic_path, split_object
+from ._common import Note, atomic_path, check_file, split_object
 
 __all__ = ["read", "write", "objects", "register_format", "formats", "format_for", "kind_of"]
 
@@ -96,8 +96,7 @@ def read(path, kind=None, prefer=None):
         The file is missing or malformed; the message names the file and line or byte offset.
     """
     path, obj_path = split_object(path)
-    if Path(path).is_dir():
-        raise FormatError(path, "is a folder, not a file")
+    check_file(path)  # a folder, a named pipe or a device is refused before any reader opens it
     fmt = format_for(path)
     if kind is not None and kind not in fmt.kinds:
         raise UnsupportedError(f"{path}: {fmt.name} files hold {' or '.join(fmt.kinds)}, not {kind}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import stat
 import tempfile
 import warnings
 from contextlib import contextmanager
@@ -75,20 +76,52 @@ def pick_object(path, meshes, curves, kind, object, prefer, name, noun, types):
 
 
 def check_file(path):
-    """``path`` as a Path; a clear FormatError for a missing path or a folder."""
+    """``path`` as a Path, if it names a regular file (after symlinks); a clear FormatError for a missing path, a
+    folder, or anything else that is not a file (a named pipe would block the read forever, a device never end)."""
     p = Path(path)
-    if not p.exists():
-        raise FormatError(p, "no such file")
-    if p.is_dir():
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise FormatError(p, "no such file") from None
+    except OSError as e:
+        raise FormatError(p, f"cannot be read ({e.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
         raise FormatError(p, "is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise FormatError(p, f"is {_file_kind(st.st_mode)}, not a regular file")
     return p
 
 
-def read_bytes(path):
-    """Whole file as bytes; a clear FormatError for a missing path, a folder or an empty file."""
+def _file_kind(mode):
+    if stat.S_ISFIFO(mode):
+        return "a named pipe"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file"
+
+
+def open_regular(path):
+    """A binary file object of ``path``, opened without blocking and checked to be a regular file once open (a file
+    replaced by a named pipe between a check and the opening is refused, not waited on)."""
     p = check_file(path)
     try:
-        data = p.read_bytes()
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as e:
+        raise FormatError(p, f"cannot be read ({e.strerror})") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise FormatError(p, f"is {_file_kind(mode)}, not a regular file")
+    return os.fdopen(fd, "rb")
+
+
+def read_bytes(path):
+    """Whole file as bytes; a clear FormatError for a missing path, a folder, a file that is not a regular file or
+    an empty file."""
+    p = Path(path)
+    try:
+        with open_regular(p) as f:
+            data = f.read()
     except OSError as e:
         raise FormatError(p, f"cannot be read ({e.strerror})") from None
     if not data.strip():
@@ -190,7 +223,7 @@ def file_digest(path):
     key = (os.path.abspath(file), st.st_size, st.st_mtime_ns)
     if key not in _DIGESTS:
         h = hashlib.sha256()
-        with open(file, "rb") as f:
+        with open_regular(file) as f:
             for chunk in iter(lambda: f.read(1 << 20), b""):
                 h.update(chunk)
         _DIGESTS[key] = h.hexdigest()

@@ -1,7 +1,8 @@
 """One self-contained HTML page: an interactive 3D view (vendored three.js), QA tables and histograms.
 
-The page holds everything it shows (no network; a Content-Security-Policy forbids any request). Geometry is
-quantized to 16 bits over the scene's bounding box for display only: the results on disk are never touched.
+The page holds everything it shows (no network; a Content-Security-Policy forbids any request and runs only the
+page's own two scripts, see :mod:`.markup`). Geometry is quantized to 16 bits over the scene's bounding box for
+display only: the results on disk are never touched.
 Histograms are inline SVG drawn here from the full-precision values, so they read without JavaScript.
 """
 
@@ -10,14 +11,17 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 
 import numpy as np
 
 from ..geometry.bounds import box as point_box
+from .markup import csp_meta, raw_text_element, script_json
 
-CSP = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:"
+# a layer colour goes into the page's style sheet and the scene: a hex colour and nothing else
+HEX_COLOR = re.compile(r"#[0-9a-fA-F]{6}|#[0-9a-fA-F]{3}")
 
 
 def _asset(name):
@@ -161,28 +165,34 @@ class Page:
                 "default_coloring": self.default_coloring}
 
     def html(self):
-        scene = json.dumps(self._scene(), separators=(",", ":"), sort_keys=True).replace("</", "<\\/")
+        scene = script_json(self._scene())
         e = html.escape
         results = "".join(f'<option value="{i}">{e(r.label)}</option>' for i, r in enumerate(self.results))
-        seen, boxes = set(), []
-        for where, layers in (("source", self.source), ("result", [L for r in self.results for L in r.layers])):
-            for L in layers:
-                if L.id in seen:
-                    continue
-                seen.add(L.id)
-                boxes.append(f'<label><input type="checkbox" id="layer-{e(L.id)}" data-layer="{e(L.id)}"'
-                             f'{" checked" if L.visible else ""}> <span class="swatch" style="background:{L.color}">'
-                             f'</span>{e(L.label)}</label>')
+        seen, boxes, swatches = set(), [], []
+        for L in self.source + [L for r in self.results for L in r.layers]:
+            if L.id in seen:
+                continue
+            seen.add(L.id)
+            # the swatch colour is a rule in the page's style sheet, not a style attribute: the policy then allows
+            # the one style sheet by its hash instead of every inline style
+            k = len(swatches)
+            swatches.append(f".swatch-{k}{{background:{_color(L)}}}")
+            boxes.append(f'<label><input type="checkbox" id="layer-{e(L.id)}" data-layer="{e(L.id)}"'
+                         f'{" checked" if L.visible else ""}> <span class="swatch swatch-{k}"></span>'
+                         f'{e(L.label)}</label>')
         colors = '<option value="plain">plain</option>' + "".join(
             f'<option value="{e(k)}">{e(c.label)}</option>' for k, c in self.colorings.items())
         sections = "".join(_section(i, r) for i, r in enumerate(self.results))
         chooser = (f'<label>result <select id="result">{results}</select></label>' if len(self.results) > 1 else "")
+        style = _asset("viewer.css") + "\n".join(swatches) + "\n"
+        scripts = [_asset("vendor/three.min.js"), _asset("viewer.js")]
+        script_elements = "".join(raw_text_element("script", t) + "\n" for t in scripts)
         return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="{CSP}">
+<html lang="en"><head>{csp_meta(scripts, [style])}
+<meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{e(self.title)}</title>
-<style>{_asset("viewer.css")}</style>
+{raw_text_element("style", style)}
 </head><body>
 <header><h1>{e(self.title)}</h1><p>{e(self.subtitle)}</p></header>
 <main>
@@ -202,10 +212,14 @@ class Page:
 </main>
 {sections}
 <script type="application/json" id="dresser-scene">{scene}</script>
-<script>{_asset("vendor/three.min.js")}</script>
-<script>{_asset("viewer.js")}</script>
-</body></html>
+{script_elements}</body></html>
 """
+
+
+def _color(layer):
+    if not isinstance(layer.color, str) or not HEX_COLOR.fullmatch(layer.color):
+        raise ValueError(f"layer {layer.id!r}: colour {layer.color!r} is not a hex colour '#rrggbb'")
+    return layer.color
 
 
 def _fmt(v):

@@ -350,7 +350,7 @@
     setLayer(id, visible) {
       if (visible) state.hidden.delete(id);
       else state.hidden.add(id);
-      const el = document.querySelector(`input[data-layer="${id}"]`);
+      const el = document.querySelector(`input[data-layer="${CSS.escape(id)}"]`);
       if (el) el.checked = visible;
       apply();
     },
