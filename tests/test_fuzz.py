@@ -83,6 +83,21 @@ def test_bounded_coverage_guided_run_finds_nothing(tmp_path, target):
     assert proc.returncode == 0 and not found, f"{target}: {found}\n{tail}"
 
 
+def test_bounded_coverage_guided_run_of_the_binding_loader_finds_nothing(tmp_path):
+    """libFuzzer through atheris on binding.json (digests made to match, so every input meets the loader's own checks),
+    a few seconds from the cases' real headers; a crash fails with the input kept under the test's folder."""
+    pytest.importorskip("atheris", reason="atheris (the fuzz extra: pip install -e '.[fuzz]') is not installed")
+    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "tools/fuzz.py"), "atheris", "binding", "-runs=200000", "-max_total_time=10",
+         "-seed=1", "-timeout=20", "-rss_limit_mb=3000", f"-artifact_prefix={tmp_path}/", "-print_final_stats=0",
+         str(tmp_path / "corpus")], capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path)
+    found = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(("crash-", "oom-", "timeout-", "leak-")))
+    tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-25:])
+    assert proc.returncode == 0 and not found, f"{found}\n{tail}"
+    assert len(list((tmp_path / "corpus").iterdir())) > 3  # the fuzzer found new paths through the loader
+
+
 def test_campaign_of_damaged_files_finds_nothing(tmp_path):
     """A few hundred damaged copies of the seeds (every mutation kind, fixed seed) through the command line in
     worker processes, as a user would meet them."""

@@ -298,3 +298,42 @@ def test_overview_pages_in_the_browser_link_only_relative_files(chromium, tmp_pa
     # every link stays in the page's folder, except an output the job file put outside it (a relative ../ path)
     assert all(url.startswith(folder) or href.startswith("../") for href, url in links)
     assert set(NOT_LINKS[:-1] + HOSTILE_PATHS) <= set(cells)  # the names are shown, as they are
+
+
+def test_a_real_run_with_hostile_file_and_group_names_makes_a_page_that_runs_only_its_own_scripts(chromium,
+                                                                                                tmp_path):
+    """``dresser hair --report-html`` on a head whose file and skin group have hostile names, and a groom whose file
+    name does: the page shows them as text (the report's own JSON among it) and runs nothing but the viewer."""
+    import sys
+    from pathlib import Path
+
+    from dresser import Curves
+    from dresser.cli import main
+    from dresser.render import Browser
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import fuzz
+
+    group = "</script><script>window.__pwned=1</script><!--"
+    V, F = fuzz._sphere(300)
+    text = "".join(f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in V) + f"g {group}\n" + "".join(
+        f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F)
+    head, target = tmp_path / HOSTILE_FILES[0], tmp_path / HOSTILE_FILES[1]
+    head.write_text(text)
+    io.write(target, io.read(head).with_points(V * np.array([1.2, 1.0, 1.1])))
+    top = np.flatnonzero(V[:, 1] > 0.4)[:20]
+    d = V[top] / np.linalg.norm(V[top], axis=1, keepdims=True)
+    P = (V[top][:, None] + (0.02 + np.linspace(0, 0.5, 5))[None, :, None] * d[:, None]).reshape(-1, 3)
+    hair = tmp_path / ("<svg onload=window.__pwned=1>" + ".tfx")
+    io.write(hair, Curves(P, np.full(top.size, 5)), ascii=True)
+    page = tmp_path / "report.html"
+    assert main(["-q", "hair", "--source-head", str(head), "--hair", str(hair), "--target-head", str(target),
+                 "--head-group", group, "-o", str(tmp_path / "out.tfx"), "--report-html", str(page)]) == 0
+    with Browser(size=(900, 600)) as b:
+        probe(b)
+        b.open(page)
+        nothing_ran(b)
+        assert b.evaluate("window.__violations") == [] and b.evaluate("document.scripts.length") == 3
+        shown = b.evaluate("document.body.textContent")  # the full QA report (JSON) is folded away: not innerText
+        assert group in shown and hair.name in shown
+        nothing_ran(b)

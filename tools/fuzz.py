@@ -4,6 +4,8 @@
     python tools/fuzz.py atheris FORMAT [-runs=N -max_total_time=S ...] [CORPUS_DIR ...]
     python tools/fuzz.py campaign [--files 2000] [--seed 1] [--formats obj,ply] [--findings DIR]
     python tools/fuzz.py check FILE ...             # what a user would see, one verdict per file
+    python tools/fuzz.py bindings [--variants 600]  # damaged and forged saved bindings through --binding
+    python tools/fuzz.py atheris binding [-max_total_time=S ...] [CORPUS_DIR]   # the binding loader, in process
 
 A file passes when the command line answers it the way the README promises: ``dresser info FILE`` and
 ``dresser convert FILE OUT`` either succeed (exit 0, nothing on stderr but ``dresser: note:`` lines) or refuse with
@@ -736,7 +738,8 @@ _ARRAY_DAMAGES = ("index_by_one", "index_2_31", "negative", "int_min", "nan", "i
 _TREE_DAMAGES = ("class", "dict_class", "arange_1e12", "arange_step", "zeros_1e12", "zeros_at", "float_nan",
                  "float_inf", "float_huge", "np_type", "missing_field", "extra_field", "field_string", "field_array",
                  "field_input", "sparse_shape", "sparse_format", "input_name", "deep_list", "deep_dict", "wide_list",
-                 "tuple_length", "skipped", "negative_option", "margin", "levels", "edge_length", "plausible")
+                 "tuple_length", "skipped", "negative_option", "margin", "levels", "edge_length", "plausible",
+                 "header")
 _FILE_DAMAGES = ("json_padding", "unused_bomb", "entry_deflated", "entry_misaligned", "duplicate_entry",
                  "entry_renamed", "entry_missing", "no_json", "directory_count", "truncated", "bit_flips",
                  "meta_digest", "entry_digest")
@@ -815,6 +818,13 @@ def _nodes(tree, pred):
 
 def _damage_tree(meta, what, rng):
     """``meta`` (a copy, changed in place) damaged by ``what``; False where that damage does not apply."""
+    if what == "header":  # a key of binding.json itself missing or of another kind
+        key = ["format", "version", "kind", "inputs", "options", "tree", "entries"][int(rng.integers(0, 7))]
+        if rng.random() < 0.5:
+            del meta[key]
+        else:
+            meta[key] = [None, 3, "x", [], {"$a": "a0"}, 1e300][int(rng.integers(0, 6))]
+        return True
     tree = meta["tree"]
 
     def pick(pred):
@@ -936,15 +946,20 @@ def _damage_tree(meta, what, rng):
 
 
 def _bomb(size=1_600_000_000):
-    """A deflated entry of ``size`` zero bytes (a few MB), made once per process."""
-    if "bomb" not in _BOMB:
+    """(the deflated bytes, the size, the CRC-32) of an entry of ``size`` zero bytes (1.5 MB deflated), made once per
+    process."""
+    if size not in _BOMB:
         import zlib
 
+        # one 16 MiB block, flushed so that it refers to nothing before it, repeated: a valid stream, made at once
         c = zlib.compressobj(9, zlib.DEFLATED, -15)
-        chunk = bytes(1 << 24)
-        parts = [c.compress(chunk) for _ in range(size >> 24)]
-        _BOMB["bomb"] = (b"".join(parts) + c.flush(), size)
-    return _BOMB["bomb"]
+        block = c.compress(bytes(1 << 24)) + c.flush(zlib.Z_FULL_FLUSH)
+        n = size >> 24
+        crc, zeros = 0, bytes(1 << 24)
+        for _ in range(n):
+            crc = zlib.crc32(zeros, crc)
+        _BOMB[size] = (block * n + c.flush(), n << 24, crc)
+    return _BOMB[size]
 
 
 _BOMB = {}
@@ -953,9 +968,8 @@ _BOMB = {}
 def _with_bomb(data):
     """The binding's bytes with an unused entry that inflates to 1.6 GB added (its zip record written by hand)."""
     import zipfile
-    import zlib
 
-    comp, size = _bomb()
+    comp, size, crc = _bomb()
     z = zipfile.ZipFile(_io.BytesIO(data))
     infos = z.infolist()
     z.close()
@@ -963,9 +977,6 @@ def _with_bomb(data):
     with zipfile.ZipFile(_io.BytesIO(data)) as src, zipfile.ZipFile(out, "w") as dst:
         for info in infos:
             dst.writestr(info, src.read(info.filename))
-        crc = zlib.crc32(bytes(1 << 24))
-        for _ in range((size >> 24) - 1):
-            crc = zlib.crc32(bytes(1 << 24), crc)
         info = zipfile.ZipInfo("a999.npy", (1980, 1, 1, 0, 0, 0))
         info.compress_type = zipfile.ZIP_DEFLATED
         # the compressed bytes as they are: zipfile would inflate nothing, so its record is written by hand
@@ -1292,12 +1303,79 @@ def run_atheris(target, argv):
     atheris.Fuzz()
 
 
+def run_atheris_bindings(argv):
+    """libFuzzer through atheris on the binding loader: each input is a binding.json (the corpus: those of the
+    cases of :func:`binding_cases`, written to the corpus folder given, or to ./binding-corpus), with the entries of
+    its case and the digests made to match where it parses as JSON, loaded in process. Anything but a DresserError
+    (or a numpy warning on the way) is a crash."""
+    import hashlib
+    import warnings
+
+    import atheris
+
+    with atheris.instrument_imports(include=["dresser"]):
+        from dresser import binding_file, io
+        from dresser.errors import DresserError
+    workdir = Path(tempfile.mkdtemp(prefix="dresser-atheris-binding-"))
+    cases = binding_cases(workdir / "cases")
+    corpora = [a for a in argv if not a.startswith("-")] or ["binding-corpus"]
+    corpus = Path(corpora[0])
+    seeds = not corpus.is_file()  # a file given: an input to run again (libFuzzer's replay), not a corpus
+    if seeds:
+        corpus.mkdir(parents=True, exist_ok=True)
+    loaded = []
+    for case in cases:
+        entries, meta = read_binding(Path(case["binding"]).read_bytes())
+        if seeds:
+            (corpus / f"{case['name']}.json").write_text(json.dumps(meta, sort_keys=True))
+        a = case["argv"]
+        names = ({"source_head": ("--source-head", "mesh"), "hair": ("--hair", None)} if case["kind"] == "hair" else
+                 {"source_body": ("--source-body", "mesh"), "source_skeleton": ("--source-skeleton", "skeleton"),
+                  "garment": ("--garment", "mesh")})
+        inputs = {n: (a[a.index(opt) + 1], io.read(a[a.index(opt) + 1], kind=kind,
+                                                  **({} if kind else {"prefer": "curves"})))
+                  for n, (opt, kind) in names.items()}
+        loaded.append((case["kind"], entries, inputs))
+    counter = [0]
+
+    def one_input(data):
+        counter[0] += 1
+        kind, entries, inputs = loaded[counter[0] % len(loaded)]
+        text = data.decode("utf-8", "replace")
+        try:
+            meta = json.loads(text)
+        except (ValueError, RecursionError):
+            meta = None
+        if isinstance(meta, dict):
+            meta["entries"] = {k: hashlib.sha256(v).hexdigest() for k, v in entries.items()}
+            try:
+                meta["sha256"] = binding_file._meta_digest(meta)
+                text = json.dumps(meta, sort_keys=True)
+            except (ValueError, TypeError, RecursionError):
+                pass
+        path = workdir / f"input{counter[0]}.npz"
+        path.write_bytes(write_binding(entries, {}, redigest=False, patch=("{}", text)))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                try:
+                    binding_file.load(path, kind, inputs)
+                except DresserError:
+                    pass
+        finally:
+            path.unlink()
+
+    atheris.Setup([sys.argv[0], *argv], one_input)
+    atheris.Fuzz()
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     sub.add_parser("seeds", help="write the seed corpus tests/data/fuzz/")
-    a = sub.add_parser("atheris", help="coverage-guided fuzzing of one reader (libFuzzer options after FORMAT)")
-    a.add_argument("target", choices=sorted(TARGETS))
+    a = sub.add_parser("atheris", help="coverage-guided fuzzing of one reader, or of the binding loader "
+                                       "(libFuzzer options after the target)")
+    a.add_argument("target", choices=sorted(TARGETS) + ["binding"])
     c = sub.add_parser("campaign", help="damaged copies of the seeds through the command line")
     c.add_argument("--files", type=int, default=2000)
     c.add_argument("--seed", type=int, default=1)
@@ -1331,7 +1409,10 @@ def main(argv=None):
     if args.cmd == "seeds":
         print("\n".join(write_seeds()))
     elif args.cmd == "atheris":
-        run_atheris(args.target, rest)
+        if args.target == "binding":
+            run_atheris_bindings(rest)
+        else:
+            run_atheris(args.target, rest)
     elif args.cmd == "keep":
         if not args.refresh and not (args.file and args.name and args.was):
             p.error("keep needs FILE, --name and --was (or --refresh)")

@@ -9,8 +9,8 @@ A binding file is untrusted: it travels between machines. Loading it checks, in 
 is used: that it is a regular file; the zip's declared entry count and directory size; binding.json's size (read
 with a bound), nesting, duplicate keys and non-numbers; the version, kind, inputs and options; the digest of
 binding.json; that every entry is a stored, aligned ``.npy`` inside the file, with a sane header and a declared size
-that matches its data, that the tree uses every entry and no other, and that all entries together stay within a
-budget proportional to the inputs. Then the tree is decoded against :mod:`dresser.binding_schema` (an allow-list of
+that matches its data, and that the tree uses every entry and no other; what the arrays take once decoded is
+bounded by the file's and the inputs' sizes (:data:`BUDGET_FILE`). Then the tree is decoded against :mod:`dresser.binding_schema` (an allow-list of
 dresser's own binding classes, built by setting declared fields; every array's dtype, shape, finiteness and index
 ranges checked) while the entries' digests are verified on a side thread; a binding whose contents differ from its
 digests is refused, whatever else it holds.
@@ -60,9 +60,10 @@ _COMPACT_MIN = 4096
 MAX_META_BYTES = 16 << 20
 MAX_ENTRIES = 100_000
 MAX_DIRECTORY_BYTES = 16 << 20
-#: the arrays of a binding (entries and what their compact forms inflate to) may take this many times the bytes of
-#: the input arrays they were made from, and never less than the floor: a hair binding takes 2-6 times its inputs
-BUDGET_RATIO, BUDGET_FLOOR = 64, 256 << 20
+#: what a binding's arrays may take once decoded (its entries and what its compact forms inflate to): this many times
+#: the file's size, plus this many times the bytes of the input arrays it was made from, plus the floor (bindings
+#: measured here take 1.2-1.6 times their file)
+BUDGET_FILE, BUDGET_INPUTS, BUDGET_FLOOR = 4, 64, 256 << 20
 _ENTRY = re.compile(r"a(0|[1-9][0-9]{0,8})\.npy")
 
 
@@ -429,7 +430,7 @@ def _meta(z, name):
         raise FormatError(name, "not a valid dresser binding: binding.json differs from its digest (changed after "
                                 "it was saved): bind again")
     if meta.get("kind") not in KINDS or not isinstance(meta.get("inputs"), dict) or not isinstance(
-            meta.get("options"), dict) or not isinstance(meta.get("entries"), dict):
+            meta.get("options"), dict) or not isinstance(meta.get("entries"), dict) or "tree" not in meta:
         raise FormatError(name, "not a valid dresser binding: a damaged header")
     return meta
 
@@ -461,14 +462,15 @@ def _entries(z, buf, meta, name):
     return infos
 
 
-def _budget(inputs):
-    """The bytes a binding made from these input objects may hold: :data:`BUDGET_RATIO` times their arrays'."""
+def _budget(inputs, file_size):
+    """The bytes the arrays of a binding file of ``file_size`` bytes, made from these input objects, may take once
+    decoded (see :data:`BUDGET_FILE`)."""
     total = 0
     for obj in inputs.values():
         for v in getattr(obj, "__dict__", {}).values():
             if isinstance(v, np.ndarray):
                 total += v.nbytes
-    return max(BUDGET_FLOOR, BUDGET_RATIO * total)
+    return BUDGET_FLOOR + BUDGET_FILE * file_size + BUDGET_INPUTS * total
 
 
 def read_meta(path):
@@ -565,11 +567,8 @@ def load(path, kind, inputs, *, options=None):
                                           f"asks for {options.get(k)!r}: bind again")
         infos = _entries(z, buf, meta, path)
         objects = {n: obj for n, (_, obj) in inputs.items() if obj is not None}
-        budget = _budget(objects)
-        total = sum(i.file_size for i in infos.values())
-        if total > budget:
-            raise FormatError(path, f"not a valid dresser binding: {total} bytes of arrays for inputs that give at "
-                                    f"most {budget}")
+        total = sum(i.file_size for i in infos.values())  # (inside the file: the entries' spans are checked)
+        budget = _budget(objects, len(buf.buf))
         arrays = {}
         for entry, info in infos.items():
             try:

@@ -375,6 +375,9 @@ class Seq(Spec):
         self.item, self.max_len, self.dim, self.list_, self.local = item, max_len, dim, list_, local
         self.optional = optional
 
+    def fits(self, node):
+        return isinstance(node, list) if self.list_ else isinstance(node, dict) and set(node) == {"$tuple"}
+
     def value(self, node, ctx, scope, where):
         if self.list_:
             items = node if isinstance(node, list) else None
