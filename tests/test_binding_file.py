@@ -57,7 +57,9 @@ def test_the_file_is_numbers_and_json_and_names_what_it_was_made_from(hair_bindi
                                                                    for v in meta["inputs"].values())
     assert meta["options"]["levels"] == 5
     text = json.dumps(meta["tree"])
-    assert all(c.split(":")[0].startswith("dresser.") for c in _classes(meta["tree"]))
+    from dresser import binding_schema
+
+    assert set(_classes(meta["tree"])) <= set(binding_schema.schema("hair")[1])
     assert "pickle" not in text
     # every entry digested, and binding.json digested as a whole
     import hashlib
@@ -100,7 +102,7 @@ def test_a_binding_used_with_other_inputs_or_options_or_damaged_is_refused_in_on
     proc = _cli(*argv, "-o", tmp_path / "w.obj", "--binding", evil)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == (f"dresser: error: {evil}: not a valid dresser binding: binding: names the class "
-                                   f"'os:system', expected 'dresser.hair.bind:HairBinding'")
+                                   f"'os:system', expected 'HairBinding'")
     for p in ("x.obj", "y.obj", "z.obj", "w.obj"):
         assert not (tmp_path / p).exists()
     assert all(len(line) for line in proc.stderr.strip().splitlines()) and len(proc.stderr.strip().splitlines()) == 1

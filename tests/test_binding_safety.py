@@ -125,7 +125,7 @@ def test_wrong_shapes_and_dtypes_are_refused(cases, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["os:system", "dresser.batch:Path", "dresser.register:cKDTree",
-                                  "dresser.__main__:main", "builtins:eval", "dresser.geometry.surface:Surface"])
+                                  "dresser.__main__:main", "builtins:eval", "Surface", "dresser.cage.build_cage:Cage"])
 def test_classes_the_file_names_are_never_imported_or_built(cases, tmp_path, name):
     """The class of every object is the one the schema expects at its place: a foreign name, a class that a dresser
     module merely imports, another dresser class, ``dresser.__main__`` (which would run the command line on import)
@@ -136,7 +136,7 @@ def test_classes_the_file_names_are_never_imported_or_built(cases, tmp_path, nam
     before = set(sys.modules)
     path, line = _refused(case, fuzz.write_binding(entries, meta), tmp_path)
     assert line == (f"dresser: error: {path}: not a valid dresser binding: binding.cage: names the class {name!r}, "
-                    f"expected 'dresser.cage.build_cage:Cage'")
+                    f"expected 'Cage'")
     assert "dresser.__main__" not in set(sys.modules) - before
 
 

@@ -636,7 +636,7 @@ def _factor_nodes(tree):
 
 def _cage_factors(tree):
     """The ids of the factorization nodes that are an ArapSolver's ``factor`` (the cage's system)."""
-    return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == "dresser.deform.arap:ArapSolver"
+    return {id(t["fields"]["factor"]) for t in _dicts(tree) if t.get("$obj") == "ArapSolver"
             and isinstance(t.get("fields"), dict) and isinstance(t["fields"].get("factor"), dict)}
 
 

@@ -10,7 +10,8 @@ never decrease and end at the number of entries, indices inside the matrix); num
 ranges (those of the command line where it has the option). Then each class's own relations are checked and what it
 rebuilds on loading (:attr:`_unsaved` and ``_rebuild_unsaved``) is rebuilt from the checked fields.
 
-Sizes are named: ``"points"`` is global (one value for the whole binding), ``".F"`` is local to one object (a surface's
+Classes are named in a file by the short names of this table (``"HairBinding"``, ``"Cage"``): the name says which
+spec applies, never where a class lives. Sizes are named: ``"points"`` is global (one value for the whole binding), ``".F"`` is local to one object (a surface's
 triangle count) unless the field that holds the object maps it onto a global one (``Obj("surface", {".F": "skin_F"})``).
 
 A check that fails raises :class:`dresser.errors.FormatError` naming the file and the field: ``binding.cage.T: values
@@ -851,14 +852,14 @@ def _hair_schema():
 
     edge = Num(low=0, strict=True, high=lambda scope: scope.get("head_size") / 4)
     classes = {
-        "dresser.hair.bind:HairBinding": ClassSpec(HairBinding, {
+        "HairBinding": ClassSpec(HairBinding, {
             "source_head": Input("source_head"),
             "hair": Input("hair"),
             "skin_mask": Arr(B1, ("head_faces",)),
-            "skin": Obj("dresser.geometry.surface:Surface", {".V": "head_V", ".F": "skin_F"}),
-            "cage": Obj("dresser.cage.build_cage:Cage"),
+            "skin": Obj("Surface", {".V": "head_V", ".F": "skin_F"}),
+            "cage": Obj("Cage"),
             "W": Sparse("csr", ("points", "cage_V")),
-            "solver": Obj("dresser.deform.arap:ArapSolver"),
+            "solver": Obj("ArapSolver"),
             "tets": Arr(I8, ("points",), index="cage_T"),
             "hair_tets": Arr(B1, ("cage_T",)),
             "candidates": Arr(I8, (None,), index="points", ascending=True),
@@ -884,8 +885,8 @@ def _hair_schema():
             "timings": TIMINGS,
         }, check=binding_check, after=binding_after,
             rebuilt_sizes=("segments", "pieces")),
-        "dresser.geometry.surface:Surface": _surface(Surface),
-        "dresser.cage.build_cage:Cage": ClassSpec(Cage, {
+        "Surface": _surface(Surface),
+        "Cage": ClassSpec(Cage, {
             "X": Arr(F8, ("cage_V", 3), near=True),
             "T": Arr(I8, ("cage_T", 4), index="cage_V"),
             "n_head": Num(integer=True, low=1, dim="cage_head"),
@@ -895,7 +896,7 @@ def _hair_schema():
                                                 "removed_head_only_tets", "edge_length", "near_head_edge_median")},
                             extra=Plain()),
         }, defaults={"tri": lambda: None, "point_simplex": lambda: None}, check=cage_check),
-        "dresser.deform.arap:ArapSolver": ClassSpec(ArapSolver, {
+        "ArapSolver": ClassSpec(ArapSolver, {
             "X0": Arr(F8, ("cage_V", 3), near=True),
             "T": Arr(I8, ("cage_T", 4), index="cage_V"),
             "fixed": Arr(I8, (".fixed",), index="cage_V"),
@@ -909,7 +910,7 @@ def _hair_schema():
             "factor": Factor((".free", ".free"), cage=True),
         }, check=solver_check),
     }
-    return "dresser.hair.bind:HairBinding", classes
+    return "HairBinding", classes
 
 
 def _hair_sizes(inputs, scope):
@@ -960,19 +961,19 @@ def _garment_schema():
 
     row3 = Arr(F8, (".n", 3))
     classes = {
-        "dresser.garment.transfer:GarmentBinding": ClassSpec(GarmentBinding, {
+        "GarmentBinding": ClassSpec(GarmentBinding, {
             "source_body": Input("source_body"),
             "source_skeleton": Input("source_skeleton"),
             "garment": Input("garment"),
-            "scaling": Obj("dresser.garment.scaling:ProportionalScaling"),
+            "scaling": Obj("ProportionalScaling"),
             "tight": Arr(I8, (None,), index="garment_V"),
             "margin": Num(low=0),
             "body_edge": Num(low=0, strict=True, high=lambda scope: scope.get("body_size")),
-            "skin": Obj("dresser.geometry.surface:Surface", {".V": "body_V", ".F": "skin_F"}),
+            "skin": Obj("Surface", {".V": "body_V", ".F": "skin_F"}),
             "timings": TIMINGS,
-            "coverage": Obj("dresser.garment.contact:Coverage"),
-            "layers": Obj("dresser.garment.contact:Layers"),
-            "parts": Obj("dresser.garment.parts:RigidParts"),
+            "coverage": Obj("Coverage"),
+            "layers": Obj("Layers"),
+            "parts": Obj("RigidParts"),
             "body_distance": Arr(F8, ("garment_V",)),
             "source_self": Tuple([Arr(I8, (None,), low=0, ascending=True), Num(integer=True, low=0)]),
             "source_body_crossings": Num(integer=True, low=0),
@@ -982,12 +983,12 @@ def _garment_schema():
             "body_F": Arr(I8, ("skin_F", 3), index="body_V"),
             "body_skin": _skin_report(),
             "systems": Map(Tuple([Num(low=0, high=1e6), Num(low=0, high=1e6)]),
-                           Obj("dresser.garment.shape:ShapeSystem"), max_items=16),
+                           Obj("ShapeSystem"), max_items=16),
         }, check=binding_check),
-        "dresser.geometry.surface:Surface": _surface(Surface),
-        "dresser.garment.scaling:ProportionalScaling": ClassSpec(ProportionalScaling, {
+        "Surface": _surface(Surface),
+        "ProportionalScaling": ClassSpec(ProportionalScaling, {
             "body_F": Arr(I8, ("skin_F", 3), index="body_V"),
-            "refs": Obj("dresser.garment.reference:ReferenceBones"),
+            "refs": Obj("ReferenceBones"),
             "ref_index": Arr(I8, ("garment_V",), index="refs"),
             "ref_t": Arr(F8, ("garment_V",)),
             "tri": Arr(I8, ("garment_V",), index="skin_F"),
@@ -997,32 +998,32 @@ def _garment_schema():
             "off_ray": Arr(B1, ("garment_V",)),
             "frame_offset": Arr(F8, ("garment_V", 3)),
             "source_body": Input("source_body"),
-            "body": Obj("dresser.geometry.surface:Surface", {".V": "body_V", ".F": "skin_F"}),
+            "body": Obj("Surface", {".V": "body_V", ".F": "skin_F"}),
         }, check=scaling_check),
-        "dresser.garment.reference:ReferenceBones": ClassSpec(ReferenceBones, {
+        "ReferenceBones": ClassSpec(ReferenceBones, {
             "bone": Arr(I8, ("refs",), index="bones"),
             "t_max": Arr(F8, ("refs",)),
             "dropped": Seq(Str(max_len=1024), max_len="bones"),
         }),
-        "dresser.garment.contact:Coverage": ClassSpec(Coverage, {
+        "Coverage": ClassSpec(Coverage, {
             "body_vertex": Arr(I8, (".n",), index="body_V"),
             "face": Arr(I8, (".n",), index="garment_T"),
             "bary": row3,
             "height": Arr(F8, (".n",)),
         }),
-        "dresser.garment.contact:Layers": ClassSpec(Layers, {
+        "Layers": ClassSpec(Layers, {
             "vertex": Arr(I8, (".n",), index="garment_V"),
             "face": Arr(I8, (".n",), index="garment_T"),
             "bary": row3,
             "side": Arr(I8, (".n",), low=-1, high=1),
             "gap": Arr(F8, (".n",), low=0),
         }),
-        "dresser.garment.parts:RigidParts": ClassSpec(RigidParts, {
+        "RigidParts": ClassSpec(RigidParts, {
             "pieces": Seq(Tuple([Arr(I8, (".n",), index="garment_V"), Arr(I8, (".n",), index="garment_T"), row3],
                                 local=True), max_len="garment_V", dim="parts"),
             "vertex_mask": Arr(B1, ("garment_V",)),
         }),
-        "dresser.garment.shape:ShapeSystem": ClassSpec(ShapeSystem, {
+        "ShapeSystem": ClassSpec(ShapeSystem, {
             "k": Num(integer=True, dim="garment_V"),
             "F": Arr(I8, ("garment_T", 3), index="garment_V"),
             "w_rl": Num(low=0, high=1e6), "w_fit": Num(low=0, high=1e6),
@@ -1041,12 +1042,12 @@ def _garment_schema():
             "L": Sparse("csr", ("garment_V", "garment_V")),
             "base": Sparse("csr", ("garment_V", "garment_V")),
             "pattern": Sparse("csc", ("garment_V", "garment_V")),
-            "ldl": Obj("dresser.deform.sparse_cholesky:PatternedLDL", {".n": "garment_V"}),
+            "ldl": Obj("PatternedLDL", {".n": "garment_V"}),
             "base_data": Arr(F8, (None,)),
             "ag4": Arr(F8, ("garment_T", 3)),
             "G": Arr(F8, ("garment_T", 3, 3)),
         }, check=system_check),
-        "dresser.deform.sparse_cholesky:PatternedLDL": ClassSpec(PatternedLDL, {
+        "PatternedLDL": ClassSpec(PatternedLDL, {
             "n": Num(integer=True, dim=".n"),
             "indptr": Arr(IDX, (None,)),
             "indices": Arr(IDX, (None,)),
@@ -1055,7 +1056,7 @@ def _garment_schema():
             "_perm": Arr(I8, (".n",), perm=True, optional=True),
         }, check=ldl_check),
     }
-    return "dresser.garment.transfer:GarmentBinding", classes
+    return "GarmentBinding", classes
 
 
 def _garment_sizes(inputs, scope):
