@@ -258,3 +258,22 @@ def test_bad_input_gives_one_line_and_no_output(files, tmp_path, label, argv, st
         assert all(not line.startswith("dresser: error") for line in lines), lines
     after = {p.name: p.stat().st_mtime_ns for p in files.iterdir() if p.is_file()}
     assert after == before, "inputs must never be modified (nor new files written beside them)"
+
+
+def test_a_groom_of_one_point_strands_is_retargeted_and_has_no_length_ratio(files, tmp_path):
+    """Every strand a single point (formats that allow it: .hair, USD): the points follow the head, none goes
+    inside it, and the report gives no length ratio (there is no length) instead of failing on an empty median."""
+    head = io.read(files / "head.obj")
+    groom = groom_on(head)
+    roots = groom.P[groom.offsets[:-1]]
+    io.write(tmp_path / "dots.hair", Curves(roots, np.ones(roots.shape[0], np.int64)))
+    report = tmp_path / "qa.json"
+    status, lines, _ = run(["-q", "hair", "--source-head", files / "head.obj", "--hair", tmp_path / "dots.hair",
+                            "--target-head", files / "wide.obj", "-o", tmp_path / "out.hair", "--report", report])
+    assert (status, lines) == (0, [])
+    rep = json.loads(report.read_text())
+    assert rep["length_ratio"] == {"p05": None, "median": None, "p95": None, "median_over_head_scale": None,
+                                   "pieces": 0}
+    assert rep["penetrating_points"]["new"] == 0 and rep["points"] == roots.shape[0]
+    moved = io.read(tmp_path / "out.hair").P
+    assert moved.shape == roots.shape and np.abs(moved[:, 0]).max() > 1.2 * np.abs(roots[:, 0]).max()  # widened
