@@ -5,7 +5,7 @@ import pytest
 
 from dresser.cage import build_cage, embed, mean_ratio, tet_volumes
 from dresser.deform import ArapSolver, polar_rotations
-from dresser.deform.arap import similarity_fit
+from dresser.geometry.rigid_fit import similarity_fit
 
 
 def rotation(axis, angle):

@@ -106,11 +106,18 @@ def test_a_batch_gives_the_single_runs_bytes_and_reports_the_broken_jobs(cast, t
     assert not (out / cast["broken"][0]).exists() and not (out / cast["broken"][1]).exists()
     assert f"job {missing['job'] + 1} failed" in err and "\n" not in missing["error"]
     page = (out / "index.html").read_text()
-    assert page.count("<tr class=") == 16 and page.count("href=") == 14
+    assert page.count('<li class="card ') == 16 and page.count("href=") == 28  # each good job: output and page
+    # a picture of each good job's page, kept for later rewrites
+    from dresser.report.render import find_chromium
+
+    thumbs = {p.name: p.stat().st_mtime_ns for p in (out / ".batch" / "thumbs").glob("*.png")}
+    assert len(thumbs) == (14 if find_chromium() else 0) and page.count("<img ") == len(thumbs)
     # a second run with --resume skips every finished job and redoes only the failed ones
     status = main(["-q", "batch", str(cast["jobs"]), "-o", str(out), "--workers", "2", "--report-html", "--resume"])
     s = _summary(out)
     assert status == 1 and s["skipped"] == 14 and s["ran"] == 2
+    assert {p.name: p.stat().st_mtime_ns for p in (out / ".batch" / "thumbs").glob("*.png")} == thumbs  # reused
+    assert (out / "index.html").read_text().count("<img ") == len(thumbs)
     # a changed input makes its jobs run again
     hair = cast["root"] / "max4_wide12.obj"
     before = hair.read_bytes()

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 import dresser.io
-import dresser.io._common
-from dresser import cli
+import dresser.io.common
+import dresser.jobs.hair
 from dresser.cli import main
 
 COLUMNS = ["kind", "source_head", "hair", "target_head", "output", "report", "report_html", "save_binding", "binding"]
@@ -110,14 +110,14 @@ def test_what_a_row_writes_stays_in_the_output_folder(scene, monkeypatch, capsys
     jobs = _write_jobs(tmp / "jobs.csv", [r for r, _ in cases])
     before = _tree(tmp)
 
-    write_json = dresser.io._common.write_json
+    write_json = dresser.io.common.write_json
 
     def disk_full_in_made2(path, data, inputs=()):
         if "made2" in str(path):
             raise OSError(28, "No space left on device", str(path))
         return write_json(path, data, inputs)
 
-    monkeypatch.setattr(dresser.io._common, "write_json", disk_full_in_made2)
+    monkeypatch.setattr(dresser.io.common, "write_json", disk_full_in_made2)
     assert main(["batch", str(jobs), "-o", str(out), "--workers", "1", "--report-html"]) == 1
     err = capsys.readouterr().err
 
@@ -139,6 +139,10 @@ def test_what_a_row_writes_stays_in_the_output_folder(scene, monkeypatch, capsys
     assert {k: v for k, v in after.items() if k in before} == before
     made = {k for k in after if k not in before}
     state = {f"work/out/.batch/job-{n - 1:06d}.json" for n in (1, 9)}
+    from dresser.report.render import find_chromium
+
+    if find_chromium():  # the pictures of the two pages, for index.html
+        state |= {"work/out/.batch/thumbs", *(f"work/out/.batch/thumbs/job-{n - 1:06d}.png" for n in (1, 9))}
     assert made == {"work/out/hair", "work/out/hair/on_t.obj", "work/out/hair/on_t.obj.html", "work/out/reports",
                     "work/out/reports/on_t.json", "work/out/reports/mh_head_07_child.json", "work/out/pages",
                     "work/out/pages/on_t.html", "work/out/bindings", "work/out/bindings/cards.npz",
@@ -195,7 +199,7 @@ def test_a_folder_that_cannot_be_written_into_fails_before_any_work(scene, read_
         raise AssertionError("the work began")
 
     # the single command: its inputs read and checked, then refused before the binding
-    monkeypatch.setattr(cli, "_hair_binding", no_work)
+    monkeypatch.setattr(dresser.jobs.hair, "bind", no_work)
     argv = ["hair", "--source-head", str(tmp / "in/mh_head_00_base.obj"), "--hair", str(tmp / "in/cards.obj"),
             "--target-head", str(tmp / "in/mh_head_01_cauc_male.obj"), "-o", str(ro / "x.obj")]
     assert main(argv) == 2

@@ -210,8 +210,8 @@ def test_what_a_file_declares_is_bounded_before_anything_is_allocated(cases, tmp
     text = json.dumps(meta, sort_keys=True)
     path, line = _refused(case, fuzz._replace_json(fuzz.write_binding(entries, meta),
                                                    text[:-1] + " " * 200_000_000 + "}"), tmp_path)
-    assert line == f"dresser: error: {path}: not a dresser binding: binding.json of 200{len(text):06d} bytes (at most " \
-                   f"16777216)"
+    assert line == (f"dresser: error: {path}: not a dresser binding: binding.json of 200{len(text):06d} bytes "
+                    f"(at most 16777216)")
     m = json.loads(json.dumps(meta))
     m["tree"]["fields"]["timings"] = "@@deep@@"
     deep = fuzz.write_binding(entries, m, patch=('"@@deep@@"', "[" * 100_000 + "]" * 100_000))
@@ -248,8 +248,9 @@ def test_a_named_pipe_as_a_batch_target_fails_its_row_alone(cases, tmp_path):
     a = case["argv"]
     fifo = tmp_path / "target.obj"
     os.mkfifo(fifo)
+    targets = [str(fifo), a[a.index("--target-head") + 1]]
     rows = [{"kind": "hair", "source_head": a[a.index("--source-head") + 1], "hair": a[a.index("--hair") + 1],
-             "target_head": t, "output": f"r{i}.tfx"} for i, t in enumerate([str(fifo), a[a.index("--target-head") + 1]])]
+             "target_head": t, "output": f"r{i}.tfx"} for i, t in enumerate(targets)]
     jobs = tmp_path / "jobs.jsonl"
     jobs.write_text("".join(json.dumps(r) + "\n" for r in rows))
     err = _io.StringIO()

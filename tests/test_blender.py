@@ -195,6 +195,92 @@ def test_operators_on_transformed_objects_give_the_command_lines_results_moved(t
     assert res["front"]["surface"] == "head" and "dresser_test_id" in res["front"]["attributes"]
 
 
+def with_hexagons(mesh, every=3):
+    """``mesh`` with some pairs of quads that share an edge merged into hexagons (every ``every``-th quad that finds a
+    free neighbour), the other faces kept: a garment of quads and n-gons on the same vertices."""
+    from dresser.model import Mesh
+
+    quads = {i: mesh.face_vertices[o:o + 4].tolist() for i, (o, k) in
+             enumerate(zip(mesh.face_offsets[:-1], mesh.face_sizes)) if k == 4}
+    edge_face = {(q[j], q[(j + 1) % 4]): (i, j) for i, q in quads.items() for j in range(4)}
+    used, hexagons = set(), {}
+    for n, (i, q) in enumerate(quads.items()):
+        if n % every or i in used:
+            continue
+        a, b, c, d = q
+        other = edge_face.get((d, c))  # the quad across edge c-d runs it the other way: (d, c, e, f)
+        if other is None or other[0] in used or other[0] == i:
+            continue
+        r = quads[other[0]]
+        r = r[(other[1]) % 4:] + r[:(other[1]) % 4]
+        hexagons[i] = [a, b, c, r[2], r[3], d]
+        used |= {i, other[0]}
+    faces = []
+    for i, (o, k) in enumerate(zip(mesh.face_offsets[:-1], mesh.face_sizes)):
+        if i in hexagons:
+            faces.append(hexagons[i])
+        elif i not in used:
+            faces.append(mesh.face_vertices[o:o + k].tolist())
+    return Mesh(mesh.V, np.concatenate(faces), np.array([len(f) for f in faces]))
+
+
+@needs_bpy
+def test_a_garment_of_quads_and_ngons_under_a_rotated_parent_is_the_command_lines_bit_for_bit(tmp_path, data):
+    """Issue 31: bodies, a garment of quads and hexagons and their armatures (built from the skeleton files), all
+    children of one empty turned by an angle whose matrix is not exact in float32 and shifted; the bodies rigged by
+    Armature modifiers at rest. The add-on's result, in the source body's frame, is the command line's on the same
+    float32 files bit for bit. Two things used to part them: Blender evaluates a rest Armature modifier in float32
+    through the rotated matrices (the body then moves by an ulp, which moves the garment by 1e-3 of the body's
+    size), and it lists bones in its own order where the files sort them by name (the garment step breaks ties
+    between bones that meet at a joint by their order: 101 of the suit's vertices went to another bone)."""
+    bodies = data / "bodies"
+    suit = with_hexagons(f32(io.read(data / "garments/neutral_default/male_casualsuit02.obj")))
+    assert {4, 6} <= set(suit.face_sizes.tolist())
+    files = {"suit": suit, "body": f32(io.read(bodies / "neutral_default/body_skin.obj")),
+             "fem": f32(io.read(bodies / "female_avg/body_skin.obj")),
+             "rig": f32(io.read(bodies / "neutral_default/skeleton_default.json")),
+             "rig_fem": f32(io.read(bodies / "female_avg/skeleton_default.json"))}
+    for name, obj in files.items():
+        io.write(tmp_path / f"{name}.{'json' if name.startswith('rig') else 'obj'}", obj)
+    proc = dresser_cli("garment", "--garment", tmp_path / "suit.obj", "--source-body", tmp_path / "body.obj",
+                       "--source-skeleton", tmp_path / "rig.json", "--target-body", tmp_path / "fem.obj",
+                       "--target-skeleton", tmp_path / "rig_fem.json", "-o", tmp_path / "cli.obj")
+    assert proc.returncode == 0, proc.stderr
+    cli = io.read(tmp_path / "cli.obj")
+    res = blender(tmp_path, """
+        import dresser.blender
+        from dresser import io
+        from mathutils import Matrix
+        bs.empty_scene()
+        dresser.blender.register()
+        a = 0.7  # cos and sin are not float32 numbers: the matrices and their inverses round
+        root = bpy.data.objects.new("root", None)
+        bpy.context.scene.collection.objects.link(root)
+        root.matrix_world = Matrix([[np.cos(a), -np.sin(a), 0, 1.5], [np.sin(a), np.cos(a), 0, -2.25], [0, 0, 1, 0.75],
+                                    [0, 0, 0, 1]])
+        obj = {n: bs.mesh_object(n, io.read(n + ".obj")) for n in ("body", "fem", "suit")}
+        obj.update({n: bs.armature_object(n, io.read(n + ".json")) for n in ("rig", "rig_fem")})
+        for o in obj.values():
+            o.parent = root
+        for body, arm in (("body", "rig"), ("fem", "rig_fem")):
+            obj[body].modifiers.new("Armature", "ARMATURE").object = obj[arm]
+        assert bpy.ops.dresser.garment_transfer(garment="suit", source_body="body", targets="fem") == {"FINISHED"}
+        new = bpy.data.objects["suit on fem"]
+        np.save("local.npy", bs.local_points(new))
+        bpy.context.view_layer.update()
+        same = all(np.array_equal(np.array(o.matrix_world), np.array(obj["body"].matrix_world))
+                   for o in (new, *obj.values()))
+        result(same_frame=same, qa=json.loads(new["dresser_report"])["qa"],
+               modifiers=[m.show_viewport for m in obj["body"].modifiers])
+    """)
+    assert res["same_frame"] and res["qa"]["passed"]
+    assert res["modifiers"] == [True]  # the rest Armature modifier is back on after the read
+    local = np.load(tmp_path / "local.npy")  # the result in the source body's frame (they share the matrix)
+    expect = cli.V.astype(np.float32).astype(np.float64)
+    size = float(np.linalg.norm(np.ptp(files["body"].V, axis=0)))
+    assert np.array_equal(local, expect), f"{np.abs(local - expect).max() / size:.3g} of the body's diagonal"
+
+
 @needs_bpy
 def test_a_target_head_is_read_as_blender_shows_it(tmp_path, data):
     """A target head whose shape comes from a shape key (the base head's data, the wide head as a key at 1.0) is

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dresser.cli import main
-from dresser.render import Browser, find_chromium
+from dresser.report.render import Browser, find_chromium
 
 PAGES = ("short02_cards.html", "tressfx_front.html", "casualsuit.html")
 RESULT_LAYER = {"short02_cards.html": "res-hair", "tressfx_front.html": "res-hair", "casualsuit.html": "res-garment"}

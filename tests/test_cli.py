@@ -206,7 +206,9 @@ def test_demo_writes_results_reports_and_page(demo_dir):
 
     parser = Links()
     parser.feed(page)
-    assert parser.links and all((out / link).exists() for link in parser.links)  # offline: only local files
+    # offline: links to local files only; pictures embedded
+    files = [link for link in parser.links if not link.startswith("data:image/png;base64,")]
+    assert files and all((out / link).exists() for link in files)
     assert {r["page"] for r in summary["results"]} == {"short02_cards.html", "tressfx_front.html", "casualsuit.html"}
     assert all(p in parser.links for p in ("short02_cards.html", "tressfx_front.html", "casualsuit.html"))
 
@@ -325,7 +327,11 @@ def test_hair_qa_failure_is_said_and_exits_1(data, tmp_path, capsys):
 
 
 def test_hair_qa_status_lists_every_broken_guarantee(capsys):
-    from dresser.cli import _hair_qa_status
+    from dresser.cli import _verdict
+    from dresser.jobs.verdict import verdict
+
+    def _hair_qa_status(reports, allow_imperfect=False):
+        return _verdict(verdict("hair", reports, allow_imperfect))
 
     clean = {"output": "a.tfx", "penetrating_points": {"new": 0}, "crossing_segments": {"after_repair": 0},
              "hair_points_in_inverted_tets": 0}

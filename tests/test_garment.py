@@ -72,6 +72,27 @@ def test_step1_onto_the_heavy_body_keeps_proportion_and_order(data, bodies):
     assert np.ptp(P[waist, 0]) > np.ptp(garment.V[waist, 0])
 
 
+def test_step1_does_not_depend_on_the_rigs_bone_order(data, bodies):
+    """Rigs list their bones parents first (Blender) or by name (the skeleton files): where two bones are equally
+    close to a vertex (at the joint they share) step 1 must not pick by position in the list. The same rigs with
+    their bones reversed give the same positions, bit for bit."""
+    from dresser import Skeleton
+
+    src, skel, tgt, tgt_skel = bodies
+
+    def reversed_rig(s):
+        order = np.arange(len(s.names))[::-1]
+        where = np.empty_like(order)
+        where[order] = np.arange(order.size)
+        parents = np.where(s.parents[order] < 0, -1, where[np.maximum(s.parents[order], 0)])
+        return Skeleton([s.names[i] for i in order], parents, s.heads[order], s.tails[order])
+
+    garment = io.read(data / "garments/neutral_default/male_casualsuit02.obj")
+    P = bind_garment_scaling(src, skel, garment.V, margin=0.02).apply(tgt, tgt_skel)
+    Q = bind_garment_scaling(src, reversed_rig(skel), garment.V, margin=0.02).apply(tgt, reversed_rig(tgt_skel))
+    assert np.array_equal(P, Q)
+
+
 @pytest.fixture(scope="module")
 def suit_binding(data, bodies):
     from dresser.garment import bind_garment

@@ -280,7 +280,7 @@ def test_box_is_the_exact_min_and_max_by_blocks():
     """bounds.box reduces (n / w, 3 w) blocks first: the same values as a plain min / max for every size around the
     block width (remainders, fewer points than a block), float32, a strided array, and NaN / inf propagated (the
     .hair reader's one-pass finiteness check relies on that)."""
-    from dresser.geometry import bounds
+    from dresser.kernels import bounds
 
     rng = np.random.default_rng(7)
     w = bounds._WIDE

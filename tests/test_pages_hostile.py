@@ -172,7 +172,8 @@ def demo_records():
                              "hair_points_in_inverted_tets", "seconds")}
     names = NOT_LINKS[:-1] + HOSTILE_PATHS
     return [{"label": n, "source_head": n, "target_head": n, "output": n, "report": n + ".report.json",
-             "page": names[-1 - k], "qa": qa} for k, n in enumerate(names)]
+             "page": names[-1 - k], "qa": qa, "kind": n, "headline": {n: n, "points": "<b>"}}
+            for k, n in enumerate(names)]
 
 
 def overview_pages(tmp_path):
@@ -211,7 +212,7 @@ COMPLETE = "document.readyState === 'complete'"
 
 @pytest.fixture(scope="module")
 def chromium():
-    from dresser.render import find_chromium
+    from dresser.report.render import find_chromium
 
     exe = find_chromium()
     if not exe:
@@ -232,7 +233,7 @@ def nothing_ran(b):
 
 
 def test_hostile_names_in_a_report_page_stay_text_in_the_browser(chromium, tmp_path):
-    from dresser.render import Browser
+    from dresser.report.render import Browser
 
     page = hostile_page(tmp_path)
     write_page(tmp_path / "report.html", page)
@@ -258,7 +259,7 @@ def test_hostile_names_in_a_report_page_stay_text_in_the_browser(chromium, tmp_p
 
 def test_markup_smuggled_into_a_report_page_is_refused_by_its_policy(chromium, tmp_path):
     """Were an escaping step ever lost, the hash policy would still run only the page's own two scripts."""
-    from dresser.render import READY, Browser
+    from dresser.report.render import READY, Browser
 
     page = Page("smuggled")
     page.source.append(Layer("a", "a", "mesh", np.eye(3), np.array([[0, 1, 2]])))
@@ -280,7 +281,7 @@ def test_markup_smuggled_into_a_report_page_is_refused_by_its_policy(chromium, t
 
 @pytest.mark.parametrize("which", ["batch", "demo"])
 def test_overview_pages_in_the_browser_link_only_relative_files(chromium, tmp_path, which):
-    from dresser.render import Browser
+    from dresser.report.render import Browser
 
     text = overview_pages(tmp_path)[which]
     (tmp_path / "index.html").write_text(text)
@@ -291,13 +292,14 @@ def test_overview_pages_in_the_browser_link_only_relative_files(chromium, tmp_pa
         nothing_ran(b)
         assert b.evaluate("window.__violations") == []
         links = b.evaluate(LINKS)
-        cells = b.evaluate("[...document.querySelectorAll('td')].map((td) => td.textContent)")
+        names = b.evaluate("[...document.querySelectorAll('.card h2')].map((h) => h.textContent)")
         errors = list(b.console)
     assert errors == []
     assert links and all(":" not in href and url.startswith("file:///") for href, url in links)
     # every link stays in the page's folder, except an output the job file put outside it (a relative ../ path)
     assert all(url.startswith(folder) or href.startswith("../") for href, url in links)
-    assert set(NOT_LINKS[:-1] + HOSTILE_PATHS) <= set(cells)  # the names are shown, as they are
+    shown = "\n".join(names)
+    assert all(n in shown for n in NOT_LINKS[:-1] + HOSTILE_PATHS)  # the names are shown, as they are
 
 
 def test_a_real_run_with_hostile_file_and_group_names_makes_a_page_that_runs_only_its_own_scripts(chromium,
@@ -309,7 +311,7 @@ def test_a_real_run_with_hostile_file_and_group_names_makes_a_page_that_runs_onl
 
     from dresser import Curves
     from dresser.cli import main
-    from dresser.render import Browser
+    from dresser.report.render import Browser
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import fuzz

@@ -8,7 +8,8 @@ import pytest
 from dresser import io
 from dresser.cli import main
 from dresser.geometry.surface import Surface
-from dresser.register import read_landmarks, register, similarity_align
+from dresser.io.landmarks import read_landmarks
+from dresser.register import register, similarity_align
 
 MAX4_SKIN = "Head_head,newUVs_normals_Head_head,normals_Head_head"
 
@@ -336,7 +337,7 @@ def test_a_280_vertex_lod_aligns_and_checks_itself(data):
     assert np.median(err) < 0.015 and np.percentile(err, 95) < 0.035
     assert reg.report["target_cover_p90_relative"] < 0.03
     # the wrong pose (the source turned upside down and shrunk, then fitted): the cover check fails it
-    from dresser.register import _coverage
+    from dresser.register.registration import _coverage
     from dresser.geometry.surface import Surface
 
     tsurf = Surface.build(target.V, target.F)

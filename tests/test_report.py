@@ -198,7 +198,7 @@ def test_files_page_draws_meshes_and_curves(data):
 def test_big_grooms_show_whole_strands_and_say_so():
     from dresser.geometry.pieces import PieceStructure
     from dresser.model import Curves
-    from dresser.report import _display_strands
+    from dresser.report.hair_page import _display_strands
 
     counts = np.full(1000, 10)
     counts[::7] = 3

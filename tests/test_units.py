@@ -11,9 +11,10 @@ import pytest
 
 from dresser import io
 from dresser.cli import main
-from dresser.units import harmonize, transformed
+from dresser.units import harmonize, infer_units, transformed, unit_name
 
 pytest.importorskip("pxr", reason="the [usd] extra (usd-core) is not installed")
+from conftest import UNITS_UNKNOWN, usd_validation_errors  # noqa: E402
 from pxr import Usd, UsdGeom  # noqa: E402
 
 
@@ -42,7 +43,9 @@ def test_a_head_converted_with_units_says_them_and_one_without_says_nothing(data
     capsys.readouterr()
     assert main(["convert", str(head), str(tmp_path / "none.usda")]) == 0
     err = capsys.readouterr().err
-    assert err.count("the units are not known, so metersPerUnit is not written") == 1
+    assert err.count("units unknown: written without metersPerUnit, which USD clients read as centimetres; give "
+                     "--units to say which") == 1
+    assert [e[0] for e in usd_validation_errors(tmp_path / "none.usda")] == [UNITS_UNKNOWN]  # what the note means
     assert _stage_units(tmp_path / "none.usda") == (None, "Y")
     assert "meters_per_unit" not in io.read(tmp_path / "none.usda").metadata
     # a file that declares its units keeps them whatever --units says (it names the undeclared ones only)
@@ -116,3 +119,95 @@ def test_a_usd_inputs_units_survive_into_the_output(data, tmp_path):
     assert main(["hair", "--hair", str(tmp_path / "cards.usda"), "--source-head", str(heads / "mh_head_00_base.obj"),
                  "--target-head", str(heads / "mh_head_07_child.obj"), "-o", str(tmp_path / "out.usda")]) == 0
     assert _stage_units(tmp_path / "out.usda")[0] == 0.1
+
+
+#: what the size of every test head and body says of its units (tests/data/README.md gives the truth): the MakeHuman
+#: heads and bodies are in decimetres; the ICT head is in centimetres but 33.8 cm tall with its neck and shoulders,
+#: head_max4 a bust with a jacket 170 units tall (TressFX's units, 3.16 mm): no unit makes those a head, so the
+#: inference abstains
+SIZES_SAY = {"heads/mh_head_00_base.obj": "dm", "heads/mh_head_01_cauc_male.obj": "dm",
+             "heads/mh_head_05_wide_fat.obj": "dm", "heads/mh_head_07_child.obj": "dm",
+             "heads/ict_head_00_neutral.obj": None, "hair/tressfx_head_max4/head_max4.obj": None,
+             **{f"bodies/{b}/body_skin.obj": "dm" for b in ("neutral_default", "female_avg", "male_avg", "male_heavy")}}
+
+
+@pytest.mark.parametrize("path", sorted(SIZES_SAY))
+def test_the_size_of_each_test_head_and_body_names_its_unit_or_abstains(data, path):
+    what = "body" if path.startswith("bodies/") else "head"
+    assert unit_name(infer_units(io.read(data / path).V, what)) == SIZES_SAY[path]
+
+
+def test_units_are_inferred_only_when_nothing_says_them_and_every_head_agrees(data):
+    heads = data / "heads"
+    cards = io.read(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj")
+    mh, child, ict = (io.read(heads / f) for f in ("mh_head_00_base.obj", "mh_head_07_child.obj",
+                                                    "ict_head_00_neutral.obj"))
+    both = {1: "head", 2: "head"}
+    objs, rep = harmonize([("cards", cards), ("mh", mh), ("child", child)], infer_from=both)
+    assert rep["units"] == "dm" and rep["meters_per_unit"] == 0.1 and rep["notes"] == []
+    assert [r["reads_as"] for r in rep["inferred"]["by"]] == ["dm", "dm"] and rep["inferred"]["units"] == "dm"
+    assert all(o.metadata["meters_per_unit"] == 0.1 and "from the size of mh" in o.metadata["units_inferred"]
+               for o in objs)
+    assert all(r["taken_as"] == "dm" and r["scale"] == 1.0 for r in rep["inputs"])
+    assert all(np.array_equal(o.V, i.V) for o, i in zip(objs, (cards, mh, child)))  # nothing is scaled
+    # the MakeHuman head onto the ICT head (centimetres, no head's size in any unit): the output lies on the ICT
+    # head, so decimetres would be a claim ten times too large; nothing is inferred
+    objs, rep = harmonize([("cards", cards), ("mh", mh), ("ict", ict)], infer_from=both)
+    assert rep["units"] is None and rep["inferred"]["units"] is None and rep["inferred"]["how"] is None
+    assert [r["reads_as"] for r in rep["inferred"]["by"]] == ["dm", None]
+    assert not any("meters_per_unit" in o.metadata or "units_inferred" in o.metadata for o in objs)
+    # a size no unit reads as a head abstains; a declared or given unit is never overridden by a guess
+    (_, big), rep = harmonize([("cards", cards), ("big", mh.with_points(mh.V * 14))], infer_from={1: "head"})
+    assert rep["units"] is None and "meters_per_unit" not in big.metadata
+    _, rep = harmonize([("cards", cards), ("mh", mh)], given=0.01, infer_from={1: "head"})
+    assert rep["units"] == "cm" and "inferred" not in rep
+    _, rep = harmonize([("cards", _in(cards, 1.0)), ("mh", mh)], infer_from={1: "head"})
+    assert rep["units"] == "m" and "inferred" not in rep
+    _, rep = harmonize([("cards", cards), ("mh", mh)])  # no head or body named: nothing inferred (convert)
+    assert rep["units"] is None
+
+
+def test_a_makehuman_head_run_without_units_infers_decimetres_and_writes_them(data, tmp_path, capsys):
+    """The hair job without --units to USD: the MakeHuman heads' size says decimetres, so the USD says
+    metersPerUnit 0.1 and USD's validators say nothing; the writer's note and the report say it was inferred; the
+    geometry is the --units dm run's."""
+    heads = data / "heads"
+    argv = ["hair", "--source-head", str(heads / "mh_head_00_base.obj"), "--target-head",
+            str(heads / "mh_head_07_child.obj"), "--hair",
+            str(data / "hair/makehuman_cards/short02_on_mh_head_00_base.obj")]
+    assert main([*argv, "-o", str(tmp_path / "out.usda"), "--report", str(tmp_path / "r.json")]) == 0
+    err = capsys.readouterr().err
+    assert (f"dresser: note: {tmp_path / 'out.usda'}: metersPerUnit 0.1, the units inferred from the size of "
+            f"{heads / 'mh_head_00_base.obj'}, 2.49 across: a human head (0.2-0.3 m) only in dm (so is the other "
+            "head); give --units to say otherwise") in err.splitlines()
+    assert "units unknown" not in err
+    assert _stage_units(tmp_path / "out.usda") == (0.1, "Y")
+    assert usd_validation_errors(tmp_path / "out.usda") == []
+    units = json.loads((tmp_path / "r.json").read_text())["units"]
+    assert units["units"] == "dm" and units["meters_per_unit"] == 0.1 and units["inferred"]["units"] == "dm"
+    assert [r["taken_as"] for r in units["inputs"]] == ["dm"] * 3
+    assert main(["-q", *argv, "-o", str(tmp_path / "dm.obj"), "--units", "dm"]) == 0
+    assert np.array_equal(io.read(tmp_path / "out.usda").V, io.read(tmp_path / "dm.obj").V.astype(np.float32))
+
+
+def test_the_garment_and_register_jobs_measure_their_bodies_and_heads(data, tmp_path, capsys):
+    """The garment job reads its unit from the source and target bodies (decimetres); register from both heads, and
+    the MakeHuman head onto the ICT head abstains: its USD output says the units are unknown."""
+    from dresser import jobs
+
+    bodies = data / "bodies"
+    job = jobs.GarmentJob(source_body=str(bodies / "neutral_default/body_skin.obj"),
+                          target_body=[str(bodies / "female_avg/body_skin.obj")],
+                          source_skeleton=str(bodies / "neutral_default/skeleton_default.json"),
+                          target_skeleton=[str(bodies / "female_avg/skeleton_default.json")],
+                          garment=str(data / "garments/neutral_default/fedora.obj"), output=None)
+    prepared = jobs.garment.prepare(job, *jobs.garment.read(job))
+    assert prepared.units["units"] == "dm" and [r["what"] for r in prepared.units["inferred"]["by"]] == ["body"] * 2
+    assert prepared.garment.metadata["meters_per_unit"] == 0.1
+    out = tmp_path / "mh_on_ict.usda"
+    assert main(["register", "--source", str(data / "heads/mh_head_00_base.obj"), "--target",
+                 str(data / "heads/ict_head_00_neutral.obj"), "-o", str(out)]) == 0
+    assert (f"{out}: units unknown: written without metersPerUnit, which USD clients read as centimetres; give "
+            "--units to say which") in capsys.readouterr().err
+    assert _stage_units(out)[0] is None
+    assert [e[0] for e in usd_validation_errors(out)] == [UNITS_UNKNOWN]

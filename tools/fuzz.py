@@ -732,7 +732,7 @@ def binding_trace(case):
 
 _FOREIGN = ["os:system", "dresser.batch:Path", "dresser.register:cKDTree", "dresser.__main__:main",
             "dresser.cli:main", "builtins:eval", "Surface", "Mesh", "dresser.hair.bind:HairBinding", "Cholesky",
-            "dresser.hair.bind:HairResult", "subprocess:Popen", "dresser.binding_file:_Encoder"]
+            "dresser.hair.result:HairResult", "subprocess:Popen", "dresser.binding_file:_Encoder"]
 _ARRAY_DAMAGES = ("index_by_one", "index_2_31", "negative", "int_min", "nan", "inf", "neg_inf", "huge", "drop_row",
                   "extra_dim", "transpose", "reinterpret", "int32_to_64", "header_1e12", "truncated_entry")
 _TREE_DAMAGES = ("class", "dict_class", "arange_1e12", "arange_step", "zeros_1e12", "zeros_at", "float_nan",

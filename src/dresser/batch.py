@@ -20,7 +20,7 @@ Data flow::
                    found a guarantee broken
 
 Every output is byte-identical to the single command-line run of the same row: the same readers, checks, units,
-binding and apply (:mod:`dresser.pipeline`), and the same writer. ``engine='ray'`` sends the same tasks (one per
+binding and apply (:mod:`dresser.jobs`), and the same writer. ``engine='ray'`` sends the same tasks (one per
 binding group) to a Ray cluster; Ray is imported by that engine only.
 """
 
@@ -35,19 +35,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import DresserError, FormatError
-from .io._common import file_digest
+from .io.common import file_digest
+from .jobs import options as job_options
 
+KINDS = ("hair", "garment")
 #: the options that name files a row reads (relative to the job file)
-PATH_OPTIONS = {"hair", "source_head", "target_head", "source_body", "source_skeleton", "garment", "target_body",
-                "target_skeleton", "tight", "correspondence", "binding"}
+PATH_OPTIONS = {name for kind in KINDS for name in job_options.names(kind, role="read")}
 #: the options that name files a row writes: relative to DIR, and inside it unless --allow-outside
-WRITE_OPTIONS = ("output", "save_binding", "report", "report_html")
+WRITE_OPTIONS = tuple(dict.fromkeys(name for kind in KINDS for name in job_options.names(kind, role="write")))
 #: the batch's own files in DIR, which no row may write
 OWN_FILES = ("summary.json", "index.html")
-#: options of one command that decide its binding (jobs that agree on them share one)
-BIND_OPTIONS = {"hair": ("source_head", "hair", "head_group", "edge_length", "levels", "units", "binding"),
-                "garment": ("source_body", "source_skeleton", "garment", "tight", "tight_group", "margin",
-                            "body_group", "units", "binding")}
 STATE = ".batch"
 VERSION = 1
 
@@ -57,7 +54,8 @@ class Job:
     index: int
     row: dict
     kind: str = ""
-    args: object = None  # the parsed command line (argparse.Namespace)
+    args: object = None  # the row's job (a HairJob or GarmentJob), its outputs resolved to the row's one target
+    page: bool = False  # a report page beside the output (--report-html)
     error: str = ""
     key: tuple = ()
     inputs: list = field(default_factory=list)
@@ -73,7 +71,7 @@ def read_jobs(path, out_dir, *, allow_outside=False, report_html=False):
     names (see :func:`_refusal` and :func:`_refuse_clashes`), is a job with an error.
 
     ``report_html``: every job also writes its page beside its output (``<output>.html``)."""
-    from .io._common import read_bytes
+    from .io.common import read_bytes
 
     path = Path(path)
     raw = read_bytes(path)
@@ -134,7 +132,7 @@ def _argv(row, base, out_dir):
         for v in values:
             v = str(v)
             if name in PATH_OPTIONS:
-                from .io._common import split_object
+                from .io.common import split_object
 
                 file, obj = split_object(v)
                 p = Path(file)
@@ -146,26 +144,24 @@ def _argv(row, base, out_dir):
 
 
 def _job(index, row, base, root, allow_outside=False, report_html=False):
-    from .cli import build_parser, _UsageError
+    from .jobs import GarmentJob, HairJob
+    from .jobs.options import UsageError
 
-    job = Job(index, dict(row))
+    job = Job(index, dict(row), page=bool(report_html))
     try:
         job.kind, argv = _argv(row, base, root)
-        parser = build_parser()
-        job.args = parser.parse_args(argv)
-        job.args.quiet = True
-        job.args.batch_page = bool(report_html)
+        job.args = (HairJob if job.kind == "hair" else GarmentJob).from_args(job_options.row_parser().parse_args(argv))
         targets = job.args.target_head if job.kind == "hair" else job.args.target_body
         if len(targets) != 1:
             raise DresserError(f"{len(targets)} targets in one row: a batch row has one target")
-        job.key = (job.kind,) + tuple(str(getattr(job.args, k, None)) for k in BIND_OPTIONS[job.kind])
+        job.key = (job.kind,) + tuple(str(getattr(job.args, k)) for k in job_options.names(job.kind, binding=True))
         job.inputs = _inputs(job)
         job.writes = _writes(job, {str(k).strip().replace("-", "_"): v for k, v in row.items()}, root)
         for what, cell, path in job.writes:
             reason = _refusal(what, cell, path, root, allow_outside)
             if reason:
                 raise DresserError(reason)
-    except _UsageError as e:
+    except UsageError as e:
         job.error = f"row {index + 1}: {_one_line(e)}"
     except SystemExit:
         job.error = f"row {index + 1}: not a valid command line"
@@ -181,10 +177,8 @@ def _inputs(job):
 def _named_inputs(job):
     """(option, path) of every file the job reads."""
     a = job.args
-    names = (["source_head", "hair", "target_head", "correspondence", "binding"] if job.kind == "hair" else
-             ["source_body", "source_skeleton", "garment", "target_body", "target_skeleton", "tight", "binding"])
     out = []
-    for n in names:
+    for n in job_options.names(job.kind, role="read"):
         v = getattr(a, n, None)
         for item in (v if isinstance(v, list) else [v] if v else []):
             out.append((n, str(item)))
@@ -195,17 +189,20 @@ def _writes(job, cells, root):
     """(what, cell, path) of every file the job writes, and the job's options set to those paths: a ``{target}``
     pattern or a folder in ``output``, ``report`` or ``report_html`` becomes the file the command line would write
     for the row's one target; ``cells`` are the row's columns by option name, ``root`` the output folder."""
-    from .cli import _output_paths
+    import dataclasses
+
+    from .jobs.paths import output_paths
 
     a = job.args
     targets = a.target_head if job.kind == "hair" else a.target_body
-    a.output = str(_output_paths(a.output, a.hair if job.kind == "hair" else a.garment, targets)[0])
+    one = {"output": str(output_paths(a.output, a.hair if job.kind == "hair" else a.garment, targets)[0])}
     for name in ("report", "report_html"):
         pattern = getattr(a, name, None)
         if pattern and "{target}" in pattern:
-            setattr(a, name, str(_output_paths(pattern, pattern, targets)[0]))
+            one[name] = str(output_paths(pattern, pattern, targets)[0])
+    a = job.args = dataclasses.replace(a, **one)
     writes = [(name, str(cells.get(name, "")), getattr(a, name)) for name in WRITE_OPTIONS if getattr(a, name, None)]
-    if a.batch_page:
+    if job.page:
         page = str(page_path(a.output))
         writes.append(("report page", os.path.relpath(page, root), page))
     return writes
@@ -241,7 +238,7 @@ def _refuse_clashes(jobs):
 
     A job writing a file that another job reads fails whichever comes first (that file is an input: it is kept, and
     the reader runs); of two jobs writing one file the later fails (the first keeps it)."""
-    from .io._common import split_object
+    from .io.common import split_object
 
     readers = {}
     for job in jobs:
@@ -292,8 +289,10 @@ def _file_key(path):
 
 def _options(job):
     """The job's options as recorded (everything but the paths, which are digested)."""
-    return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v))
-            for k, v in sorted(vars(job.args).items()) if k not in PATH_OPTIONS and k not in ("func", "quiet")}
+    import dataclasses
+
+    values = {f.name: getattr(job.args, f.name) for f in dataclasses.fields(job.args) if f.name not in PATH_OPTIONS}
+    return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v)) for k, v in sorted(values.items())}
 
 
 def _state_path(out_dir, job):
@@ -337,6 +336,8 @@ def bind_group(job, out_dir):
 def run_group(jobs, out_dir, shared_binding=None):
     """Run the jobs of one binding group in order; returns their records (and writes each one's state file).
     ``shared_binding``: the group's binding as saved-binding bytes (checked against the inputs like a file)."""
+    from .report.overview import headline
+
     records = []
     shared = {"shared_binding": shared_binding} if shared_binding else {}
     for job in jobs:
@@ -345,7 +346,7 @@ def run_group(jobs, out_dir, shared_binding=None):
         try:
             rep, failures = (_hair_job if job.kind == "hair" else _garment_job)(job, shared, added)
             status = "qa-failed" if failures else "ok"
-            rec = {"status": status, "error": "; ".join(failures) if failures else "", "qa": _headline(job.kind, rep)}
+            rec = {"status": status, "error": "; ".join(failures) if failures else "", "qa": headline(job.kind, rep)}
         except DresserError as e:
             rec = {"status": "failed", "error": _one_line(e), "qa": None}
         except OSError as e:
@@ -357,7 +358,7 @@ def run_group(jobs, out_dir, shared_binding=None):
         if rec["status"] == "failed":
             added.undo()
         else:
-            page = page_path(job.args.output) if getattr(job.args, "batch_page", False) else job.args.report_html
+            page = page_path(job.args.output) if job.page else job.args.report_html
             if page:
                 rec["page"] = os.path.relpath(page, out_dir)
             _record_state(out_dir, job, rec)
@@ -404,15 +405,16 @@ class _Added:
 
 
 def _check_writes(job):
-    """Before any work: every file the job writes can be made where it goes (see ``cli._check_writable``)."""
-    from .cli import _check_writable
+    """Before any work: every file the job writes can be made where it goes (see
+    :func:`dresser.jobs.paths.check_writable`)."""
+    from .jobs.paths import check_writable
 
     for _, _, path in job.writes:
-        _check_writable(path)
+        check_writable(path)
 
 
 def _record_state(out_dir, job, rec):
-    from .io._common import write_json
+    from .io.common import write_json
 
     state = dict(rec, version=VERSION, options=_options(job),
                  inputs={p: file_digest(p) for p in job.inputs}, output_digest=file_digest(job.args.output))
@@ -434,59 +436,80 @@ def _cached(shared, key, make):
 
 
 def _hair_job(job, shared, added):
-    from . import cli, io
-    from .pipeline import hair_failures, hair_onto
+    """One hair row: its source head and groom read once per worker, its binding made once per distinct input
+    (``shared`` holds them), its one target retargeted and written (the folders made by ``added``)."""
+    from . import io
+    from .jobs import hair as steps
 
     a = job.args
     _check_writes(job)
     source = _cached(shared, ("source", a.source_head), lambda: io.read(a.source_head, kind="mesh"))
-    hair = _cached(shared, ("hair", a.hair), lambda: io.read(a.hair, prefer="curves"))
-    target = io.read(a.target_head[0], kind="mesh")
-    hair_j, source_j, (target_j,), (stand_in,), units, inputs = cli._hair_inputs(a, source, hair, [target])
-    out = Path(a.output)
-    cli._check_outputs([out], inputs, hair_j, a.hair, make_folders=True)
-    bkey = ("binding", id(source), id(hair), _geometry_key(source_j), _geometry_key(hair_j))
-    if a.save_binding and bkey not in shared:  # the binding is made, and saved, in this call
-        added.before_writing(a.save_binding)
-    binding = _cached(shared, bkey, lambda: cli._hair_binding(a, source_j, hair_j, inputs,
-                                                              load_from=shared.get("shared_binding")))
+    groom = _cached(shared, ("hair", a.hair), lambda: io.read(a.hair, prefer="curves"))
+    prepared = steps.prepare(a, source, groom, [io.read(a.target_head[0], kind="mesh")], make_folders=True)
+    key = ("binding", id(source), id(groom), _geometry_key(prepared.source), _geometry_key(prepared.hair))
+    binding = _binding(shared, key, a, added, lambda: steps.bind(prepared, load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
-        from .binding_file import dumps
-
-        return dumps(binding, "hair", cli._hair_binding_inputs(a, source_j, hair_j),
-                     options=cli._binding_options(a, "hair")), None
-    res, rep = hair_onto(binding, source_j, target_j, head_group=a.head_group, target_group=a.target_group,
-                         stand_in=stand_in, energy=a.energy, iterations=a.iterations, tol=a.tol,
-                         repair=not a.no_repair, name=Path(a.target_head[0]).name)
-    result = res.hair
-    if dict(result.metadata) != dict(hair_j.metadata):  # a shared binding made from an input with other units noted
-        import dataclasses
-
-        result = dataclasses.replace(result, metadata=hair_j.metadata)
-    rep.update(source_head=str(a.source_head), target_head=str(a.target_head[0]), hair=str(a.hair), output=str(out),
-               units=units)
-    added.before_writing(out)
-    io.write(out, result, inputs=inputs)
-    _reports(a, rep, inputs, lambda: _hair_page(binding, a, target_j, res), added)
-    return rep, hair_failures(rep)
+        return _shared(binding, "hair", steps.binding_inputs(prepared), a), None
+    res, rep = steps.onto(prepared, binding, 0)
+    added.before_writing(prepared.outputs[0])
+    steps.write(prepared, 0, res)
+    label = Path(a.target_head[0]).stem
+    _reports(job, rep, prepared.inputs, lambda: steps.page(prepared, binding, [(label, prepared.targets[0], res)]),
+             added)
+    return rep, steps.failures(rep)
 
 
-def _hair_page(binding, a, target, res):
-    from .report import hair_page
+def _garment_job(job, shared, added):
+    """One garment row (see :func:`_hair_job`)."""
+    from . import io
+    from .jobs import garment as steps
 
-    return hair_page(binding, [(Path(a.target_head[0]).stem, target, res)],
-                     title=f"{Path(a.hair).name}: hair retarget", target_group=a.target_group)
+    a = job.args
+    _check_writes(job)
+    source = _cached(shared, ("source", a.source_body), lambda: io.read(a.source_body, kind="mesh"))
+    skel = _cached(shared, ("skel", a.source_skeleton), lambda: io.read(a.source_skeleton, kind="skeleton"))
+    garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
+    body = io.read(a.target_body[0], kind="mesh")
+    prepared = steps.prepare(a, source, skel, garment, [body], [io.read(a.target_skeleton[0], kind="skeleton")],
+                             make_folders=True)
+    key = ("binding", id(source), id(garment), _geometry_key(prepared.source), _geometry_key(prepared.garment),
+           _geometry_key(prepared.skeleton))
+    binding = _binding(shared, key, a, added, lambda: steps.bind(prepared, load_from=shared.get("shared_binding")))
+    if shared.get("only_bind"):
+        return _shared(binding, "garment", steps.binding_inputs(prepared), a), None
+    res, rep = steps.onto(prepared, binding, 0)
+    added.before_writing(prepared.outputs[0])
+    steps.write(prepared, 0, res)
+    label = steps.label(a.target_body[0])
+    _reports(job, rep, prepared.inputs, lambda: steps.page(prepared, binding, [(label, prepared.bodies[0], res)]),
+             added)
+    return rep, steps.failures(rep)
 
 
-def _reports(a, rep, inputs, page, added):
+def _binding(shared, key, a, added, make):
+    """The binding of ``key``, made by ``make()`` once per worker (and saved, its folders made, where the row asks)."""
+    if a.save_binding and key not in shared:  # the binding is made, and saved, in this call
+        added.before_writing(a.save_binding)
+    return _cached(shared, key, make)
+
+
+def _shared(binding, kind, inputs, a):
+    """The binding as saved-binding bytes, for the Ray engine to hand to the group's other tasks."""
+    from .binding_file import dumps
+
+    return dumps(binding, kind, inputs, options=job_options.binding_options(a))
+
+
+def _reports(job, rep, inputs, page, added):
     """The job's JSON report (a ``report`` column) and its page: where a ``report_html`` column says, and with
     ``--report-html`` beside the output. ``page()`` makes the page; ``added`` (:class:`_Added`) makes the folders."""
+    a = job.args
     if a.report:
-        from .io._common import write_json
+        from .io.common import write_json
 
         added.before_writing(a.report)
         write_json(a.report, rep, inputs)
-    pages = [p for p in (a.report_html, page_path(a.output) if getattr(a, "batch_page", False) else None) if p]
+    pages = [p for p in (a.report_html, page_path(a.output) if job.page else None) if p]
     if pages:
         from .report import write_page
 
@@ -501,52 +524,6 @@ def page_path(output):
     return out.with_name(out.name + ".html")
 
 
-def _garment_job(job, shared, added):
-    from . import cli, io
-    from .pipeline import garment_failures
-
-    a = job.args
-    _check_writes(job)
-    source = _cached(shared, ("source", a.source_body), lambda: io.read(a.source_body, kind="mesh"))
-    skel = _cached(shared, ("skel", a.source_skeleton), lambda: io.read(a.source_skeleton, kind="skeleton"))
-    garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
-    body = io.read(a.target_body[0], kind="mesh")
-    tskel = io.read(a.target_skeleton[0], kind="skeleton")
-    garment_j, source_j, skel_j, (body_j,), (tskel_j,), units, inputs = cli._garment_inputs(
-        a, garment, source, skel, [body], [tskel])
-    out = Path(a.output)
-    cli._check_outputs([out], inputs, garment_j, a.garment, make_folders=True)
-    tight = cli._read_tight(a, garment_j)
-    bkey = ("binding", id(source), id(garment), _geometry_key(source_j), _geometry_key(garment_j), _geometry_key(skel_j))
-    if a.save_binding and bkey not in shared:  # the binding is made, and saved, in this call
-        added.before_writing(a.save_binding)
-    binding = _cached(shared, bkey, lambda: cli._garment_binding(a, source_j, skel_j, garment_j, tight, inputs,
-                                                                 load_from=shared.get("shared_binding")))
-    if shared.get("only_bind"):
-        from .binding_file import dumps
-
-        return dumps(binding, "garment", cli._garment_binding_inputs(a, source_j, skel_j, garment_j),
-                     options=cli._binding_options(a, "garment")), None
-    res = binding.apply(body_j, tskel_j, iterations=a.iterations)
-    result = res.garment
-    if dict(result.metadata) != dict(garment_j.metadata):
-        import dataclasses
-
-        result = dataclasses.replace(result, metadata=garment_j.metadata)
-    added.before_writing(out)
-    io.write(out, result, inputs=inputs)
-    rep = cli._garment_report(res, a, a.target_body[0], out, units)
-    _reports(a, rep, inputs, lambda: _garment_page(binding, a, body_j, res), added)
-    return rep, garment_failures(rep)
-
-
-def _garment_page(binding, a, body, res):
-    from .report import garment_page
-
-    label = Path(a.target_body[0]).parent.name or Path(a.target_body[0]).stem
-    return garment_page(binding, [(label, body, res)], title=f"{Path(a.garment).name}: garment transfer")
-
-
 def _geometry_key(obj):
     """A digest of the geometry an input brings into a binding (positions after units, and the metadata's units)."""
     import numpy as np
@@ -557,19 +534,6 @@ def _geometry_key(obj):
         if arr is not None:
             h.update(np.ascontiguousarray(arr, np.float64).tobytes())
     return h.hexdigest()
-
-
-def _headline(kind, rep):
-    if kind == "hair":
-        pen, roots = rep["penetrating_points"], rep["root_offset"]
-        return {"points": rep["points"], "new_penetrations": pen["new"],
-                "crossing_segments": (rep.get("crossing_segments") or {}).get("after_repair"),
-                "roots_on_scalp": roots["on_scalp"], "roots_off_scalp": roots.get("off_scalp"),
-                "length_ratio_median": rep["length_ratio"]["median"]}
-    return {"vertices": rep["vertices"], "inside_skin": rep["penetrating_vertices"]["final"],
-            "body_garment_crossings": rep["body_garment_crossings"]["final"],
-            "self_intersections": rep["self_intersections"]["final"],
-            "normal_deviation_p95_deg": rep["normal_deviation_deg"]["p95"], "min_clearance": rep["min_clearance"]}
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -607,12 +571,12 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
 
-    from .cli import _check_writable
+    from .jobs.paths import check_writable
 
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     for own in ("summary.json", f"{STATE}/job.json"):  # before any work, not when the first job is recorded
-        _check_writable(out_dir / own)
+        check_writable(out_dir / own)
     t0 = time.perf_counter()
     jobs = read_jobs(job_file, out_dir, allow_outside=allow_outside, report_html=report_html)
     workers = max(1, int(workers or os.cpu_count() or 1))
@@ -641,13 +605,14 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             todo.append(job)
     tasks = plan(todo, workers)
     summary_path = out_dir / "summary.json"
+    overview = _Overview(out_dir, jobs)
 
-    def publish():
+    def publish(final=False):
         summary = _summary(jobs, chosen, records, shard, time.perf_counter() - t0)
-        from .io._common import write_json, write_text
+        from .io.common import write_json
 
         write_json(summary_path, summary)
-        write_text(out_dir / "index.html", _page(summary))
+        overview.write(summary, final)
         return summary
 
     publish()
@@ -673,7 +638,9 @@ def run(job_file, out_dir, *, workers=None, resume=False, shard=None, report_htm
             futures = [pool.submit(run_group, task, out_dir) for task in tasks]
             for f in as_completed(futures):
                 collect(f.result())
-    return publish()
+    summary = publish(final=True)
+    overview.close()
+    return summary
 
 
 def _groups(jobs):
@@ -734,29 +701,103 @@ def _summary(jobs, chosen, records, shard, seconds):
             "results": sorted(rows, key=lambda r: r["job"])}
 
 
-def _page(summary):
-    """DIR/index.html: every cell is escaped text; a job's page is a link only where it is a relative file path."""
-    import html
+class _Overview:
+    """DIR/index.html (:func:`_page`), rewritten as jobs finish, with a thumbnail of every job's report page: taken
+    once, when the job has finished with a page, in one Chromium for the whole run, and kept in
+    DIR/.batch/thumbs/job-NNNNNN.png, which later rewrites and a --resume reuse while it is newer than its page.
 
-    from .report.markup import csp_meta, file_link, raw_text_element
+    A rewrite holds every thumbnail, so the page grows with the batch: while jobs run it is rewritten only when its
+    last rewrite is ten times its writing time old (a big batch spends at most about a tenth of the parent's time on
+    it); the final one is always written."""
 
-    def cell(v):
-        return html.escape("" if v is None else str(v))
+    def __init__(self, out_dir, jobs):
+        self.out_dir = Path(out_dir)
+        self.folder = self.out_dir / STATE / "thumbs"
+        # the JSON report of a job with a ``report`` column, relative to DIR
+        self.reports = {j.index: os.path.relpath(j.args.report, self.out_dir) for j in jobs
+                        if j.args is not None and getattr(j.args, "report", None)}
+        self.pictures = {}  # job index -> (PNG bytes or None, why there is none)
+        self.stills = None  # report.overview.Stills, made at the first job with a page
+        self.written, self.took = None, 0.0
 
-    style = ("body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}td,th{border:1px solid #ccc;"
-             "padding:3px 8px;text-align:left}.failed,.qa-failed{background:#fde2e2}.ok{background:#e6f4e6}")
-    lines = [f"<!doctype html><html lang='en'><head>{csp_meta(styles=[style])}<meta charset='utf-8'>"
-             f"<title>dresser batch</title>{raw_text_element('style', style)}</head><body>",
-             f"<h1>dresser batch</h1><p>{cell(summary['finished'])} of {cell(summary['chosen'])} jobs finished "
-             f"({cell(summary['counts'])}); {cell(summary['ran'])} ran, {cell(summary['skipped'])} skipped; "
-             f"{cell(summary['seconds'])} s</p>",
-             "<table><tr><th>job</th><th>kind</th><th>status</th><th>output</th><th>QA</th><th>error</th>"
-             "<th>s</th></tr>"]
+    def write(self, summary, final=False):
+        from .io.common import write_text
+
+        for rec in summary["results"]:
+            self._picture(rec)
+        now = time.perf_counter()
+        if final or self.written is None or now - self.written >= 10 * self.took:
+            note = self.stills.note if self.stills is not None else ""
+            write_text(self.out_dir / "index.html", _page(summary, self.out_dir, self.pictures, self.reports, note))
+            self.written, self.took = time.perf_counter(), time.perf_counter() - now
+
+    def _picture(self, rec):
+        """The thumbnail of a finished job's page: reused from disk where a skipped job's is newer than its page,
+        else taken (and kept) now."""
+        from .io.common import atomic_path
+        from .report.overview import Stills
+
+        job, page = rec["job"], rec.get("page")
+        if job in self.pictures or not page or rec["status"] == "failed":
+            return
+        page, path = self.out_dir / page, self.folder / f"job-{job:06d}.png"
+        try:
+            if not rec.get("ran") and path.stat().st_mtime_ns >= page.stat().st_mtime_ns:
+                self.pictures[job] = (path.read_bytes(), "")
+                return
+        except OSError:  # no thumbnail kept (or no page): take it
+            pass
+        if not page.is_file():
+            self.pictures[job] = (None, "no picture: its page is missing")
+            return
+        if self.stills is None:
+            self.stills = Stills()
+        png = self.stills.take(page)
+        self.pictures[job] = (png, self.stills.last_error)
+        try:
+            if png is None:
+                path.unlink(missing_ok=True)
+            else:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(path) as tmp:
+                    Path(tmp).write_bytes(png)
+        except OSError:  # the page shows it anyway; a later run takes it again
+            pass
+
+    def close(self):
+        if self.stills is not None:
+            self.stills.close()
+
+
+def _page(summary, out_dir=None, pictures=None, reports=None, note=""):
+    """DIR/index.html (``report.overview``): a card per job (failed and refused ones with their one-line error), with
+    its QA headline numbers, links to its output, JSON report and page, and the picture of its page. ``out_dir``:
+    DIR, which paths are relative to; ``pictures``: job index -> (PNG bytes or None, why there is none);
+    ``reports``: job index -> its JSON report, relative to DIR; ``note``: one line on the pictures."""
+    from .report.overview import Card, overview_page
+
+    pictures, reports = pictures or {}, reports or {}
+    cards = []
     for r in summary["results"]:
-        qa = ", ".join(f"{k} {v}" for k, v in (r.get("qa") or {}).items())
-        out = file_link(r["page"], r["output"]) if r.get("page") else cell(r["output"])
-        lines.append(f"<tr class='{cell(r['status'])}'><td>{cell(r['job'] + 1)}</td><td>{cell(r['kind'])}</td>"
-                     f"<td>{cell(r['status'])}{' (skipped)' if r.get('skipped') else ''}</td><td>{out}"
-                     f"</td><td>{cell(qa)}</td><td>{cell(r['error'])}</td><td>{cell(r['seconds'])}</td></tr>")
-    lines.append("</table></body></html>")
-    return "\n".join(lines) + "\n"
+        output = str(r.get("output") or "")
+        if out_dir is not None and os.path.isabs(output):
+            output = os.path.relpath(output, out_dir)
+        done = r["status"] != "failed"  # a failed job's files are taken away again
+        png, why = pictures.get(r["job"], (None, ""))
+        if r.get("refused"):
+            state = "refused: never ran"
+        elif r.get("skipped"):
+            state = f"skipped ({r['skipped']})"
+        else:
+            state = f"{r.get('seconds', 0)} s"
+        cards.append(Card(name=output or f"row {r['job'] + 1}", kind=str(r.get("kind") or ""), status=r["status"],
+                          error=str(r.get("error") or ""), numbers=r.get("qa") or {},
+                          detail=f"job {r['job'] + 1}, {state}", output=output if done else "",
+                          report=reports.get(r["job"], "") if done else "", page=r.get("page") or "",
+                          picture=png, picture_note=why))
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(summary["counts"].items())) or "none yet"
+    text = (f"{summary['finished']} of {summary['chosen']} jobs finished ({counts}); {summary['ran']} ran, "
+            f"{summary['skipped']} skipped; {summary['seconds']} s.",
+            "A picture is a still of the job's report page (the source on the left, the result on the right); a job "
+            "without a page shows its numbers only.")
+    return overview_page("dresser batch", text, cards, note)

@@ -9,11 +9,11 @@ A binding file is untrusted: it travels between machines. Loading it checks, in 
 is used: that it is a regular file; the zip's declared entry count and directory size; binding.json's size (read
 with a bound), nesting, duplicate keys and non-numbers; the version, kind, inputs and options; the digest of
 binding.json; that every entry is a stored, aligned ``.npy`` inside the file, with a sane header and a declared size
-that matches its data, and that the tree uses every entry and no other; what the arrays take once decoded is
-bounded by the file's and the inputs' sizes (:data:`BUDGET_FILE`). Then the tree is decoded against :mod:`dresser.binding_schema` (an allow-list of
-dresser's own binding classes, built by setting declared fields; every array's dtype, shape, finiteness and index
-ranges checked) while the entries' digests are verified on a side thread; a binding whose contents differ from its
-digests is refused, whatever else it holds.
+that matches its data, and that the tree uses every entry and no other; what the arrays take once decoded is bounded
+by the file's and the inputs' sizes (:data:`BUDGET_FILE`). Then the tree is decoded against
+:mod:`dresser.binding_schema` (an allow-list of dresser's own binding classes, built by setting declared fields;
+every array's dtype, shape, finiteness and index ranges checked) while the entries' digests are verified on a side
+thread; a binding whose contents differ from its digests is refused, whatever else it holds.
 
 The tree encodes the binding's objects field by field: arrays by reference to their entries (or in a smaller lossless
 form: an arithmetic sequence as its start, step and length, 64-bit integers that fit in 32 bits as int32, a
@@ -46,7 +46,7 @@ from . import binding_schema as schema
 from .deform.factor_process import factor_cage_system
 from .deform.sparse_cholesky import Cholesky, _QdldlFactor
 from .errors import FormatError, ValidationError
-from .io._common import file_digest
+from .io.common import file_digest
 
 #: version 3: an allow-listed schema, entry digests and the file's own digest (versions 1 and 2 are refused)
 VERSION = 3
@@ -61,8 +61,8 @@ MAX_META_BYTES = 16 << 20
 MAX_ENTRIES = 100_000
 MAX_DIRECTORY_BYTES = 16 << 20
 #: what a binding's arrays may take once decoded (its entries and what its compact forms inflate to): this many times
-#: the file's size, plus this many times the bytes of the input arrays it was made from, plus the floor (bindings
-#: measured here take 1.2-1.6 times their file)
+#: the file's size, plus this many times the bytes of the input arrays it was made from, plus the floor (a binding's
+#: decoded arrays are a little more than its file: design.md, "Saved bindings")
 BUDGET_FILE, BUDGET_INPUTS, BUDGET_FLOOR = 4, 64, 256 << 20
 _ENTRY = re.compile(r"a(0|[1-9][0-9]{0,8})\.npy")
 
@@ -235,7 +235,7 @@ def save(path, binding, kind, inputs, *, options=None, protect=()):
     """Write ``binding`` (of ``kind``) to ``path`` atomically. ``inputs``: {name: (file path, the object read from
     it, or None for a file only digested)}: those objects are referenced, not stored, and the files' digests are
     recorded."""
-    from .io._common import atomic_path
+    from .io.common import atomic_path
 
     with atomic_path(path, protect) as tmp:
         with open(tmp, "wb") as fh:
@@ -248,7 +248,7 @@ def save(path, binding, kind, inputs, *, options=None, protect=()):
 class _Buffer:
     """The binding's bytes: a file mapped copy-on-write (its arrays are writable as read ones are, and a write never
     reaches the file; a file replaced while mapped keeps its old contents mapped, bindings are saved by rename), or
-    a writable copy of the bytes given."""
+    a writable copy of the bytes given, aligned as a mapping is."""
 
     def __init__(self, buf):
         self.buf = buf
@@ -256,7 +256,7 @@ class _Buffer:
     @classmethod
     def of(cls, source, name):
         if isinstance(source, (bytes, bytearray)):
-            return cls(bytearray(source))
+            return cls(_aligned_copy(source))
         try:
             with open(source, "rb") as f:
                 if os.fstat(f.fileno()).st_size == 0:
@@ -264,7 +264,7 @@ class _Buffer:
                 try:
                     return cls(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY))
                 except (OSError, ValueError):  # a file system that cannot map: read it
-                    return cls(bytearray(f.read()))
+                    return cls(_aligned_copy(f.read()))
         except OSError as e:
             raise FormatError(name, f"cannot be read ({e.strerror})") from None
 
@@ -318,6 +318,16 @@ class _Buffer:
         return hashlib.sha256(memoryview(self.buf)[start:end]).hexdigest() == want
 
 
+def _aligned_copy(data):
+    """A writable copy of ``data`` starting on :data:`_ALIGN` bytes, as a mapping does: every entry's data then lies
+    as it lies in a mapped file (the same alignment, so the same arithmetic wherever alignment picks the code path)."""
+    raw = np.empty(len(data) + _ALIGN, np.uint8)
+    start = -raw.ctypes.data % _ALIGN
+    buf = raw[start:start + len(data)]
+    buf[:] = np.frombuffer(data, np.uint8)
+    return memoryview(buf)
+
+
 def _check_directory(buf, name):
     """Refuse a zip whose end record declares more entries or a larger directory than a binding has, before the zip
     reader builds one object per declared entry."""
@@ -344,7 +354,7 @@ def _open(source):
     if isinstance(source, (bytes, bytearray)):
         name = "<shared binding>"
     else:
-        from .io._common import check_file
+        from .io.common import check_file
 
         name = check_file(source)
     buf = _Buffer.of(source, name)

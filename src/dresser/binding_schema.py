@@ -11,8 +11,9 @@ ranges (those of the command line where it has the option). Then each class's ow
 rebuilds on loading (:attr:`_unsaved` and ``_rebuild_unsaved``) is rebuilt from the checked fields.
 
 Classes are named in a file by the short names of this table (``"HairBinding"``, ``"Cage"``): the name says which
-spec applies, never where a class lives. Sizes are named: ``"points"`` is global (one value for the whole binding), ``".F"`` is local to one object (a surface's
-triangle count) unless the field that holds the object maps it onto a global one (``Obj("surface", {".F": "skin_F"})``).
+spec applies, never where a class lives. Sizes are named: ``"points"`` is global (one value for the whole binding),
+``".F"`` is local to one object (a surface's triangle count) unless the field that holds the object maps it onto a
+global one (``Obj("surface", {".F": "skin_F"})``).
 
 A check that fails raises :class:`dresser.errors.FormatError` naming the file and the field: ``binding.cage.T: values
 up to 36151, expected below 36151 (cage_V)``.
@@ -931,7 +932,7 @@ def _garment_schema():
     from .garment.reference import ReferenceBones
     from .garment.scaling import ProportionalScaling
     from .garment.shape import ShapeSystem
-    from .garment.transfer import GarmentBinding
+    from .garment.bind import GarmentBinding
     from .geometry.surface import Surface
 
     def ldl_check(ldl, scope):

@@ -7,7 +7,6 @@ results); the MakeHuman casual suit from the neutral body onto the heavy male bo
 
 from __future__ import annotations
 
-import html
 import time
 from importlib import resources
 from pathlib import Path
@@ -17,8 +16,8 @@ import numpy as np
 from . import io
 from .hair import bind_hair
 from .report import hair_page, write_page
-from .report.markup import csp_meta, file_link, raw_text_element
-from .io._common import write_json, write_text
+from .report.overview import Card, Stills, headline, overview_page
+from .io.common import write_json, write_text
 
 
 def sample_path(name):
@@ -39,12 +38,25 @@ def widened_cranium(head, amount=0.12):
     return head.with_points(W)
 
 
+def check_folder(out_dir):
+    """OutputError unless the demo can write its folder ``out_dir``: not a file, and its parent folder exists."""
+    from .errors import OutputError
+    from .io.common import resolve
+
+    where = resolve(out_dir)
+    if where.exists() and not where.is_dir():
+        raise OutputError(f"-o {out_dir}: is a file; the demo writes a folder")
+    if not where.parent.is_dir():
+        raise OutputError(f"-o {out_dir}: its folder {where.parent} does not exist")
+
+
 def run_demo(out_dir, progress=print):
     """Run the demo into ``out_dir``; returns the list of result records (also written as ``summary.json``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     records = []
     t0 = time.perf_counter()
+    pages = _Pages(out)
     cards_src = sample_path("short02_on_mh_head_00_base.obj")
     head_src = sample_path("mh_head_00_base.obj")
     head = io.read(head_src)
@@ -57,10 +69,10 @@ def run_demo(out_dir, progress=print):
         shown.append((name, target, res))
         records.append(_save(out, "short02 cards", head_src, target_path, cards_src, res, f"short02_on_{name}.obj"))
         progress(f"  short02 cards -> {name}: new penetrations {res.report['penetrating_points']['new']}")
-    pages = [_page_file(out, "short02_cards.html", hair_page(binding, shown, title="short02 hair cards: MakeHuman "
-                                                                                  "base head onto two heads"))]
+    cards_page = pages.write("short02_cards.html", hair_page(binding, shown, title="short02 hair cards: MakeHuman "
+                                                                                  "base head onto two heads"))
     for r in records:
-        r["page"] = pages[0]
+        r["page"] = cards_page
     max4_path = sample_path("head_max4.obj")
     groom_path = sample_path("hair_front_16_guide.tfx")
     max4 = io.read(max4_path)
@@ -71,7 +83,7 @@ def run_demo(out_dir, progress=print):
     res = tfx_binding.apply(wide)
     records.append(_save(out, "TressFX front groom", max4_path, wide_path, groom_path, res,
                          "hair_front_on_head_max4_wide_cranium.tfx"))
-    records[-1]["page"] = _page_file(out, "tressfx_front.html", hair_page(
+    records[-1]["page"] = pages.write("tressfx_front.html", hair_page(
         tfx_binding, [("head_max4_wide_cranium", wide, res)], title="TressFX front groom onto a widened head"))
     progress(f"  TressFX front groom -> widened head: new penetrations {res.report['penetrating_points']['new']}")
     from .garment import bind_garment
@@ -84,20 +96,45 @@ def run_demo(out_dir, progress=print):
     heavy = io.read(heavy_path)
     gres = garment_binding.apply(heavy, io.read(sample_path("skeleton_male_heavy.json")))
     records.append(_save_garment(out, body_path, heavy_path, suit_path, gres, "male_casualsuit02_on_male_heavy.obj"))
-    records[-1]["page"] = _page_file(out, "casualsuit.html", garment_page(
+    records[-1]["page"] = pages.write("casualsuit.html", garment_page(
         garment_binding, [("body_male_heavy", heavy, gres)], title="MakeHuman casual suit onto the heavy male body"))
     progress(f"  casual suit -> heavy body: vertices inside the skin {gres.report['penetrating_vertices']['final']}, "
              f"skin/cloth crossings {gres.report['body_garment_crossings']['final']}, "
              f"self-intersections {gres.report['self_intersections']['final']}")
     summary = {"results": records, "seconds": round(time.perf_counter() - t0, 2)}
     write_json(out / "summary.json", summary)
-    write_text(out / "index.html", _page(records, summary["seconds"]))
+    pictures, note = pages.pictures(records, progress)
+    write_text(out / "index.html", _page(records, summary["seconds"], pictures, note))
     return records
 
 
-def _page_file(out, name, page):
-    write_page(out / name, page)
-    return name
+class _Pages:
+    """The demo's report pages, written into ``out``; a still of each of their results is taken in the background
+    (one Chromium for all) as soon as its page is written, for the overview."""
+
+    def __init__(self, out):
+        self.out, self.stills, self.shots = out, Stills(), {}
+
+    def write(self, name, page):
+        """Write ``page`` as ``name`` (returned) and ask for the stills of its results."""
+        write_page(self.out / name, page)
+        for i in range(len(page.results)):
+            self.shots[name, i] = self.stills.submit(self.out / name, i)
+        return name
+
+    def pictures(self, records, progress):
+        """Per record, (PNG bytes or None, why there is none), and the overview's note on pictures; the records of
+        one page are its results, in order (run_demo makes them so)."""
+        t0 = time.perf_counter()
+        seen, pictures = {}, []
+        for r in records:
+            seen[r["page"]] = seen.get(r["page"], -1) + 1
+            pictures.append(self.shots[r["page"], seen[r["page"]]].result())
+        self.stills.close()
+        waited = time.perf_counter() - t0
+        progress("  overview: " + (self.stills.note or f"pictures of {len(pictures)} results ({waited:.1f} s after "
+                                                       "the results)"))
+        return pictures, self.stills.note
 
 
 def _record(out, filename, obj, report, label, inputs, qa):
@@ -124,8 +161,9 @@ def _save(out, label, source, target, hair, res, filename):
           "root_offset_max_rel": rep["root_offset"]["max_relative_to_diagonal"],
           "length_ratio_over_scale": rep["length_ratio"]["median_over_head_scale"],
           "inverted_tets": rep["inverted_tets"], "hair_points_in_inverted_tets": rep["hair_points_in_inverted_tets"]}
-    return _record(out, filename, res.hair, rep, label,
-                   {"source_head": source, "target_head": target, "hair": hair}, qa)
+    rec = _record(out, filename, res.hair, rep, label, {"source_head": source, "target_head": target, "hair": hair},
+                  qa)
+    return dict(rec, kind="hair", headline=headline("hair", rep))
 
 
 def _save_garment(out, source, target, garment, res, filename):
@@ -135,47 +173,22 @@ def _save_garment(out, source, target, garment, res, filename):
           "crossing_segments": rep["body_garment_crossings"]["final"], "roots_on_scalp": "-", "root_offset_max_rel": "-",
           "length_ratio_over_scale": rep["edge_length_ratio"]["median"], "inverted_tets": "-",
           "hair_points_in_inverted_tets": "-"}
-    return _record(out, filename, res.garment, rep, "casual suit (garment)",
-                   {"source_body": source, "target_body": target, "garment": garment}, qa)
+    rec = _record(out, filename, res.garment, rep, "casual suit (garment)",
+                  {"source_body": source, "target_body": target, "garment": garment}, qa)
+    return dict(rec, kind="garment", headline=headline("garment", rep))
 
 
-def _page(records, seconds):
-    """The overview page: every name is escaped text; results, reports and pages are links only where their names
-    are relative file paths (``report.markup.file_link``)."""
-    e = html.escape
-    rows = []
-    keys = ["points", "new_penetrations", "inside_on_purpose", "crossing_segments", "roots_on_scalp",
-            "root_offset_max_rel", "length_ratio_over_scale", "inverted_tets", "hair_points_in_inverted_tets", "seconds"]
-    head = "".join(f"<th>{e(k.replace('_', ' '))}</th>" for k in keys)
-    pages = list(dict.fromkeys(r["page"] for r in records))
-    links = "".join(f"<li>{file_link(p)}</li>" for p in pages)
-    for r in records:
-        cells = "".join(f"<td>{_fmt(r['qa'][k])}</td>" for k in keys)
-        rows.append(f"<tr><td>{e(r['label'])}</td><td>{e(r['source_head'])} &rarr; {e(r['target_head'])}</td>"
-                    f"<td>{file_link(r['output'])}</td>{cells}<td>{file_link(r['report'], 'json')} &middot; "
-                    f"{file_link(r['page'], '3D')}</td></tr>")
-    style = ("body{font:14px system-ui,sans-serif;margin:2em}table{border-collapse:collapse}\n"
-             "td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}td:nth-child(-n+3){text-align:left}")
-    return f"""<!doctype html>
-<html lang="en"><head>{csp_meta(styles=[style])}
-<meta charset="utf-8"><title>dresser demo</title>
-{raw_text_element("style", style)}
-</head><body>
-<h1>dresser demo</h1>
-<p>Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the scalp,
-no new penetration); a garment transferred by proportional scaling and shape-preserving optimization, never inside the
-skin. Finished in {e(str(seconds))} s. For the garment, "new penetrations" counts vertices inside the target skin,
-"inside on purpose" those inside the source skin, and the length ratio is the median edge-length ratio. The numbers
-below are the QA reports' own.</p>
-<p>Interactive reports (3D view of source, target and result, QA tables, histograms; they work offline):</p>
-<ul>{links}</ul>
-<table><tr><th>groom</th><th>heads</th><th>result</th>{head}<th>report</th></tr>
-{''.join(rows)}
-</table></body></html>
-"""
-
-
-def _fmt(v):
-    if isinstance(v, float):
-        return f"{v:.3g}"
-    return html.escape(str(v))
+def _page(records, seconds, pictures=(), note=""):
+    """The overview page (``report.overview``): a card per result with its numbers, links and picture.
+    ``pictures``: per record, (PNG bytes or None, why there is none)."""
+    pictures = pictures or [(None, "")] * len(records)
+    cards = [Card(name=f"{r['label']}: {r['target_head']}", kind=r["kind"], numbers=r["headline"],
+                  detail=f"from {r['source_head']}, {r['qa']['seconds']} s", output=r["output"],
+                  report=r["report"], page=r["page"], picture=png, picture_note=why)
+             for r, (png, why) in zip(records, pictures)]
+    text = ("Hair retargeted with a tetrahedral cage and as-rigid-as-possible deformation, then repaired (roots on the "
+            "scalp, no new penetration); a garment transferred by proportional scaling and shape-preserving "
+            f"optimization, never inside the skin. Finished in {seconds} s.",
+            "Each picture is a still of the result's interactive report (the source on the left, the result on the "
+            "right; the report adds QA tables and histograms and works offline); the numbers are the QA report's own.")
+    return overview_page("dresser demo", text, cards, note)

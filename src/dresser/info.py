@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import mean_edge_length, mesh_topology
-from .geometry.bounds import box
+from .kernels.bounds import box
 from .model import Curves, Mesh, Skeleton
 
 

@@ -2,8 +2,7 @@
 the page size of numpy's large arrays (:func:`small_pages`).
 
 numpy releases the interpreter lock inside its elementwise passes, gathers and einsums, so blocks of a few thousand
-rows run side by side on the cores (the ARAP local step: 1.45x on two cores). The blocks never depend on the number
-of threads, so neither do the results.
+rows run side by side on the cores. The blocks never depend on the number of threads, so neither do the results.
 """
 
 from __future__ import annotations
@@ -22,13 +21,10 @@ def small_pages():
 
     numpy asks Linux for 2 MiB pages (``madvise``) for arrays of 4 MiB and more. A whole free 2 MiB block is exactly
     what a virtual machine with free page reporting has handed back to its host, so every such page is faulted in
-    afresh from the host, while 4 KiB pages come from memory the guest still holds. A retarget touches about 1 GB
-    of new arrays: measured on the 2-core benchmark machine (a Firecracker virtual machine), a fresh process wrote
-    160 MB of new array in 0.06 s with 4 KiB pages and in 1.4-1.7 s with huge pages, and the 100k-strand retarget
-    took 4.4 s against 7.1 s (medians of 5, alternating; see docs/design.md). Where pages come back cheaply, huge
-    pages save about 0.17 s per GB of page faults (77 MB: 13 ms against 26 ms) and little else here: these arrays
-    are streamed, not searched at random. Called by the command line only: a library leaves
-    its host process's settings alone (set the variable to 0 there to the same effect)."""
+    afresh from the host, while 4 KiB pages come from memory the guest still holds; dresser's large arrays are
+    streamed, not searched at random, so they gain little from huge pages (docs/design.md, "What is measured").
+    Called by the command line only: a library leaves its host process's settings alone (set the variable to 0
+    there to the same effect)."""
     if HUGEPAGE_VARIABLE in os.environ:
         return False
     os.environ[HUGEPAGE_VARIABLE] = "0"  # processes started from here (batch workers, Ray's) read it on importing numpy

@@ -3,7 +3,7 @@
 
 It is a room above the library, like the command line: :mod:`.convert` reads Blender objects into dresser's model (in
 the source's frame, evaluated where the artist sees modifiers), :mod:`.run` runs the same steps as the command line
-(:mod:`dresser.pipeline`) and makes the result objects, :mod:`.operators` is the Blender side (bpy). Nothing outside
+(:mod:`dresser.jobs`) and makes the result objects, :mod:`.operators` is the Blender side (bpy). Nothing outside
 this package imports bpy, and importing this package does not either: ``register()`` does.
 
 ``dresser blender-addon -o dresser.zip`` builds an installable Blender extension (see :mod:`.extension`).

@@ -10,9 +10,17 @@ the same geometry, and the results are written back under that same matrix, bit 
 dresser computes in float64 from those values.
 
 Evaluation. Heads, bodies and armatures are read *evaluated* (modifiers, shape keys and the pose applied): that is the
-shape the artist sees. The asset (hair curves or cards, a garment) is read from its own data, the control points the
-artist authored, and the result is a copy of the asset's object and data with those points moved, so its modifiers,
-materials, UVs and attributes are the source's and act on the result as they did on the source.
+shape the artist sees. An Armature modifier whose armature is at rest deforms by the identity, but Blender evaluates
+it in float32 through the objects' matrices, which moves vertices by an ulp under a rotated frame; such modifiers are
+left out of the evaluation, so a body on a rig at rest is read as stored, as the command line reads the same body.
+The asset (hair curves or cards, a garment) is read from its own data, the control points the artist authored, and
+the result is a copy of the asset's object and data with those points moved, so its modifiers, materials, UVs and
+attributes are the source's and act on the result as they did on the source.
+
+Bone order. Blender lists an armature's bones in its own order (parents before children), whatever order they were
+made in; a rig read from Blender gives its bones sorted by name (the order of the MakeHuman and MPFB skeleton files),
+so that the same rig gives the same skeleton whichever way it reached Blender. (The garment step itself does not
+depend on the order: it takes its reference bones by name.)
 """
 
 from __future__ import annotations
@@ -87,19 +95,47 @@ def mesh_data(me, name):
 
 
 def mesh_of(obj, frame, depsgraph=None):
-    """The mesh of a Blender object in ``frame``: evaluated (modifiers applied) when ``depsgraph`` is given."""
+    """The mesh of a Blender object in ``frame``: evaluated (modifiers applied) when ``depsgraph`` is given, less the
+    Armature modifiers of armatures at rest (an identity, which Blender's float32 evaluation would round)."""
     if obj.type != "MESH":
         raise ValidationError(f"Blender object {obj.name!r} is a {obj.type.lower()}, not a mesh")
     if depsgraph is None:
         mesh = mesh_data(obj.data, obj.name)
     else:
+        mesh = _evaluated(obj, depsgraph, _rest_armature_modifiers(obj, depsgraph))
+    return mesh.with_points(frame.to_frame(obj, mesh.V))
+
+
+def _shown(depsgraph):
+    """The modifier flag the evaluation of ``depsgraph`` follows."""
+    return "show_render" if getattr(depsgraph, "mode", "VIEWPORT") == "RENDER" else "show_viewport"
+
+
+def _rest_armature_modifiers(obj, depsgraph):
+    """The enabled Armature modifiers of ``obj`` whose armature is at rest (see :func:`is_posed`)."""
+    return [m for m in obj.modifiers if m.type == "ARMATURE" and getattr(m, _shown(depsgraph))
+            and m.object is not None and m.object.type == "ARMATURE" and not is_posed(m.object)]
+
+
+def _evaluated(obj, depsgraph, skip):
+    """The evaluated mesh of ``obj`` with the modifiers ``skip`` turned off for the evaluation (and back on after)."""
+    flag = _shown(depsgraph)
+    for m in skip:
+        setattr(m, flag, False)
+    try:
+        if skip:
+            depsgraph.update()
         ev = obj.evaluated_get(depsgraph)
         me = ev.to_mesh()
         try:
-            mesh = mesh_data(me, obj.name)
+            return mesh_data(me, obj.name)
         finally:
             ev.to_mesh_clear()
-    return mesh.with_points(frame.to_frame(obj, mesh.V))
+    finally:
+        for m in skip:
+            setattr(m, flag, True)
+        if skip:
+            depsgraph.update()
 
 
 CURVE_TYPES = {0: "catmull_rom", 1: "polyline", 2: "bezier", 3: "nurbs"}
@@ -125,15 +161,24 @@ def curves_of(obj, frame):
     return Curves(frame.to_frame(obj, P), np.diff(off), kind=kind)
 
 
+def is_posed(obj):
+    """Whether the armature object ``obj`` shows a pose other than its rest: in Pose Position with a bone moved from
+    its rest (``matrix_basis``) or under a constraint."""
+    return obj.data.pose_position == "POSE" and any(
+        len(b.constraints) or not np.array_equal(np.array([list(r) for r in b.matrix_basis]), np.eye(4))
+        for b in obj.pose.bones)
+
+
 def skeleton_of(obj, frame, names=None):
     """A Blender armature as a :class:`~dresser.model.Skeleton` in ``frame``, its bones as posed (the pose the
-    body is in). ``names``: the bone order to give (another rig's), matched by name: Blender lists bones in its own
-    order."""
+    body is in). ``names``: the bone order to give (another rig's), matched by name; by default the bones sorted by
+    name, the order of the MakeHuman and MPFB skeleton files (Blender lists bones in its own order, parents before
+    children)."""
     if obj.type != "ARMATURE":
         raise ValidationError(f"Blender object {obj.name!r} is a {obj.type.lower()}, not an armature")
     pose = {b.name: b for b in obj.pose.bones}
     if names is None:
-        names = [b.name for b in obj.data.bones]
+        names = sorted(b.name for b in obj.data.bones)
     missing = [n for n in names if n not in pose]
     if missing:
         raise ValidationError(f"Blender armature {obj.name!r} has no bone {missing[0]!r} (the source rig has it); "
@@ -144,9 +189,7 @@ def skeleton_of(obj, frame, names=None):
     index = {n: i for i, n in enumerate(names)}
     bones = [pose[n] for n in names]
     parents = np.array([index[b.parent.name] if b.parent is not None else -1 for b in bones], np.int64)
-    posed = obj.data.pose_position == "POSE" and any(
-        not np.allclose(np.array([list(r) for r in b.matrix_basis]), np.eye(4), rtol=0, atol=0) for b in bones)
-    if posed:  # where the bones are now (pose bones are computed, so off the rest by rounding even when unposed)
+    if is_posed(obj):  # where the bones are now (computed, so off the rest by rounding even when unposed)
         H, T = [list(b.head) for b in bones], [list(b.tail) for b in bones]
     else:  # the rest positions as stored
         H, T = [list(b.bone.head_local) for b in bones], [list(b.bone.tail_local) for b in bones]

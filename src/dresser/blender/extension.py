@@ -190,7 +190,7 @@ def manifest(wheels, platforms):
 
 def build(out, platforms=None, wheels_from=None, inputs=()):
     """Write the extension zip to ``out`` (atomically). Returns the list of bundled wheel file names."""
-    from ..io._common import atomic_path, check_output
+    from ..io.common import atomic_path, check_output
 
     out = Path(out)
     if out.suffix.lower() != ".zip":

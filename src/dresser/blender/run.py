@@ -1,5 +1,6 @@
-"""The two jobs on Blender objects: read them into dresser's model (in the source's frame), run the library as the
-command line does (:mod:`dresser.pipeline`), and make the result objects.
+"""The two jobs on Blender objects: read them into dresser's model (in the source's frame), run them through the
+same steps and checks as every front end (:mod:`dresser.jobs`, the objects' names where files are named), and make
+the result objects.
 
 No module-level bpy import: the objects come in, ``bpy.data`` is passed in as ``data`` where new datablocks are made,
 so this module loads without Blender. Nothing is created before every target has been computed: an error on the
@@ -22,19 +23,22 @@ def _report_json(rep):
 
 def _result_object(data, src, target, name, P_frame, frame):
     """A copy of ``src`` (object and its data: modifiers, materials, attributes, UVs kept) named ``name``, in the
-    collections of ``target``, with its points set to ``P_frame`` (frame coordinates). An existing object of that
-    name from an earlier run is replaced, so running again does not pile up copies."""
+    collections of ``target``, with its points set to ``P_frame`` (frame coordinates), under the source's parent when
+    the target shares it, else in the world where the source is. An existing object of that name from an earlier run
+    is replaced, so running again does not pile up copies."""
     old = data.objects.get(name)
     if old is not None:
         old_data = old.data
         data.objects.remove(old)
         if old_data is not None and old_data.users == 0:
             (data.hair_curves if src.type == "CURVES" else data.meshes).remove(old_data)
-    new = src.copy()
+    new = src.copy()  # its parent, parent inverse and local transform too: the same world matrix, exactly
     new.data = src.data.copy()
     new.name = new.data.name = name
-    new.parent = None
-    new.matrix_world = src.matrix_world.copy()
+    if src.parent is not None and src.parent != target.parent:
+        # not a parent to follow (the source's rig, say): placed where the source is, the matrix decomposed (rounded)
+        new.parent = None
+        new.matrix_world = src.matrix_world.copy()
     for coll in target.users_collection:
         coll.objects.link(new)
     P = frame.to_local(src, P_frame)
@@ -60,30 +64,25 @@ def hair(data, depsgraph, hair_obj, head_obj, target_objs, *, iterations=20, ene
     """Retarget ``hair_obj`` (Curves or mesh cards) from ``head_obj`` onto every object of ``target_objs``.
 
     Returns [(new object, report dict, failures list)], one per target, in order."""
-    from ..geometry.validate import check_near, check_not_collapsed, check_solid
-    from ..hair import bind_hair
-    from ..model import hair_points
-    from ..pipeline import hair_failures, hair_onto
+    from ..jobs import HairJob, hair as steps
 
     progress = progress or (lambda label: None)
     frame = Frame(head_obj)
     source = mesh_of(head_obj, frame, depsgraph)
     groom = _asset(hair_obj, frame, "hair")
     targets = [mesh_of(t, frame, depsgraph) for t in target_objs]
-    check_solid(source.V, f"source head {head_obj.name!r}")
-    for obj, t in zip(target_objs, targets):
-        check_solid(t.V, f"target head {obj.name!r}")
-        check_not_collapsed(t, f"target head {obj.name!r}")
-    check_near(hair_points(groom), source.V, f"hair {hair_obj.name!r}", f"the source head {head_obj.name!r}")
+    job = HairJob(source_head=head_obj.name, target_head=[t.name for t in target_objs], hair=hair_obj.name,
+                  output=None, iterations=iterations, energy=energy)
+    prepared = steps.prepare(job, source, groom, targets)
     progress(f"binding {hair_obj.name}")
-    binding = bind_hair(source, groom)
+    binding = steps.bind(prepared)
     out = []
-    for obj, t in zip(target_objs, targets):
+    for i, obj in enumerate(target_objs):
         progress(f"retargeting onto {obj.name}")
-        res, rep = hair_onto(binding, source, t, name=obj.name, iterations=iterations, energy=energy)
+        res, rep = steps.onto(prepared, binding, i)
         P = res.hair.P if hasattr(res.hair, "counts") else res.hair.V
         rep.update(source_head=head_obj.name, target_head=obj.name, hair=hair_obj.name)
-        out.append((obj, P, rep, hair_failures(rep)))
+        out.append((obj, P, rep, steps.failures(rep)))
     return [_finish(data, hair_obj, obj, P, rep, failures, frame) for obj, P, rep, failures in out]
 
 
@@ -111,10 +110,7 @@ def garment(data, depsgraph, garment_obj, body_obj, armature_obj, target_objs, t
             progress=None):
     """Transfer ``garment_obj`` from ``body_obj`` (rigged by ``armature_obj``) onto every body of ``target_objs``
     (rigged by ``target_armatures``, same bones by name). Returns [(new object, report, failures)]."""
-    from ..garment import bind_garment
-    from ..geometry import check_same_topology
-    from ..geometry.validate import check_near, check_not_collapsed, check_solid
-    from ..pipeline import garment_failures
+    from ..jobs import GarmentJob, garment as steps
 
     progress = progress or (lambda label: None)
     frame = Frame(body_obj)
@@ -125,18 +121,16 @@ def garment(data, depsgraph, garment_obj, body_obj, armature_obj, target_objs, t
         raise ValidationError(f"Blender object {garment_obj.name!r}: a garment must be a mesh")
     bodies = [mesh_of(t, frame, depsgraph) for t in target_objs]
     skels = [skeleton_of(a, frame, names=skel.names) for a in target_armatures]
-    check_solid(source.V, f"source body {body_obj.name!r}")
-    for obj, b in zip(target_objs, bodies):
-        check_same_topology(source, b, f"source body {body_obj.name!r}", f"target body {obj.name!r}")
-        check_solid(b.V, f"target body {obj.name!r}")
-        check_not_collapsed(b, f"target body {obj.name!r}")
-    check_near(cloth.V, source.V, f"garment {garment_obj.name!r}", f"the source body {body_obj.name!r}")
+    job = GarmentJob(source_body=body_obj.name, target_body=[t.name for t in target_objs],
+                     source_skeleton=armature_obj.name, target_skeleton=[a.name for a in target_armatures],
+                     garment=garment_obj.name, output=None, iterations=iterations)
+    prepared = steps.prepare(job, source, skel, cloth, bodies, skels)
     progress(f"binding {garment_obj.name}")
-    binding = bind_garment(source, skel, cloth)
+    binding = steps.bind(prepared)
     out = []
-    for obj, b, s in zip(target_objs, bodies, skels):
+    for i, obj in enumerate(target_objs):
         progress(f"transferring onto {obj.name}")
-        res = binding.apply(b, s, iterations=iterations)
-        rep = dict(res.report, source_body=body_obj.name, target_body=obj.name, garment=garment_obj.name)
-        out.append((obj, np.asarray(res.garment.V), rep, garment_failures(rep)))
+        res, rep = steps.onto(prepared, binding, i)
+        rep.update(source_body=body_obj.name, target_body=obj.name, garment=garment_obj.name)
+        out.append((obj, np.asarray(res.garment.V), rep, steps.failures(rep)))
     return [_finish(data, garment_obj, obj, P, rep, failures, frame) for obj, P, rep, failures in out]

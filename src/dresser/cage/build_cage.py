@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ValidationError
-from ..geometry.bounds import box
+from ..kernels.bounds import box
 from ..parallel import for_blocks
 from .quality import mean_ratio, tet_volumes
 
@@ -116,20 +116,19 @@ def barycentric_transforms(X, S):
 
 def set_transforms(tri):
     """Give a fresh ``scipy.spatial.Delaunay`` its barycentric transforms from :func:`barycentric_transforms`
-    (batched: 0.1 s for 160k tets against 0.7-1.0 s for scipy's per-simplex LAPACK calls). Where scipy keeps them
-    elsewhere than its documented cache slot, scipy computes them itself."""
+    (one batched pass instead of scipy's per-simplex LAPACK calls). Where scipy keeps them elsewhere than its
+    documented cache slot, scipy computes them itself."""
     if getattr(tri, "_transform", False) is None:
         tri._transform = np.ascontiguousarray(barycentric_transforms(tri.points, tri.simplices))
     return tri.transform
 
 
 def find_simplex(tri, Q):
-    """``tri.find_simplex(Q)`` over fixed chunks of 262144 points, on up to as many threads as cores: Qhull's walk
-    releases the interpreter lock (3.2M points: 0.55 s on 2 cores instead of 1.14 s). The chunks do not depend on
-    the machine, so neither do the answers."""
+    """``tri.find_simplex(Q)`` over fixed chunks of 262144 points, on up to as many threads as cores (Qhull's walk
+    releases the interpreter lock); from ``_WALK_MIN`` points the compiled walk (:mod:`dresser.kernels.locate`)
+    first, Qhull for what it leaves. The chunks do not depend on the machine, so neither do the answers."""
     Q = np.ascontiguousarray(Q, np.float64)
-    # the barycentric transforms are computed on first use: once here, not by every thread at once (a fresh cage of
-    # 133k tets: 0.7 s once, 3.4 s for the first threaded location instead of 1.2 s)
+    # the barycentric transforms are computed on first use: once here, not by every thread at once
     transform = set_transforms(tri)
     out = np.empty(Q.shape[0], np.int64)
     from ..kernels import locate
@@ -157,8 +156,8 @@ def _hull_points(parts, v):
     """Points whose convex hull contains the points of ``parts`` (arrays (k_i, 3), taken together without stacking
     them): their own hull vertices for small sets; for large ones the corners of the lowest and highest occupied voxel
     (size ``v``, from the corner of the parts' common box) of every vertical column, whose hull holds every voxel of
-    the column between them, hence every point, and lies within ``sqrt(3) v`` of the points' hull (3.2M hair points:
-    0.4 s instead of 1.4 s for Qhull on all of them)."""
+    the column between them, hence every point, and lies within ``sqrt(3) v`` of the points' hull (and has far fewer
+    vertices than it, which makes the growing and the lattice clipping cheaper too)."""
     from scipy.spatial import ConvexHull  # here, as below: loading a saved binding needs Cage, not scipy.spatial
 
     parts = [np.asarray(p, np.float64) for p in parts if len(p)]

@@ -68,12 +68,12 @@ def embed(cage, Q, simplex=None):
     tets, reassigned = locate(cage, Q, simplex)
     # Qhull's affine transforms give the coordinates in one batched product; points moved out of removed
     # slivers are computed in their new tet
-    # in chunks that stay in the cache (3.2M points: the gathered transforms alone would be 300 MB)
+    # in chunks that stay in the cache (the gathered transforms of all points would be 96 bytes a point)
     transform = cage.tri.transform
     simplices = cage.tri.simplices
     q = Q.shape[0]
     B = np.empty((q, 4))
-    # 32-bit indices when they fit (scipy would check and downcast 4q 64-bit ones: 70 ms at 3.2M points)
+    # 32-bit indices when they fit (given 64-bit ones, scipy would check them all and downcast)
     index = np.int32 if max(cage.X.shape[0], 4 * q + 1) < 2 ** 31 else np.int64
     cols = np.empty((q, 4), index)
 
@@ -95,8 +95,8 @@ def embed(cage, Q, simplex=None):
     if moved.any():
         B[moved] = barycentric(cage.X, cage.T[tets[moved]], Q[moved])
         cols[moved] = cage.T[tets[moved]]
-    # four entries per row in the tet's vertex order: the CSR arrays directly (a COO conversion sorts 4q entries,
-    # 0.3 s for 3.2M points; W is only ever multiplied, for which column order within a row does not matter)
+    # four entries per row in the tet's vertex order: the CSR arrays directly (a COO conversion would sort the 4q
+    # entries; W is only ever multiplied, for which column order within a row does not matter)
     W = sp.csr_matrix((B.ravel(), cols.ravel(), np.arange(0, 4 * q + 1, 4, dtype=index)), shape=(q, cage.X.shape[0]))
     return W, tets, reassigned
 

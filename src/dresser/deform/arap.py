@@ -23,31 +23,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ValidationError
+from ..geometry.rigid_fit import similarity_fit
 from .polar import det9, polar_rotations9
 from .factor_process import factor_cage_system
 from .sparse_cholesky import Cholesky
-
-
-def similarity_fit(A, B):
-    """Least-squares similarity B ~ s Q A + t (Umeyama 1991) of point sets ``A, B (m, 3)``.
-
-    Returns
-    -------
-    s : float
-    Q : (3, 3) float64 rotation
-    t : (3,) float64
-    """
-    ca, cb = A.mean(axis=0), B.mean(axis=0)
-    A0, B0 = A - ca, B - cb
-    H = A0.T @ B0 / A.shape[0]
-    U, S, Vt = np.linalg.svd(H)
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    Q = Vt.T @ D @ U.T
-    var = (A0 * A0).sum() / A.shape[0]
-    s = float((S * np.diag(D)).sum() / var) if var > 0 else 1.0
-    t = cb - s * Q @ ca
-    return s, Q, t
 
 
 @dataclass(frozen=True, eq=False)

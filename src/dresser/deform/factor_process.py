@@ -1,10 +1,10 @@
 """The cage system's Cholesky factorization in a child process, so that it runs beside this one.
 
-cholespy holds the interpreter lock while it factors (0.3 s for the 12k-unknown cage of a MakeHuman head, measured in
-issue 18), so in a thread it stops every other Python thread of the process: the bind's source queries beside it, a
-saved binding's decoding. A child interpreter with only numpy and cholespy (about 0.1 s to start, on the other core)
-factors the same matrix with the same library, then answers solves over its pipes: the same factorization and the
-same solves, bit for bit (tested), for about 0.1 ms of copying per solve.
+cholespy holds the interpreter lock while it factors, so in a thread it stops every other Python thread of the
+process: the bind's source queries beside it, a saved binding's decoding. A child interpreter with only numpy and
+cholespy, started on the other core, factors the same matrix with the same library, then answers solves over its
+pipes: the same factorization and the same solves, bit for bit (tested), for a copy of the right-hand sides and
+solutions per solve.
 
 Data flow::
 

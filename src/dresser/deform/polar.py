@@ -1,8 +1,8 @@
 """Rotations of many 3x3 matrices at once (the ARAP local step).
 
 Matrices are handled as nine rows of entries, ``(9, m)`` with row ``3 i + j`` = entry (i, j): the scaled Newton
-iteration then needs only elementwise products on whole rows, processed in blocks that stay in the CPU cache
-(measured on 131k cage tets: 0.066 s against 0.12 s for one pass over the full arrays, 2 cores).
+iteration then needs only elementwise products on whole rows, processed in blocks that stay in the CPU cache and
+run side by side on the shared pool (:mod:`dresser.parallel`).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def polar_rotations9(A, tol=1e-6, max_iter=30):
     def block(b):
         R[:, b:b + _BLOCK] = _newton_polar(A[:, b:b + _BLOCK], tol, max_iter)
 
-    for_blocks(block, range(0, A.shape[1], _BLOCK))  # blocks side by side on the cores (1.45x on two)
+    for_blocks(block, range(0, A.shape[1], _BLOCK))  # blocks side by side on the cores
     if bad.size:
         U, _, Vt = np.linalg.svd(F_bad)
         D = np.ones((bad.size, 3))

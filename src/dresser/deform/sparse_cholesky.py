@@ -1,9 +1,9 @@
-"""Sparse Cholesky factorization for the cage systems.
+"""Sparse factorizations of symmetric positive definite systems: the cage systems and the garment's step 2.
 
-cholespy (a self-contained CHOLMOD-style supernodal solver with wheels for every platform) factors a
-23k-vertex cage Laplacian in ~1.5 s where scipy's SuperLU takes ~4.6 s and qdldl ~4.4 s (measured here,
-see docs/design.md); solves with 3 right-hand sides take ~12 ms. scipy's ``splu`` is the fallback when
-cholespy is not importable.
+:class:`Cholesky` factors one matrix once and solves many right-hand sides: cholespy (a self-contained
+CHOLMOD-style supernodal solver with wheels for every platform; chosen over scipy's SuperLU and qdldl for its
+speed, docs/design.md), scipy's ``splu`` where cholespy is not importable. :class:`PatternedLDL` refactors matrices
+that share one sparsity pattern, redoing only the numbers.
 """
 
 from __future__ import annotations
@@ -56,11 +56,10 @@ class PatternedLDL:
     row it can ever activate is known at bind time, so the union of their patterns is fixed. The analysis (on the
     first :meth:`factor`, or :meth:`analyse`): the fill-reducing ordering is qdldl's (OSQP's LDL^T, wheels for every
     platform; its approximate minimum degree ordering is the one thing used from it), then the elimination tree and
-    the column counts of L (:mod:`dresser.kernels.ldl`). Each factorization is the numbers only, compiled: on the
-    33k-vertex benchmark garment ~0.04 s, where cholespy takes 0.19 s (it analyses every time); a solve for x, y and
-    z reads L once (4 ms against 8 ms for qdldl's three one-column solves). The analysis is read-only once made, so
-    one pattern serves factorizations in several threads. Without qdldl, every factorization is a fresh
-    :class:`Cholesky`.
+    the column counts of L (:mod:`dresser.kernels.ldl`). Each factorization is the numbers only, compiled (cholespy
+    would redo the analysis every time); a solve for x, y and z reads L once (qdldl's own solve reads it once per
+    column). The analysis is read-only once made, so one pattern serves factorizations in several threads. Without
+    qdldl, every factorization is a fresh :class:`Cholesky`.
     """
 
     #: left out of a saved binding (:mod:`dresser.binding_file`): the lookup keys and the symbolic analysis follow

@@ -99,7 +99,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
     tl = tets.size
     # the solver's gradient operator restricted to these tets (rows j t + k: column j of tet k's gradient) and split
     # into the free columns and a constant part: J = (A z + c0) / s and dE/dz = A^T (dE/dJ): two sparse products
-    # per evaluation instead of batched 3x4 products (MH head 01, 1926 free vertices: the untangling 26 s -> 15 s)
+    # per evaluation instead of batched 3x4 products
     t_all = T.shape[0]
     G_rows = solver.grad_op[(np.arange(3)[:, None] * t_all + tets[None, :]).ravel()]
     A = G_rows[:, var].tocsr()
@@ -122,7 +122,7 @@ def untangle(solver, X, s, *, seeds=None, rings=2, lam=1.0, max_outer=12, max_it
             grad[pen] += 2.0 * wp * D
         return e, grad.ravel()
 
-    from scipy.optimize import minimize  # here, not at import: 50 ms of every hair run, and only 'flipfree' needs it
+    from scipy.optimize import minimize  # here, not at import: only 'flipfree' needs it, not every hair run
 
     z = X[var].ravel().copy()
     d_min = float(np.linalg.det(jacobians(X[var])).min())
@@ -178,8 +178,8 @@ def untangle_released(solver, X, s, h, *, max_rounds=3, rings=1, max_iter=100, e
         seed = np.zeros(n, bool)
         seed[solver.T[inverted].ravel()] = True
         released |= grow_rings(solver.T, seed, k) & is_fixed
-        # rounds before the last hand on after a few eps levels when only tets at constrained vertices are left
-        # (MH head 01 with the short02 cards: round 0 took all 12 levels, 29 s, for 2 tets the next round frees)
+        # rounds before the last hand on after a few eps levels when only tets at constrained vertices are left:
+        # the next round releases those, so more eps levels here would be spent in vain
         X, r = untangle(solver, X, s, rings=rings, max_iter=max_iter, release=released, anchor=anchor, h=h,
                         hand_on=early_outer if k < max_rounds - 1 else None)
         inverted = solver.inverted(X)

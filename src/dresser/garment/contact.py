@@ -29,33 +29,14 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from ..geometry.normals import face_normals, vertex_normals
 from ..geometry.pushout import way_out
-
-
-
-def vertex_normals(V, F):
-    """(n, 3) area-weighted unit vertex normals of triangles ``F`` over ``V`` (zero for unused vertices)."""
-    V = np.ascontiguousarray(V, np.float64)
-    P = V[F]
-    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    N = np.zeros_like(V)
-    for k in range(3):
-        N[:, k] = np.bincount(F.ravel(), weights=np.repeat(c[:, k], 3), minlength=V.shape[0])
-    n = np.linalg.norm(N, axis=1, keepdims=True)
-    return np.where(n > 0, N / np.maximum(n, 1e-300), 0.0)
-
-
-def face_normals(V, F):
-    P = V[F]
-    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    n = np.linalg.norm(c, axis=1, keepdims=True)
-    return c / np.maximum(n, 1e-300)
 
 
 def segment_hits(V, F, A, B):
     """Every hit of the segments ``A -> B (q, 3)`` with triangles ``F`` over ``V``: (segment (h,), triangle (h,),
     t (h,)), sorted by segment then t. libigl's AABB ray casts (single-precision hit tests: a hit exactly on an
-    edge may be missed; used where a pair is only *recorded*, the exact tests come later), about 50x faster than
+    edge may be missed; used where a pair is only *recorded*, the exact tests come later), much faster than
     :meth:`~dresser.geometry.surface.TriangleIndex.segment_hits` for segments much longer than the triangles."""
     V = np.ascontiguousarray(V, np.float64)
     F = np.ascontiguousarray(F, np.int64)

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 
-from .contact import face_normals
+from ..geometry.normals import face_normals
+from ..geometry.rigid_fit import rigid_fit
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,7 +44,7 @@ class RigidParts:
             b = np.einsum("vk,vkd->vd", bary, V_target[F[tri]])
             a = np.vstack([a, a + size * face_normals(V_source, F[tri])])
             b = np.vstack([b, b + size * face_normals(V_target, F[tri])])
-            R, t = _kabsch(a, b)
+            R, t = rigid_fit(a, b)
             out[verts] = V_source[verts] @ R.T + t
         return out
 
@@ -90,16 +91,6 @@ def seat(parts, V_source, V, F, source_counts, step, max_lift):
         V[verts] = base + best * n
         lifts[i] = best
     return V, lifts
-
-
-def _kabsch(A, B):
-    """Rotation R (3, 3) and translation t (3,) minimizing sum |R a + t - b|^2 over rows of ``A``, ``B``."""
-    ca, cb = A.mean(axis=0), B.mean(axis=0)
-    H = (A - ca).T @ (B - cb)
-    U, _, Wt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Wt.T @ U.T)) or 1.0
-    R = Wt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, cb - R @ ca
 
 
 def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):

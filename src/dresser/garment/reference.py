@@ -19,7 +19,7 @@ from ..errors import ValidationError
 
 @dataclass(frozen=True, eq=False)
 class ReferenceBones:
-    """Clipped bones: bone index (r,), clip parameter t_max in (0, 1] (r,)."""
+    """Clipped bones: bone index (r,) in the order of the bones' names, clip parameter t_max in (0, 1] (r,)."""
 
     bone: np.ndarray
     t_max: np.ndarray
@@ -50,4 +50,7 @@ def reference_bones(skeleton, body_surface, depth, samples=33):
     if not keep.any():
         raise ValidationError("no bone of the skeleton lies inside the body: skeleton and body do not match")
     dropped = tuple(skeleton.names[i] for i in np.flatnonzero(~keep))
-    return ReferenceBones(np.flatnonzero(keep), t_max[keep], dropped)
+    # in the order of the bones' names: where two bones are equally close to a garment vertex (at the joint they
+    # share) step 1 takes the first, so a rig's own bone order (parents first, or by name) changes nothing
+    kept = np.asarray(sorted(np.flatnonzero(keep), key=lambda i: skeleton.names[i]), np.int64)
+    return ReferenceBones(kept, t_max[kept], dropped)

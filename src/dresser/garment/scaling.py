@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ValidationError
 from ..geometry import check_same_topology, mean_edge_length
 from ..geometry.edges import polygons_of
+from ..geometry.normals import face_normals
 from ..geometry.surface import Surface, triangle_frames
 from .reference import reference_bones
 
@@ -70,7 +71,7 @@ class ProportionalScaling:
         d = p_m - p_b
         n = np.linalg.norm(d, axis=1, keepdims=True)
         # a surface point on its bone (degenerate): fall back to the surface normal
-        N = igl.per_face_normals(np.ascontiguousarray(V), self.body_F, np.zeros(0))[self.tri]
+        N = face_normals(V, self.body_F)[self.tri]
         u = np.where(n > 1e-12, d / np.maximum(n, 1e-300), N)
         P = p_m + self.offset[:, None] * u
         if self.off_ray.any():

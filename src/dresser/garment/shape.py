@@ -16,11 +16,14 @@ block B_p per vertex that depends on the *target* directions and couples the coo
 3k x 3k matrix L (x) I + B per target, the binding factors the k x k matrix L + diag(b) once, b_p = trace(B_p) / 3
 (which does not depend on the directions: d_b, d_t, d_q are unit vectors), and every global step solves
 (L + diag b) x_new = rhs + (b_p I - B_p) x_old for the three coordinates at once. Its fixed point is the exact minimizer
-of the target's quadratic problem; the lag converges fast because B is a small part of the system (measured: the
-results match the per-target factorization to a small fraction of the margin, see tests), and it rides along the
-local-global iterations at no extra cost. Constraint <p~ - p^_m, d_q> >= eps: after every global step violating vertices are
-projected onto the half-space along d_q (projection inside the loop keeps one factorization; an active set would
-refactor whenever the set changes). d_b is the reference bone's direction, d_q = unit(p^_m - p^_b) the offset direction,
+of the target's quadratic problem; the lag converges fast because B is a small part of the system (tested: the
+results match the per-target factorization to a small fraction of the margin), and it rides along the local-global
+iterations at no extra cost. A triangle folded against its source normal gets the in-plane target with the fold
+undone at its mean stretch (:meth:`_State._unflip`). Constraint <p~ - p^_m, d_q> >= eps and the contacts
+(:mod:`.contact`): rows of an active set, penalties in the global matrix met exactly at convergence through ADMM
+(:class:`ConstrainedSolve`), the matrix refactored when the set changes (numbers only:
+:class:`~dresser.deform.sparse_cholesky.PatternedLDL`), Anderson acceleration between its checkpoints
+(:class:`_Anderson`). d_b is the reference bone's direction, d_q = unit(p^_m - p^_b) the offset direction,
 d_t = d_b x d_q normalized.
 """
 

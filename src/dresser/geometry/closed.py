@@ -3,9 +3,9 @@
 For a closed, consistently oriented 2-manifold surface in one connected piece that does not intersect itself, the
 generalized winding number is 1 inside and 0 outside, and the side of a query point is the sign of its offset from
 its closest surface point along the angle-weighted pseudonormal there (Baerentzen & Aanaes 2005). One closest-point
-query then gives both the distance and the inside status, about twice as fast as libigl's fast winding number for
-points near the surface (measured on the MH head: 100k points within a third of an edge of the skin, 0.58 s against
-1.2 s), and exact where the fast winding number approximates. Surfaces that fail any condition keep winding numbers.
+query then gives both the distance and the inside status, faster than libigl's fast winding number for points near
+the surface, and exact where the fast winding number approximates. Surfaces that fail any condition keep winding
+numbers.
 
 Checks: :func:`closed_manifold` is about the triangles only (computed once per topology); :func:`clean_embedding`
 about the positions (non-degenerate triangles, outward orientation, no self-intersection).

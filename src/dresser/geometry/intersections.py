@@ -230,7 +230,7 @@ def _candidate_pairs(PA, PB=None):
                 I.append(mem_a[m["i"]])
                 J.append(mem_b[m["j"]])
     I, J = np.concatenate(I), np.concatenate(J)
-    # the balls are loose: keep the pairs whose bounding boxes overlap (16x fewer unconnected pairs on a garment)
+    # the balls are loose: keep only the pairs whose bounding boxes overlap
     lo_a, hi_a = PA.min(axis=1), PA.max(axis=1)
     lo_b, hi_b = (lo_a, hi_a) if same else (PB.min(axis=1), PB.max(axis=1))
     tol = 1e-9 * (float(np.abs(hi_a).max()) + 1.0)
@@ -299,7 +299,7 @@ def _cross(u, v):
 class CrossingTracker:
     """The crossings of a moving mesh B with a fixed mesh A (``A`` given), or of a moving mesh with itself, kept
     current: after one full check, :meth:`update` re-tests only the pairs with a triangle that has a moved vertex
-    (a repair moves a few hundred vertices of a 33k-vertex garment; the full check is 20x the cost)."""
+    (a repair round moves a small part of a garment)."""
 
     def __init__(self, F, V, A=None, compiled=None):
         self.F = np.asarray(F, np.int64)

@@ -62,7 +62,7 @@ class PieceStructure:
             return np.where(counts > 0, arc[np.maximum(self.offsets[1:] - 1, 0)], 0.0)
         if self.is_strands and P.shape[0] > 1 and self._consecutive_segments:
             # strands: the segments are the consecutive point pairs within each strand; differences of neighbours
-            # instead of two gathers of every point (3.2M points: 0.1 s instead of 0.33 s)
+            # instead of two gathers of every point
             seg = self._steps(P)
             starts = self.offsets[:-1]
             out = np.add.reduceat(np.concatenate([seg, [0.0]]), np.minimum(starts, P.shape[0] - 1))
@@ -118,8 +118,8 @@ class PieceStructure:
 class StrandStructure(PieceStructure):
     """The structure of strands of :class:`Curves`: every curve has a point (Curves checks it), so its segments are
     the consecutive point pairs of each curve, in order, and everything follows from the offsets. ``piece`` and
-    ``segments`` are built on first use (3.2M points: 50 MB and 30-60 ms of a saved binding's loading that the
-    retarget never needs); :meth:`segment_pairs` and :meth:`segments_where` answer without them."""
+    ``segments`` (arrays of the groom's size that a retarget never needs) are built on first use only;
+    :meth:`segment_pairs` and :meth:`segments_where` answer without them."""
 
     def __init__(self, offsets):
         offsets = np.asarray(offsets, np.int64)

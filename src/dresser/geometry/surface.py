@@ -1,6 +1,7 @@
 """A head's skin as a queryable surface: inside tests robust to holes, closest points, normals.
 
-The skin is the faces of one OBJ group (``group=``) or, by default, the largest connected piece. Inside tests
+The skin is the faces of the named OBJ groups (``group=``), a face mask, or by default the skin found by itself
+(:func:`~dresser.geometry.skin.find_skin`). Inside tests
 use the generalized winding number (Jacobson et al. 2013, via libigl's fast approximation) of the skin with
 its holes closed by centroid fans, so the neck cut, eyes and mouth do not leak. Because heads of the same
 topology share faces, a target skin is the source skin's faces over the target's vertices.
@@ -16,6 +17,7 @@ import numpy as np
 from ..errors import ValidationError
 from ..model import Mesh
 from .fill_holes import fill_with, hole_loops
+from .normals import face_normals
 
 
 def triangle_frames(V, F, tri, N):
@@ -200,7 +202,7 @@ class Surface:
         if loops is None:
             loops = tuple(hole_loops(Mesh.from_triangles(V, F)))
         Vc, Fc = fill_with(V, F, loops)
-        N = igl.per_face_normals(V, F, np.zeros(0))
+        N = face_normals(V, F)
         return cls(V, F, np.ascontiguousarray(Vc), np.ascontiguousarray(Fc), N, loops)
 
     def with_positions(self, V):
@@ -340,7 +342,7 @@ class Surface:
 
     def _filled_normals(self):
         if "filled_normals" not in self._trees:
-            self._trees["filled_normals"] = igl.per_face_normals(self.Vc, self.Fc, np.zeros(0))
+            self._trees["filled_normals"] = face_normals(self.Vc, self.Fc)
         return self._trees["filled_normals"]
 
     def distance(self, Q, filled=False):
@@ -361,8 +363,8 @@ class Surface:
         """Every crossing of the segments ``A -> B`` with the filled surface, exact in double precision.
 
         Returns (segment (h,), triangle (h,), parameter t (h,), sign (h,)): sign +1 where the segment enters
-        (against the outward normal), -1 where it leaves. See :class:`TriangleIndex` (libigl's ray casts, measured,
-        miss some crossings here).
+        (against the outward normal), -1 where it leaves. See :class:`TriangleIndex` (libigl's ray casts, in single
+        precision, miss some crossings).
         """
         return self._triangle_index().segment_hits(A, B)
 

@@ -38,10 +38,9 @@ class CellBalls:
     inside status. The ball of radius ``d`` around the centre holds no surface, so it lies wholly on one side: a point
     closer to the centre than ``d`` has the centre's status, exactly (``d - |q - c|`` is a lower bound of its own
     distance). With ``vertices`` and ``cells`` (the cage's vertex positions and tets), a point that its centre's ball
-    does not hold tries the balls around its cell's four vertices too (measured on a 100k-strand groom: 62k of the
-    101k points off the scalp that centre balls leave open). Only the remaining points get a winding number of their
-    own. Hair points cluster in few cells (3.2M points in 60k tets), so most of them are answered by one query per
-    cell. The surface must not move while this is used.
+    does not hold tries the balls around its cell's four vertices too. Only the remaining points get an inside test
+    of their own. Hair points cluster in few cells, so most of them are answered by one query per cell. The surface
+    must not move while this is used.
     """
 
     def __init__(self, surface, centers, vertices=None, cells=None):

@@ -77,7 +77,7 @@ def check_near(P, V, what_p, what_v):
     farther apart than ``V``'s own size, or their sizes differ by a factor no asset has (hair and head, a garment
     and its body): a units mismatch (centimetres against metres) or a file from another scene."""
     P, V = np.asarray(P, np.float64), np.asarray(V, np.float64)
-    from .bounds import box
+    from ..kernels.bounds import box
 
     (lo_p, hi_p), (lo_v, hi_v) = box(P), box(V)
     size_p, size_v = float(np.linalg.norm(hi_p - lo_p)), float(np.linalg.norm(hi_v - lo_v))

@@ -24,9 +24,9 @@ from ..geometry import check_same_topology
 from ..geometry.validate import check_not_collapsed, check_solid
 from ..geometry.tracking import CellBalls
 from ..kernels.locate import read_back
-from .bind import HairResult
 from .qa import qa_report
 from .repair import run_repairs, segments_inside
+from .result import HairResult
 
 ENERGIES = ("arap", "laplacian", "flipfree")
 

@@ -3,7 +3,7 @@
 Data flow::
 
     bind_hair(source_head, hair)                               once per groom
-      skin      = Surface(source head, group or largest piece)  inside tests, closest points
+      skin      = Surface(source head, groups or find_skin)     inside tests, closest points (the roots' piece)
       cage      = build_cage(head vertices, hair points, h)     head vertices are cage vertices
       W         = embed(cage, hair points)                      (k, n) barycentric weights
       solver    = ArapSolver(cage, fixed = head vertices)       Cholesky of K_ff, once (dresser hair: in a child)
@@ -18,10 +18,9 @@ Data flow::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
-import igl
 import numpy as np
 import scipy.sparse as sp
 
@@ -32,19 +31,11 @@ from ..geometry import mean_edge_length
 from ..geometry.validate import check_near, check_solid
 from ..geometry.skin import find_skin, hair_roots
 from ..geometry.lookup import find_sorted
+from ..geometry.normals import vertex_normals
 from ..geometry.surface import Surface, skin_face_mask
 from ..model import Mesh, hair_points
 from ..geometry.pieces import PieceStructure
 from ..geometry.tracking import CellBalls
-
-
-@dataclass(frozen=True, eq=False)
-class HairResult:
-    """A retargeted groom (same type, order and attributes as the input) and its QA report."""
-
-    hair: object
-    report: dict
-    cage_positions: np.ndarray = field(repr=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,7 +66,7 @@ class HairBinding:
     source_arc: np.ndarray = None  # (k,) arc length of every strand point on the source (None for cards)
 
     #: left out of a saved binding (:mod:`dresser.binding_file`): rebuilt from the groom on loading, faster than
-    #: reading them (3.2M points: 100 MB of segments, pieces and arc lengths)
+    #: reading them (segments, pieces and arc lengths: arrays of the groom's size)
     _unsaved = ("structure", "source_arc", "checked_segments")
 
     def _rebuild_unsaved(self):
@@ -124,8 +115,9 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     edge_length : float, optional
         Cage edge length near the head; default the source head's mean edge length.
     head_group : str, optional
-        OBJ group that is the skin (inside tests, scalp); default the largest connected piece.
-        Every head vertex constrains the cage either way.
+        OBJ group(s) that are the skin (inside tests, scalp); default the skin found by itself
+        (:func:`~dresser.geometry.skin.find_skin`: the welded piece the hair's roots lie on). Every head vertex
+        constrains the cage either way.
     levels : int
         Cage grading: doublings of the spacing away from the head (0 for a uniform cage).
     root_tolerance : float
@@ -153,8 +145,8 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     def make_cage():
         t = time.perf_counter()
         # outward vertex normals tell the cage which lattice points lie inside the head, where it may be coarser
-        normals = igl.per_vertex_normals(np.ascontiguousarray(source_head.V, np.float64),
-                                         np.ascontiguousarray(source_head.F, np.int64))
+        normals = vertex_normals(np.ascontiguousarray(source_head.V, np.float64),
+                                 np.ascontiguousarray(source_head.F, np.int64), libigl=True)
         cage = build_cage(source_head.V, P0, h, levels=levels, min_quality=min_quality, head_normals=normals)
         return cage, time.perf_counter() - t
 
@@ -195,7 +187,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     if progress is not None:
         progress("embed")
     # the factorization runs beside the source queries below (cholespy holds the interpreter lock for much of it, so
-    # the overlap is partial; started before the embedding instead, it held up the embedding's kernels: no faster)
+    # the overlap is partial); after the embedding, not before it: beside the embedding it holds up its kernels
 
     def factorize():
         t = time.perf_counter()

@@ -14,8 +14,8 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError, ValidationError
 from ..model import Curves, Mesh, Skeleton
-from ..geometry.bounds import box
-from ._common import Note, atomic_path, check_file, split_object
+from ..kernels.bounds import box
+from .common import Note, atomic_path, check_file, split_object
 
 __all__ = ["read", "write", "objects", "register_format", "formats", "format_for", "kind_of"]
 

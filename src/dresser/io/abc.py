@@ -31,7 +31,7 @@ import sys
 import numpy as np
 
 from ..errors import FormatError, MissingDependencyError
-from ._common import pick_object
+from .common import pick_object
 from ..model import Curves, FaceSet, Mesh
 
 ROOT_UV = "groom_root_uv"  # Unreal's name for the root UV of a strand (dresser: root_uv)

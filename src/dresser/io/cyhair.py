@@ -15,8 +15,8 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves
-from ..geometry.bounds import box
-from ._common import read_bytes
+from ..kernels.bounds import box
+from .common import read_bytes
 
 _HEADER = struct.Struct("<4sIIII f f 3f 88s")
 _SEGMENTS, _POINTS, _THICKNESS, _TRANSPARENCY, _COLOR = 1, 2, 4, 8, 16
@@ -127,7 +127,7 @@ def write(path, curves, **options):
     header = _HEADER.pack(b"HAIR", n, k, flags, int(d.get("segments", int(seg[0]) if uniform else 0)),
                           float(d.get("thickness", 1.0)), float(d.get("transparency", 0.0)), *color_d[:3],
                           info_b.ljust(88, b"\x00"))
-    # the arrays are written as they are (no bytes copies: a 3.2M-point groom's positions are 38 MB)
+    # the arrays are written as they are (no bytes copies of a groom-sized array)
     if write_segments:
         arrays.append(seg.astype("<u2"))
     P32 = np.ascontiguousarray(curves.P, "<f4")

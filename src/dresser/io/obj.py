@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves, FaceSet, Mesh
-from ._common import decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
+from .common import decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
 
 _CSTYPES = {"bspline": "bspline", "bezier": "bezier", "cardinal": "catmull_rom"}
 _CSTYPE_OF_KIND = {"bspline": "bspline", "nurbs": "bspline", "bezier": "bezier", "catmull_rom": "cardinal"}

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import FaceSet, Mesh
-from ._common import check_count, read_bytes
+from .common import check_count, read_bytes
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Skeleton
-from ._common import decode_text, read_bytes
+from .common import decode_text, read_bytes
 
 
 def read(path, kind=None):

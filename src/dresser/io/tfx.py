@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import FormatError, UnsupportedError
 from ..model import Curves
-from ._common import check_count, decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
+from .common import check_count, decode_text, floats_text, parse_numbers, parse_tokens, read_bytes
 
 _HEADER = struct.Struct("<f7I32I")
 _ASCII_KEYS = ("version", "scale", "rotation", "translation", "bothEndsImmovable", "maxNumVerticesInStrand",

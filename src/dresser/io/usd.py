@@ -5,8 +5,9 @@ faceVarying, indexed), further primvars with their interpolation, and face sets 
 (family ``materialBind`` for materials, ``group``/``object``/``smoothing`` for the others; the original label
 is kept in the subset's customData). Curves are ``UsdGeomBasisCurves`` (linear; cubic bezier, bspline,
 catmullRom) or ``UsdGeomNurbsCurves`` (order, knots, ranges, pointWeights), with ``widths`` and primvars.
-A file holds one geometry prim of the kind read; its world transform is applied on reading, the stage's
-``metersPerUnit`` and ``upAxis`` are kept. USD stores points as float32: a float64 source loses precision
+A file is a scene: one of its geometry prims is read, named as ``FILE:/Prim/Path``, or the one prim of the kind
+asked or preferred (:func:`list_objects` lists them); its world transform is applied on reading, the stage's
+``metersPerUnit`` and ``upAxis`` are kept where authored. USD stores points as float32: a float64 source loses precision
 (reported by the writer).
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..errors import FormatError, MissingDependencyError, UnsupportedError
 from ..model import Curves, FaceSet, Mesh
-from ._common import Note, pick_object, read_bytes
+from .common import Note, pick_object, read_bytes
 
 _FAMILY_OF_SET = {"group": "group", "object": "object", "material": "materialBind", "smoothing": "smoothing"}
 _SET_OF_FAMILY = {v: k for k, v in _FAMILY_OF_SET.items()}
@@ -97,7 +98,7 @@ _CRATE_ENTRIES_PER_BYTE = 1024
 def _check_crate(path, data):
     """The table of contents of a binary USD (crate) file, checked before USD reads it: every section inside the
     file and no section claiming more entries than its bytes can encode. USD trusts these numbers: a flipped bit in a
-    section size made it map 256 TB, one in a spec count made it spend 4 s and 270 MB building its error message.
+    section size makes it map what the size says, one in a spec count makes it build an error message that large.
     Layout (USD's crateFile.cpp): magic, 8 version bytes, the table's offset; the table is a count and 32-byte
     entries (name, start, size); a section of version 0.4 and later starts with its entry count."""
     import struct
@@ -175,8 +176,8 @@ def _probe(path, data):
     """Read a binary USD file once in a child process before this process reads it: a damaged crate file can make
     USD itself crash (a segmentation fault in its composition, found by fuzzing), which no exception handler here
     survives. A child that dies by a signal means the file is refused; any other ending (USD's own error, a missing
-    interpreter) lets the real read answer. Costs one interpreter start with USD (~0.4 s); ``DRESSER_USD_PROBE=0``
-    skips it for trusted files (the same bytes are probed once per process)."""
+    interpreter) lets the real read answer. Costs one interpreter start with USD; ``DRESSER_USD_PROBE=0`` skips it
+    for trusted files (the same bytes are probed once per process)."""
     import hashlib
 
     if os.environ.get("DRESSER_USD_PROBE", "1") == "0":
@@ -226,8 +227,8 @@ USD_READ_FACTOR = 64
 @contextlib.contextmanager
 def _address_space_guard(nbytes):
     """Cap the address space while USD reads a file of ``nbytes``: a corrupt crate file can make USD allocate what
-    its damaged counts say (4.8 GB for a 2.6 kB file, seen here: 12 s of page faults before USD finds the read out of
-    bounds). Under the cap the allocation fails at once and USD reports ``std::bad_alloc``. A lower limit already
+    its damaged counts say (gigabytes for a file of a few kB, faulted in page by page before USD finds the read out
+    of bounds). Under the cap the allocation fails at once and USD reports ``std::bad_alloc``. A lower limit already
     set is kept; where the resource module or /proc is missing (not Linux) nothing is capped."""
     try:
         import resource
@@ -679,17 +680,21 @@ def _vt(tname, arr):
 
 
 def _stage(obj, lost):
-    """A stage with the units and up axis the data is known to be in; unknown units are not written (USD readers then
-    assume centimetres) and that is said (a note, not a loss)."""
+    """A stage with the units and up axis the data is known to be in (a note says how units that no input declared
+    were inferred); unknown units are not written, and the note says what that means (USD's fallback for an
+    unauthored metersPerUnit is 0.01: every client reads centimetres)."""
     Usd, UsdGeom, Sdf, Vt, Gf, Tf = _pxr()
     stage = Usd.Stage.CreateInMemory()
     meta = obj.metadata
     mpu = meta.get("meters_per_unit")
     if mpu is not None and np.isfinite(float(mpu)) and float(mpu) > 0:
         UsdGeom.SetStageMetersPerUnit(stage, float(mpu))
+        if meta.get("units_inferred"):  # no input said the units: dresser.units.harmonize found them
+            lost.append(Note(f"metersPerUnit {float(mpu):g}, the units {meta['units_inferred']}; give --units to say "
+                             "otherwise"))
     else:
-        lost.append(Note("the units are not known, so metersPerUnit is not written (USD readers then assume "
-                         "centimetres): give --units"))
+        lost.append(Note("units unknown: written without metersPerUnit, which USD clients read as centimetres; "
+                         "give --units to say which"))
     # the up axis as known, else Y (USD's own fallback, and what OBJ, PLY and the hair formats are by convention)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if meta.get("up_axis") == "Z" else UsdGeom.Tokens.y)
     return stage

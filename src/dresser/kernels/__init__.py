@@ -1,14 +1,13 @@
 """Compiled kernels (numba) for the loops numpy cannot fuse.
 
 numpy runs a per-element formula as a chain of whole-array passes (gather, multiply, reduce, scatter), each writing
-a temporary as large as the input; on the garment's 33k vertices and 66k triangles one local-global step is ~25 such
-passes. A kernel here runs the same formula once per element, in registers. Kernels are serial (deterministic: the
-same sums in the same order on every run) and release the interpreter lock, so the callers' thread pool runs two of
-them side by side. They are compiled on first use and cached beside the source (``cache=True``; numba falls back
-to a per-user cache directory where that is not writable, ``NUMBA_CACHE_DIR`` names another, and with no
-writable place at all they compile once per process), so only the first run after an install pays the
-compilation (~17 s for the garment's, ~15 s for the hair's here); a process that uses any pays ~0.3-0.4 s to start
-numba and 5-35 ms per kernel signature to load it.
+a temporary as large as the input. A kernel here runs the same formula once per element, in registers. Kernels are
+serial (deterministic: the same sums in the same order on every run) and release the interpreter lock, so the
+callers' thread pool runs two of them side by side. They are compiled on first use and cached beside the source
+(``cache=True``; numba falls back to a per-user cache directory where that is not writable, ``NUMBA_CACHE_DIR`` names
+another, and with no writable place at all they compile once per process), so only the first run after an install
+pays the compilation; every process that uses one pays numba's start and the load of each kernel signature from the
+cache (what these cost: docs/design.md, "What is measured").
 
 numba is imported lazily by the modules that use kernels, never by ``import dresser``. Where numba cannot be
 imported (a platform or Python without its wheels) or ``DRESSER_KERNELS=0`` is set, every kernel module binds the

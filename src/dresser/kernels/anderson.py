@@ -1,6 +1,6 @@
 """Kernels of Anderson acceleration (:class:`dresser.garment.shape._Anderson`): the residual, the history's new
 differences with every dot product the normal equations need, and the combination, one pass over the state each
-(numpy took about twenty: a temporary per difference, a pass per dot product and per history term)."""
+(the numpy form makes a temporary per difference and a pass per dot product and per history term)."""
 
 from __future__ import annotations
 

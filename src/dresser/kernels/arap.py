@@ -1,6 +1,6 @@
 """Kernels of the hair cage's ARAP local step (:meth:`dresser.deform.ArapSolver.solve`).
 
-numpy's local step is ~30 whole-array passes per iteration over the cage's tets (gradients through a sparse product,
+The numpy form runs the local step as whole-array passes over the cage's tets (gradients through a sparse product,
 the scaled Newton polar iteration on nine rows, the energy, the right-hand side through a second sparse product).
 Here one pass per tet computes its deformation gradient, its rotation (the same scaled Newton iteration, stopped
 per matrix instead of per block; an SVD for inverted or degenerate tets) and its energy term, over fixed ranges of

@@ -1,9 +1,9 @@
 """Kernels of the hair's inside tests through empty balls (:class:`dresser.geometry.tracking.CellBalls`).
 
 Millions of hair points are answered by the ball around their cell's centre or one of its four vertices; numpy does
-that as gathers of every point's cell data and whole-array arithmetic (several 77 MB temporaries per call on a
-3.2M-point groom). Here each point is one pass through its cell, without temporaries, reading the points where they
-are (``P[idx[k]]``) instead of a gathered copy. The formulas and tie rules are those of the numpy versions below
+that as gathers of every point's cell data and whole-array arithmetic (temporaries of the groom's size). Here each
+point is one pass through its cell, without temporaries, reading the points where they are (``P[idx[k]]``) instead
+of a gathered copy. The formulas and tie rules are those of the numpy versions below
 (the same bounds, the same statuses), so the answers do not depend on which runs.
 """
 

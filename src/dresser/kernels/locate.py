@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import available, njit
+from .bounds import box
 
 EPS = 100 * np.finfo(np.float64).eps
 
@@ -65,8 +66,6 @@ def walk(Q, lo, hi, transform, neighbors, eps, max_steps, glo, gsize, gdims, hin
 def grid_hints(tri, Q, cells=32):
     """A coarse grid over the points' box and, per cell, the simplex holding its centre (-1 outside the hull):
     (origin (3,), cell size, dims (3,), hints (prod(dims),))."""
-    from ..geometry.bounds import box
-
     lo, hi = box(Q)
     size = float((hi - lo).max()) / cells
     if not size > 0:

@@ -1,11 +1,11 @@
 """Kernel of the skin's signed distances (:meth:`dresser.geometry.surface.Surface.signed_distance`): what follows
 libigl's AABB query, per point in one pass.
 
-After the tree gives each query its closest triangle and point, numpy gathered the triangle's three corners (three
-(q, 3) copies), asked libigl for the barycentric coordinates, then picked the pseudonormal of the feature the point
-lies on (face, edge or vertex) and took the side: ~10 passes over the queries. Here the coordinates (Cramer's rule on
-the edge dot products) only choose the feature (below 1e-12: on an edge or a vertex), and the side is one dot
-product, reading the corners in place. (Stored coordinates, the roots' places on the scalp, stay libigl's: another
+After the tree gives each query its closest triangle and point, the numpy form gathers the triangle's three corners
+(three (q, 3) copies), asks libigl for the barycentric coordinates, then picks the pseudonormal of the feature the
+point lies on (face, edge or vertex) and takes the side, pass by pass over the queries. Here the coordinates
+(Cramer's rule on the edge dot products) only choose the feature (below 1e-12: on an edge or a vertex), and the side
+is one dot product, reading the corners in place. (Stored coordinates, the roots' places on the scalp, stay libigl's: another
 formula differs in the last bit, and a root exactly on the skin would change sides.)
 """
 

@@ -1,14 +1,16 @@
 """Similarity alignment of a source head onto a target surface: landmarks, or an automatic search.
 
 Automatic: both skins subdivided to at least 4000 points (a coarse head's vertices are too few and crowd where its
-detail is); 48 candidate rotations (the 24 proper signed permutations of the principal axes, and of the world axes),
-each screened by trimmed similarity ICP of about 500 source points against at most ~4000 target points (k-d tree),
+detail is); 48 candidate rotations (the 24 proper signed permutations of the principal axes, and of the world axes)
+from the point moments of both, and 48 more from their surface moments when the source is a surface (a coarse head's
+evenly spread vertices misplace its point moments; the surface moments alone mislead a bust against a head), each
+screened by trimmed similarity ICP of about 500 source points against at most ~4000 target points (k-d tree),
 two-sided (target points pull their nearest source point too, so a pose shrunk onto part of the target scores
 badly); the best four get 30 more such steps, then 10 against closest surface points (one-sided pulls, two-sided
 score), and the lowest score wins. Scale is free, so heads in other units (10x, 100x) align like any other.
 
 Mirror symmetry: heads are close to mirror-symmetric, and a surface fit alone leaves the rotation about the vertical
-axis loosely determined (a few degrees between two symmetric heads, measured). When both skins have a mirror plane
+axis loosely determined (a few degrees between two symmetric heads). When both skins have a mirror plane
 (:func:`mirror_plane`: median mirror distance under 0.5 % of their diagonal), the winner is refined under the
 constraint that the source's plane lands on the target's: rotation about the plane's normal free, scale free,
 translation within the plane.
@@ -18,25 +20,11 @@ from __future__ import annotations
 
 import copy
 
-import igl
 import numpy as np
 from scipy.spatial import cKDTree
 
-
-def _umeyama(A, B, w=None):
-    """Similarity (s, R, t) minimizing sum w |s R a + t - b|^2."""
-    w = np.ones(A.shape[0]) if w is None else w
-    w = w / w.sum()
-    ca, cb = w @ A, w @ B
-    A0, B0 = A - ca, B - cb
-    C = (B0 * w[:, None]).T @ A0
-    U, S, Vt = np.linalg.svd(C)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, 1.0, d])
-    R = U @ D @ Vt
-    var = (w * (A0 ** 2).sum(axis=1)).sum()
-    s = float((S * np.diag(D)).sum() / max(var, 1e-300))
-    return s, R, cb - s * R @ ca
+from ..geometry.normals import vertex_normals
+from ..geometry.rigid_fit import similarity_fit
 
 
 def _rotations():
@@ -100,8 +88,8 @@ class _Closest:
 class _Back:
     """Target sample points (with normals) that pull their nearest source point: the reverse half of a two-sided
     ICP. One-sided trimmed ICP with a free scale can shrink the source onto part of the target and score better
-    than the right pose (measured: a 308-vertex MakeHuman head onto ICT took scale 2.4 instead of 10.6); the reverse
-    pairs see that most of the target is then far from the source."""
+    than the right pose (a coarse head does: a pose a fraction of the right scale); the reverse pairs see that most
+    of the target is then far from the source."""
 
     def __init__(self, V, N, count=1000, pull=True):
         pick = np.unique(np.linspace(0, V.shape[0] - 1, min(V.shape[0], count)).round().astype(np.int64))
@@ -149,7 +137,7 @@ def _icp(P, N, target, s, R, t, iterations, keep=0.6, cos_min=0.0, back=None):
         A, B, w, score = got
         if it == iterations:
             break
-        s, R, t = _umeyama(A, B, w)
+        s, R, t = similarity_fit(A, B, w)
     return s, R, t, score
 
 
@@ -265,7 +253,7 @@ def _dense(V, F, count=4000):
     while np.unique(F).size < count:
         V, F = _midpoint_subdivision(V, F)
     used = np.unique(F)
-    return V[used], igl.per_vertex_normals(V, F)[used]
+    return V[used], vertex_normals(V, F, libigl=True)[used]
 
 
 def _midpoint_subdivision(V, F):
@@ -308,14 +296,13 @@ def similarity_align(src_V, src_N, target, *, src_F=None, landmarks=None, sample
     P, N = src_V[pick], src_N[pick]
     # the coarse stages match nearest target points: a target of a few hundred vertices (a game head) is too sparse
     # for that, and the vertices of a coarse source crowd where its detail is; with either, the trimmed ICP with free
-    # scale settles on a shrunken pose (measured: scale 2.4-2.9 instead of 10.5 with a 308-vertex MakeHuman head on
-    # either side of ICT). Both are subdivided to at least 4000 points.
+    # scale settles on a shrunken pose. Both are subdivided to at least 4000 points.
     tV, tN = _dense(target.V, target.F)
     diag = target.diagonal
     fine = _Closest(target)
     back = _Back(tV, tN, 1000)
     if landmarks is not None and len(landmarks[0]) >= 3:
-        s, R, t = _umeyama(*landmarks)
+        s, R, t = similarity_fit(*landmarks, w=np.ones(len(landmarks[0])))  # equal weights, the weighted arithmetic
         s, R, t, score = _icp(P, N, fine, s, R, t, 20, back=back.scoring_only())
         return s, R, t, {"method": "landmarks", "score": score / diag}
     coarse = _Points(tV, tN)

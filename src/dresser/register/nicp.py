@@ -14,7 +14,6 @@ of the target diagonal.
 
 from __future__ import annotations
 
-import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -22,20 +21,16 @@ from scipy.spatial import cKDTree
 
 from ..deform.sparse_cholesky import Cholesky
 from ..geometry.edges import unique_edges, unique_pairs
+from ..geometry.normals import face_normals, vertex_normals
 from ..geometry.topology import boundary_loops
 from ..model import Mesh
 
 
 # A factorization serves the stiffnesses down to REUSE times softer as the preconditioner of conjugate gradients,
-# which stop at a relative residual of PCG_TOL (the closest points move by more than that between steps). Measured on
-# ICT -> MH (11248 vertices): 4 / 1e-8 -> 10 / 1e-6 took the non-rigid ICP from 8.6 to 6.8 s with the same distances
-# (median 0.0025 %, p95 0.060 %), flips (14) and feature errors.
+# which stop at a relative residual of PCG_TOL (the closest points move by more than that between steps; a tighter
+# residual and fewer reuses gave the same distances, flips and feature errors, more slowly).
 REUSE = 10.0
 PCG_TOL = 1e-6
-
-
-def vertex_normals(V, F):
-    return igl.per_vertex_normals(np.ascontiguousarray(V), np.ascontiguousarray(F))
 
 
 def _boundary_triangles(V, F):
@@ -62,7 +57,7 @@ def feature_edges(V, F, *, angle=50.0, min_chain=5, hole_fraction=0.3):
     order = np.argsort(inverse, kind="stable")
     first = np.searchsorted(inverse[order], np.arange(E.shape[0]))
     two = np.flatnonzero(counts == 2)
-    N = igl.per_face_normals(np.ascontiguousarray(V), np.ascontiguousarray(F), np.zeros(0))
+    N = face_normals(V, F)
     f1, f2 = face[order][first[two]], face[order][first[two] + 1]
     crease = E[two[(N[f1] * N[f2]).sum(axis=1) < np.cos(np.radians(angle))]]
     if crease.shape[0] and min_chain > 1:
@@ -143,7 +138,7 @@ def nicp(V, F, target, *, alphas=(100, 50, 20, 10, 5, 2), inner=2, gamma=1.0, la
             chol = None
         for _ in range(inner):
             P = D @ X
-            Nv = vertex_normals(P, F)
+            Nv = vertex_normals(P, F, libigl=True)
             d, tri, C, _ = target.closest(P)
             ok = ~border[tri] & ((Nv * target.N[tri]).sum(axis=1) > cos_min)
             if ok.any():

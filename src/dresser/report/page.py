@@ -17,7 +17,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..geometry.bounds import box as point_box
+from ..kernels.bounds import box as point_box
 from .markup import csp_meta, raw_text_element, script_json
 
 # a layer colour goes into the page's style sheet and the scene: a hex colour and nothing else
@@ -214,6 +214,14 @@ class Page:
 <script type="application/json" id="dresser-scene">{scene}</script>
 {script_elements}</body></html>
 """
+
+
+def write_page(path, page, inputs=()):
+    """Write ``page`` as one HTML file, atomically; refuses to overwrite an input."""
+    from ..io.common import refuse_overwriting_inputs, write_text
+
+    refuse_overwriting_inputs(path, inputs)
+    write_text(path, page.html())
 
 
 def _color(layer):

@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from .errors import ExternalToolError as BrowserError
+from ..errors import ExternalToolError as BrowserError
 
 CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
 FLAGS = ["--headless", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -218,7 +218,7 @@ READY_OR_FOREIGN = f"({READY}) || (document.readyState === 'complete' && !docume
 def render_page(page, out_png, *, view="front", mode=None, layers_off=(), layers_on=(), color=None, result=None,
                 xray=False, size=(1280, 800), timeout=90.0):
     """Render a report page to ``out_png`` (atomically) as a still: no controls, the 3D view filling the picture."""
-    from .io._common import atomic_path
+    from ..io.common import atomic_path
 
     opts = {"still": "1", "view": view}
     if mode:
@@ -242,3 +242,37 @@ def render_page(page, out_png, *, view="front", mode=None, layers_off=(), layers
     with atomic_path(out_png) as tmp:
         Path(tmp).write_bytes(png)
     return out_png
+
+
+def render_stills(inputs, output, *, size="1280x800", **view):
+    """A PNG ``output`` of a report page written by dresser (``inputs`` that one ``.html``), or of result files shown
+    together (mesh and hair files, put on a page of their own first); ``size`` 'WxH' in pixels (16 to 8192 each),
+    ``view`` the options of :func:`render_page`. The output is checked first: a ``.png`` that is no input."""
+    import re
+
+    from ..errors import ValidationError
+    from ..io.common import check_output
+
+    m = re.fullmatch(r"(\d+)x(\d+)", size)
+    if not m or not (16 <= int(m[1]) <= 8192 and 16 <= int(m[2]) <= 8192):
+        raise ValidationError(f"--size {size}: expected WIDTHxHEIGHT in pixels, 16 to 8192 each")
+    if Path(output).suffix.lower() != ".png":
+        raise ValidationError(f"-o {output}: the picture is a PNG; name it .png")
+    check_output(output, inputs)
+    pages = [p for p in inputs if Path(p).suffix.lower() in (".html", ".htm")]
+    kw = dict(view, size=(int(m[1]), int(m[2])))
+    if pages:
+        if len(inputs) > 1:
+            raise ValidationError("give one report page, or mesh / hair files, not both")
+        if not Path(pages[0]).is_file():
+            raise FileNotFoundError(2, "No such file", pages[0])
+        render_page(pages[0], output, **kw)
+        return
+    from .files_page import files_page
+    from .page import write_page
+
+    page = files_page(inputs)
+    with tempfile.TemporaryDirectory(prefix="dresser-render-") as tmp:
+        path = Path(tmp) / "scene.html"
+        write_page(path, page)
+        render_page(path, output, **kw)

@@ -1,10 +1,12 @@
 """Bounding boxes of millions of points, fast.
 
-``P.min(axis=0)`` on a C-ordered ``(n, 3)`` array reduces with a stride of three and ran at 0.10 s for 3.2M points
-here; reducing ``(n / w, 3 w)`` blocks first (contiguous rows, vectorized) and then the ``w`` partial results gives
-the same values (min and max are exact in any order). With ``w = 512`` a box of 3.2M float64 points takes 10 ms on
-this machine (2026-12-24), against 28 ms with ``w = 32`` (rows of 96 values leave the loop overhead of numpy's reduce
-visible) and 64 ms for ``P.min(axis=0)`` alone; below 512 points the plain reduction is used.
+``P.min(axis=0)`` on a C-ordered ``(n, 3)`` array reduces with a stride of three; :func:`box` reduces ``(n / w, 3 w)``
+blocks first (contiguous rows, vectorized), then the ``w = 512`` partial results, which gives the same values (min and
+max are exact in any order). Narrower blocks leave the per-row overhead of numpy's reduce visible; below 512 points
+the plain reduction is used.
+
+numpy only, no compiled twin (whole contiguous rows already run at numpy's vectorized speed); it lives among the
+kernels because they use it (:func:`dresser.kernels.locate.grid_hints`) and kernels import nothing above them.
 """
 
 from __future__ import annotations

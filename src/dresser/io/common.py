@@ -1,4 +1,5 @@
-"""What every reader and writer shares: safe file access, atomic output, text parsing with locations."""
+"""What every reader and writer shares, and every module that reads or writes a file outside them (reports,
+bindings, batch summaries): safe file access, atomic output, digests, JSON, text parsing with locations."""
 
 from __future__ import annotations
 

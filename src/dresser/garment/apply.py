@@ -1,0 +1,120 @@
+"""Applying a garment binding to one body: step 1, step 2, the rigid parts, then the repairs (:mod:`.repair`) and the
+QA (:mod:`.qa`) (Brouet, Sheffer, Boissieux, Cani 2012).
+
+Data flow::
+
+    apply(binding, target_body, target_skeleton)               per body (same topology as the source body)
+      p^      = step 1 (proportional scaling)
+      p~      = step 2: local-global E_shape + E_rl + E_fit; every contact row that is violated (Brouet et al.'s
+                reference constraint, the real skin, coverage, layers) joins an active set of penalties solved
+                with the shape (ADMM), so corrections are smoothed by the shape term instead of pushed in afterwards
+      parts   placed rigidly on their hosts
+      repairs = folds smoothed, new self-intersections pushed apart (the outer layer outward), the parts seated
+                again, then the body as surfaces until clean, in a few passes with the body last (repair.py)
+      report  = QA figures (qa.py)
+
+Per body only the right-hand sides, the directions, the active set (refactored a few times at most) and the
+tests change. Inside tests go through one :class:`InsideTracker` per body, which re-tests only vertices that moved
+farther than their distance to the skin since their last test.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import ValidationError
+from ..geometry import check_same_topology
+from ..geometry.intersections import CrossingTracker
+from ..geometry.tracking import InsideTracker
+from ..geometry.validate import check_not_collapsed, check_same_bones, check_solid
+from .contact import Contacts, vertex_normals
+from .qa import qa_report
+from .repair import run_repairs
+from .result import GarmentResult
+from .shape import ConstrainedSolve
+
+W_RL, W_FIT = 0.05, 10.0  # default weights of E_rl and E_fit (E_shape has weight 1)
+RHO = 1.0  # contact penalty weight, relative to the shape stiffness of the row's vertices
+
+
+def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
+    """Transfer the bound garment onto ``target_body`` (same topology as the source body) posed by
+    ``target_skeleton`` (same bones as the source skeleton). Returns :class:`GarmentResult`.
+
+    Parameters
+    ----------
+    binding : GarmentBinding
+    iterations : int
+        Local-global iterations of step 2 (at least one).
+    w_rl, w_fit : float
+        Weights of E_rl and E_fit (E_shape has weight 1); a system for weights other than the binding's is built
+        and kept on first use.
+    """
+    timings = {}
+    t = time.perf_counter()
+    check_same_topology(binding.source_body, target_body, "source body", "target body")
+    check_solid(target_body.V, "target body")
+    check_not_collapsed(target_body, "target body")
+    if int(iterations) < 1:
+        raise ValidationError(f"step 2 needs at least one iteration, got {iterations}")
+    check_same_bones(binding.source_skeleton, target_skeleton)
+    system = binding.system(w_rl, w_fit)
+    step1, p_m, d_b, d_q = binding.scaling.apply(target_body, target_skeleton, details=True)
+    timings["step1"] = time.perf_counter() - t
+    t = time.perf_counter()
+    skin = binding.skin.with_positions(target_body.V)
+    body_N = vertex_normals(target_body.V, binding.body_F)
+    tracker = InsideTracker(skin, step1)
+    step1_inside = int(tracker.ins.sum())
+    timings["skin_index"] = time.perf_counter() - t
+    t = time.perf_counter()
+    contacts = Contacts(binding.coverage, binding.layers, binding.garment.F, target_body.V, body_N, (p_m, d_q),
+                        binding.margin, tracker=tracker)
+    solver = ConstrainedSolve(system, step1, d_b, d_q, contacts, binding.margin, rho=RHO)
+    contacts.check_skin(step1)
+    solver.activate(np.flatnonzero(solver.violated()))
+    solver.run(iterations, checkpoints=_checkpoints(iterations))
+    timings["step2"] = time.perf_counter() - t
+    t = time.perf_counter()
+    V = binding.parts.place(binding.garment.V, solver.X, binding.garment.F)
+    # one full check each, side by side (the k-d trees and numpy's passes release the interpreter lock); the
+    # repairs re-test only what they move
+    # (compiled crossings at every size: the garment's step 2 has started the kernels anyway)
+    selfx, bodyx = _side_by_side(lambda: CrossingTracker(binding.garment.F, V, compiled=True),
+                                 lambda: CrossingTracker(binding.garment.F, V, A=(target_body.V, binding.body_F),
+                                                         compiled=True))
+    V, fixes, layer_fixes, cr_body = run_repairs(binding, V, selfx, bodyx, target_body, skin, body_N, tracker, d_q)
+    timings["verify"] = time.perf_counter() - t
+    t = time.perf_counter()
+    solve_info = solver.info()
+    energies = solver.energies
+    tracker(V)
+    final_in = tracker.refresh()  # fresh winding numbers wherever a status came from crossings
+    report, spots = qa_report(binding, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
+                              {"step1_inside": step1_inside, "final_in": final_in,
+                               "inside_tests": tracker.tested, "lower_bound": tracker.lower_bound(V)},
+                              target_body, cr_body, selfx.update(V))
+    timings["qa"] = time.perf_counter() - t
+    report["body_skin"] = binding.body_skin
+    report["timings_s"] = {**{f"bind_{k}": v for k, v in binding.timings.items()}, **timings}
+    return GarmentResult(binding.garment.with_points(V), report, step1, spots)
+
+
+def _side_by_side(*jobs):
+    """The results of the calls ``jobs``, run on the shared pool beside each other (in order when there is none)."""
+    from ..parallel import pool
+
+    p = pool()
+    if p is None:
+        return [job() for job in jobs]
+    futures = [p.submit(job) for job in jobs[1:]]
+    first = jobs[0]()
+    return [first] + [f.result() for f in futures]
+
+
+def _checkpoints(iterations):
+    """Steps of the main solve at which the active set is updated: early and often while step 1's violations
+    settle, then rarely, so most steps run with one factorization and Anderson's history intact."""
+    return {it for it in (2, 6, 14, 30, 50) if it < iterations - 2}

@@ -1,0 +1,265 @@
+"""A garment job: a garment from its source body onto target bodies of the same topology and bones, as every front
+end runs it.
+
+Data flow::
+
+    GarmentJob                  the files and options (from argv, a batch row, a Python call, the Blender operator)
+    read(job)                   the source body and skeleton, the garment, the target bodies and skeletons
+    prepare(job, ...)           one unit and frame, every up-front check, the output paths  -> PreparedGarment
+    bind(prepared)              bound, or loaded from a saved binding (and saved)            -> GarmentBinding
+    onto(prepared, binding, i)  body i                                                       -> (result, report)
+    write / finish              the outputs, then the JSON reports and the report pages
+    run(job)                    all of it for the command line                               -> GarmentRun
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import ClassVar
+
+from . import checks, paths
+from .options import binding_options, check_values
+from .verdict import garment_failures
+
+
+@dataclass(frozen=True)
+class GarmentJob:
+    """The files and options of one garment job (one source body, skeleton and garment; one or more target bodies,
+    each with its skeleton); the fields are the options of :data:`dresser.jobs.options.GARMENT`."""
+
+    kind: ClassVar[str] = "garment"
+    source_body: str
+    target_body: list
+    source_skeleton: str
+    target_skeleton: list
+    garment: str
+    output: str
+    tight: str | None = None
+    tight_group: str | None = None
+    body_group: list | None = None
+    margin: float | None = None
+    iterations: int = 25
+    units: str | None = None
+    save_binding: str | None = None
+    binding: str | None = None
+    report: str | None = None
+    report_html: str | None = None
+    allow_imperfect: bool = False
+
+    def __post_init__(self):
+        check_values(self)
+
+    @classmethod
+    def from_args(cls, args):
+        """The job of a parsed command line or batch row (an argparse namespace)."""
+        return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
+
+
+@dataclass
+class PreparedGarment:
+    """A garment job's inputs read, in one frame and checked (``bodies`` and ``skeletons`` per target), ``tight`` the
+    tight vertices (or None), ``units`` the units report, ``inputs`` every file read, ``outputs`` per target."""
+
+    job: GarmentJob
+    garment: object
+    source: object
+    skeleton: object
+    bodies: list
+    skeletons: list
+    tight: list | None
+    units: dict
+    inputs: list
+    outputs: list
+
+
+@dataclass
+class GarmentRun:
+    """What a garment job did (see :class:`dresser.jobs.hair.HairRun`)."""
+
+    job: GarmentJob
+    binding: object
+    results: list
+    reports: dict
+    outputs: list = field(default_factory=list)  # (path, lost, notes)
+    pages: list = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def read(job, targets=True):
+    """(source body, source skeleton, garment, target bodies, target skeletons) read from the job's files."""
+    from .. import io
+    from ..errors import ValidationError
+
+    if len(job.target_body) != len(job.target_skeleton):
+        raise ValidationError(f"{len(job.target_body)} --target-body but {len(job.target_skeleton)} "
+                              "--target-skeleton: give them in pairs")
+    source = io.read(job.source_body, kind="mesh")
+    skeleton = io.read(job.source_skeleton, kind="skeleton")
+    garment = io.read(job.garment, kind="mesh")
+    if not targets:
+        return source, skeleton, garment, [], []
+    return (source, skeleton, garment, [io.read(b, kind="mesh") for b in job.target_body],
+            [io.read(s, kind="skeleton") for s in job.target_skeleton])
+
+
+def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, make_folders=False):
+    """The job's inputs in one frame, checked as every front end checks them, its tight vertices read, and its
+    outputs checked: :class:`PreparedGarment`."""
+    objs, units = checks.harmonize(job.units, [(job.garment, garment), (job.source_body, source),
+                                               (job.source_skeleton, skeleton), *zip(job.target_body, bodies),
+                                               *zip(job.target_skeleton, skeletons)], note,
+                                   infer_from={i: "body" for i in (1, *range(3, 3 + len(bodies)))})
+    garment, source, skeleton = objs[:3]
+    bodies, skeletons = objs[3:3 + len(bodies)], objs[3 + len(bodies):]
+    checks.same_topology(source, job.target_body, bodies, "body")
+    checks.groups([job.source_body], [source], job.body_group)
+    _check_bodies(job, source, skeleton, garment, bodies, skeletons)
+    inputs = [job.source_body, job.source_skeleton, job.garment, *job.target_body, *job.target_skeleton]
+    if job.tight:
+        inputs.append(job.tight)
+    if job.output is None:  # computed, not written (the Blender operator makes objects of the results)
+        return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, _tight(job, garment), units,
+                               inputs, [None] * len(job.target_body))
+    outputs = paths.output_paths(job.output, job.garment, job.target_body)
+    paths.check_outputs(outputs, inputs, garment, job.garment, make_folders=make_folders)
+    if not make_folders:  # (a batch checks what its rows write itself, and makes their folders as it writes)
+        paths.check_reports((job.report, job.report_html), job.target_body, inputs)
+        paths.check_binding_paths(job, inputs)
+    return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, _tight(job, garment), units, inputs,
+                           outputs)
+
+
+def _check_bodies(job, source, skeleton, garment, bodies, skeletons):
+    """Bodies are solids, every target skeleton has the source's bones, the garment is on the source body, the margin
+    fits the body."""
+    import numpy as np
+
+    from ..errors import ValidationError
+    from ..geometry.validate import check_near, check_same_bones
+
+    checks.solids([job.source_body], [source], targets=False)
+    checks.solids(job.target_body, bodies)
+    for path, skel in zip(job.target_skeleton, skeletons):
+        check_same_bones(skeleton, skel, f"the source skeleton {job.source_skeleton}", str(path))
+    check_near(garment.V, source.V, str(job.garment), f"the source body {job.source_body}")
+    checks.groups([job.garment], [garment], job.tight_group)
+    size = float(np.linalg.norm(np.ptp(source.V, axis=0)))
+    if job.margin is not None and job.margin > size / 10:
+        raise ValidationError(f"--margin {job.margin:g}: larger than a tenth of the source body {job.source_body} "
+                              f"({size:.3g} across); the margin is a small clearance in the body's units")
+
+
+def _tight(job, garment):
+    """The ``--tight`` vertices (None without the option), each checked to be a vertex of the garment."""
+    if not job.tight:
+        return None
+    from ..errors import FormatError
+    from ..io.vertex_list import read_tight
+
+    tight = read_tight(job.tight)
+    if tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
+        bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
+        raise FormatError(job.tight, f"tight vertex {bad} is not a vertex of the garment {job.garment} "
+                                     f"(0 to {garment.n_vertices - 1})")
+    return tight
+
+
+def binding_inputs(prepared):
+    """The files a garment binding is made from, with what was read from them (the tight file: digested only)."""
+    job = prepared.job
+    return {"source_body": (job.source_body, prepared.source),
+            "source_skeleton": (job.source_skeleton, prepared.skeleton), "garment": (job.garment, prepared.garment),
+            **({"tight": (job.tight, None)} if job.tight else {})}
+
+
+def bind(prepared, load_from=None):
+    """The job's binding: made, or loaded from ``--binding`` (or ``load_from``, a saved binding's bytes), saved to
+    ``--save-binding``."""
+    from ..binding_file import obtain
+    from ..garment import bind_garment
+
+    job = prepared.job
+    return obtain("garment", binding_inputs(prepared), binding_options(job),
+                  lambda: bind_garment(prepared.source, prepared.skeleton, prepared.garment, tight=prepared.tight,
+                                       tight_group=job.tight_group, margin=job.margin, body_group=job.body_group),
+                  load_from=job.binding or load_from, save_to=job.save_binding, protect=prepared.inputs)
+
+
+def onto(prepared, binding, i):
+    """Transfer onto body ``i``: (:class:`~dresser.garment.GarmentResult`, its report with the job's files and
+    units)."""
+    job = prepared.job
+    res = binding.apply(prepared.bodies[i], prepared.skeletons[i], iterations=job.iterations)
+    rep = dict(res.report, source_body=str(job.source_body), target_body=str(job.target_body[i]),
+               garment=str(job.garment), output=str(prepared.outputs[i]), units=prepared.units)
+    return res, rep
+
+
+def write(prepared, i, result):
+    """Write body ``i``'s output: (what its format could not hold, the writer's notes)."""
+    import dataclasses
+
+    from .. import io
+
+    garment = result.garment
+    if dict(garment.metadata) != dict(prepared.garment.metadata):  # a shared binding made from another units' input
+        garment = dataclasses.replace(garment, metadata=prepared.garment.metadata)
+    notes = []
+    lost = io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=notes)
+    return lost, notes
+
+
+def page(prepared, binding, items):
+    """The report page of the results ``items`` [(label, body, result)]."""
+    from ..report import garment_page
+
+    return garment_page(binding, items, title=f"{Path(prepared.job.garment).name}: garment transfer")
+
+
+def label(path):
+    """How a target body is named on its page: its folder (one folder per body), else its file's stem."""
+    return Path(path).parent.name or Path(path).stem
+
+
+def finish(prepared, binding, results, reports):
+    """The job's JSON reports and report pages (where it asks for them); returns the pages written."""
+    job = prepared.job
+    if job.report:
+        paths.write_reports(job.report, reports, job.target_body, prepared.inputs)
+    if job.report_html:
+        return paths.write_pages(job.report_html, lambda items: page(prepared, binding, items), job.target_body,
+                                 prepared.bodies, results, prepared.inputs)
+    return []
+
+
+def _quiet_bar(total, desc):
+    from ..progress import bar
+
+    return bar(total, desc, False)
+
+
+def run(job, *, note=None, say=None, bar=None):
+    """The whole job as the command line runs it (see :func:`dresser.jobs.hair.run`): :class:`GarmentRun`."""
+    paths.needs_output(job)
+    t0 = time.perf_counter()
+    prepared = prepare(job, *read(job), note=note)
+    binding = bind(prepared)
+    if say and binding.body_skin.get("left_out"):
+        say(f"{job.source_body}: {binding.body_skin['summary']}")
+    results, reports = [], {}
+    with (bar or _quiet_bar)(len(job.target_body), "transferring the garment") as step:
+        for i, path in enumerate(job.target_body):
+            res, rep = onto(prepared, binding, i)
+            results.append(res)
+            reports[str(path)] = rep
+            step(label(path))
+    outputs = [(out, *write(prepared, i, res)) for i, (out, res) in enumerate(zip(prepared.outputs, results))]
+    pages = finish(prepared, binding, results, reports)
+    return GarmentRun(job, binding, results, reports, outputs, pages, time.perf_counter() - t0)
+
+
+def failures(rep):
+    """The guarantees a result's QA found broken, in words (see :mod:`.verdict`)."""
+    return garment_failures(rep)
