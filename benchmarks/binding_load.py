@@ -102,6 +102,8 @@ def main(argv=None):
 
     from dresser import io
 
+    import shutil
+
     work = Path(tempfile.mkdtemp(prefix="dresser-binding-load-"))
     head = DATA / "heads/mh_head_00_base.obj"
     groom = work / "groom.hair"
@@ -124,16 +126,17 @@ def main(argv=None):
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"{args.strands} strands x 32 points; medians of {args.repeat} processes, alternating")
     for label, (kind, names, argv) in cases.items():
+        ext = ".hair" if kind == "hair" else ".obj"  # the groom written as it was read (binary), the garment as OBJ
         files = {}
         for who, src in dressers.items():
             files[who] = work / f"{kind}-{who}.npz"
-            command(src, [*argv, "-o", work / f"{kind}-{who}-saved.obj", "--save-binding", files[who]])
+            command(src, [*argv, "-o", work / f"{kind}-{who}-saved{ext}", "--save-binding", files[who]])
         times = {who: [] for who in dressers}
         runs = {who: [] for who in dressers}
         for _ in range(args.repeat):
             for who, src in dressers.items():
                 times[who].append(child(src, kind, files[who], json.dumps(names))["load"])
-                runs[who].append(command(src, [*argv, "-o", work / f"{kind}-{who}.obj", "--binding", files[who]]))
+                runs[who].append(command(src, [*argv, "-o", work / f"{kind}-{who}{ext}", "--binding", files[who]]))
         med = {who: statistics.median(t) for who, t in times.items()}
         run = {who: statistics.median(t) for who, t in runs.items()}
         size = files["test"].stat().st_size / 1e6
@@ -147,6 +150,7 @@ def main(argv=None):
         c, d, t = parts(kind, files["test"], names, args.repeat)
         print(f"  parts (in one process): container and headers {c:.3f} s, entry digests {d:.3f} s (a side thread "
               f"in the load), tree decoded with its checks and rebuilds {t:.3f} s")
+    shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

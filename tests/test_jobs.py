@@ -30,7 +30,8 @@ def test_the_tables_say_which_options_are_files_and_which_decide_a_binding():
                                                    "edge_length", "levels")
     job = jobs.GarmentJob(source_body="b.obj", target_body=["t.obj"], source_skeleton="s.json",
                           target_skeleton=["ts.json"], garment="g.obj", output="o.obj", margin=0.02)
-    assert options.binding_options(job) == {"tight_group": None, "body_group": None, "margin": 0.02, "units": None}
+    assert options.binding_options(job) == {"layers": None, "rigid": "auto", "rigid_group": None, "tight_group": None,
+                                            "body_group": None, "margin": 0.02, "units": None}
 
 
 @pytest.mark.parametrize("change, line", [

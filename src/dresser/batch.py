@@ -43,6 +43,8 @@ KINDS = ("hair", "garment")
 PATH_OPTIONS = {name for kind in KINDS for name in job_options.names(kind, role="read")}
 #: the options that name files a row writes: relative to DIR, and inside it unless --allow-outside
 WRITE_OPTIONS = tuple(dict.fromkeys(name for kind in KINDS for name in job_options.names(kind, role="write")))
+#: the options that take several values after one flag (a CSV cell holds them separated by ";")
+MANY_OPTIONS = {o.name for kind in KINDS for o in job_options.of(kind) if o.many == "+"}
 #: the batch's own files in DIR, which no row may write
 OWN_FILES = ("summary.json", "index.html")
 STATE = ".batch"
@@ -129,6 +131,9 @@ def _argv(row, base, out_dir):
                 argv.append(opt)
             continue
         values = value if isinstance(value, list) else [value]
+        if name in MANY_OPTIONS and not isinstance(value, list):
+            values = [x.strip() for x in str(value).split(";") if x.strip()]
+        given = []
         for v in values:
             v = str(v)
             if name in PATH_OPTIONS:
@@ -137,7 +142,12 @@ def _argv(row, base, out_dir):
                 file, obj = split_object(v)
                 p = Path(file)
                 v = os.path.normpath(p if p.is_absolute() else base / p) + (f":{obj}" if obj else "")
-            argv += [opt, v]
+            given.append(v)
+        if name in MANY_OPTIONS:
+            argv += [opt, *given]
+        else:
+            for v in given:
+                argv += [opt, v]
     if "-o" not in argv:
         raise DresserError("no output column")
     return kind, argv
@@ -195,17 +205,35 @@ def _writes(job, cells, root):
 
     a = job.args
     targets = a.target_head if job.kind == "hair" else a.target_body
-    one = {"output": str(output_paths(a.output, a.hair if job.kind == "hair" else a.garment, targets)[0])}
+    if job.kind == "garment" and a.outfit:  # an outfit: a folder or a {garment} pattern, one file per garment
+        from .jobs.paths import outfit_paths, target_names
+
+        outfit_paths(a.output, a.garment, targets)  # (refused here when it names no file per garment)
+        one = {"output": a.output.replace("{target}", target_names(targets)[0])}
+    else:
+        one = {"output": str(output_paths(a.output, a.hair if job.kind == "hair" else a.garment[0], targets)[0])}
     for name in ("report", "report_html"):
         pattern = getattr(a, name, None)
         if pattern and "{target}" in pattern:
             one[name] = str(output_paths(pattern, pattern, targets)[0])
     a = job.args = dataclasses.replace(a, **one)
-    writes = [(name, str(cells.get(name, "")), getattr(a, name)) for name in WRITE_OPTIONS if getattr(a, name, None)]
+    writes = [(name, str(cells.get(name, "")), getattr(a, name)) for name in WRITE_OPTIONS
+              if getattr(a, name, None) and name != "output"]
+    writes[:0] = [("output", str(cells.get("output", "")), p) for p in _outputs(job)]
     if job.page:
-        page = str(page_path(a.output))
+        page = str(page_path(_outputs(job)[0]))
         writes.append(("report page", os.path.relpath(page, root), page))
     return writes
+
+
+def _outputs(job):
+    """The files a job's output option makes: the one file, or an outfit's file per garment."""
+    a = job.args
+    if job.kind == "garment" and a.outfit:
+        from .jobs.paths import outfit_paths
+
+        return [str(p) for p in outfit_paths(a.output, a.garment, a.target_body)[0]]
+    return [str(a.output)]
 
 
 def _refusal(what, cell, path, root, allow_outside=False):
@@ -295,6 +323,17 @@ def _options(job):
     return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v)) for k, v in sorted(values.items())}
 
 
+def _output_text(job):
+    outs = _outputs(job)
+    return outs[0] if len(outs) == 1 else ", ".join(outs)
+
+
+def _output_digest(job):
+    """The output's digest (an outfit: of every file, in order)."""
+    outs = _outputs(job)
+    return file_digest(outs[0]) if len(outs) == 1 else [file_digest(o) for o in outs]
+
+
 def _state_path(out_dir, job):
     return Path(out_dir) / STATE / f"job-{job.index:06d}.json"
 
@@ -304,14 +343,15 @@ def _fresh(out_dir, job):
     path = _state_path(out_dir, job)
     try:
         state = json.loads(path.read_text())
-        out = Path(job.args.output)
-        if state.get("version") != VERSION or state.get("status") not in ("ok", "qa-failed") or not out.exists():
+        outs = _outputs(job)
+        if state.get("version") != VERSION or state.get("status") not in ("ok", "qa-failed") or \
+                not all(Path(o).exists() for o in outs):
             return None
-        if state.get("options") != _options(job) or state.get("output") != str(out):
+        if state.get("options") != _options(job) or state.get("output") != _output_text(job):
             return None
         if state.get("inputs") != {p: file_digest(p) for p in job.inputs}:
             return None
-        if state.get("output_digest") != file_digest(out):
+        if state.get("output_digest") != _output_digest(job):
             return None
         return state
     except (OSError, ValueError, TypeError, AttributeError, DresserError):  # (the job then runs and says what is wrong)
@@ -353,12 +393,12 @@ def run_group(jobs, out_dir, shared_binding=None):
             rec = {"status": "failed", "error": _one_line(f"{e.filename or ''}: {e.strerror or e}"), "qa": None}
         except Exception as e:  # a bug must not stop the other jobs; it is named as one
             rec = {"status": "failed", "error": _one_line(f"internal error: {type(e).__name__}: {e}"), "qa": None}
-        rec.update(job=job.index, kind=job.kind, output=str(job.args.output), seconds=round(time.perf_counter() - t0, 3),
+        rec.update(job=job.index, kind=job.kind, output=_output_text(job), seconds=round(time.perf_counter() - t0, 3),
                    binding="shared" if shared_binding else ("file" if job.args.binding else "bound"))
         if rec["status"] == "failed":
             added.undo()
         else:
-            page = page_path(job.args.output) if job.page else job.args.report_html
+            page = page_path(_outputs(job)[0]) if job.page else job.args.report_html
             if page:
                 rec["page"] = os.path.relpath(page, out_dir)
             _record_state(out_dir, job, rec)
@@ -417,7 +457,7 @@ def _record_state(out_dir, job, rec):
     from .io.common import write_json
 
     state = dict(rec, version=VERSION, options=_options(job),
-                 inputs={p: file_digest(p) for p in job.inputs}, output_digest=file_digest(job.args.output))
+                 inputs={p: file_digest(p) for p in job.inputs}, output_digest=_output_digest(job))
     path = _state_path(out_dir, job)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path, state)
@@ -468,17 +508,18 @@ def _garment_job(job, shared, added):
     _check_writes(job)
     source = _cached(shared, ("source", a.source_body), lambda: io.read(a.source_body, kind="mesh"))
     skel = _cached(shared, ("skel", a.source_skeleton), lambda: io.read(a.source_skeleton, kind="skeleton"))
-    garment = _cached(shared, ("garment", a.garment), lambda: io.read(a.garment, kind="mesh"))
+    garment = [_cached(shared, ("garment", g), lambda g=g: io.read(g, kind="mesh")) for g in a.garment]
     body = io.read(a.target_body[0], kind="mesh")
     prepared = steps.prepare(a, source, skel, garment, [body], [io.read(a.target_skeleton[0], kind="skeleton")],
                              make_folders=True)
-    key = ("binding", id(source), id(garment), _geometry_key(prepared.source), _geometry_key(prepared.garment),
+    key = ("binding", id(source), *map(id, garment), _geometry_key(prepared.source), _geometry_key(prepared.garment),
            _geometry_key(prepared.skeleton))
     binding = _binding(shared, key, a, added, lambda: steps.bind(prepared, load_from=shared.get("shared_binding")))
     if shared.get("only_bind"):
         return _shared(binding, "garment", steps.binding_inputs(prepared), a), None
     res, rep = steps.onto(prepared, binding, 0)
-    added.before_writing(prepared.outputs[0])
+    for path in (prepared.outputs[0] if a.outfit else [prepared.outputs[0]]):
+        added.before_writing(path)
     steps.write(prepared, 0, res)
     label = steps.label(a.target_body[0])
     _reports(job, rep, prepared.inputs, lambda: steps.page(prepared, binding, [(label, prepared.bodies[0], res)]),
@@ -509,7 +550,7 @@ def _reports(job, rep, inputs, page, added):
 
         added.before_writing(a.report)
         write_json(a.report, rep, inputs)
-    pages = [p for p in (a.report_html, page_path(a.output) if job.page else None) if p]
+    pages = [p for p in (a.report_html, page_path(_outputs(job)[0]) if job.page else None) if p]
     if pages:
         from .report import write_page
 

@@ -571,6 +571,10 @@ def load(path, kind, inputs, *, options=None):
             raise ValidationError(f"{path}: was made with a {extra[0][:40].replace('_', ' ')}, which this run does "
                                   f"not give: bind again")
         if options is not None:
+            unknown = sorted(set(options) - set(meta["options"]))
+            if unknown:
+                raise ValidationError(f"{path}: was made by an earlier dresser, without the option "
+                                      f"{unknown[0].replace('_', '-')}: bind again (--save-binding)")
             for k, v in meta["options"].items():
                 if options.get(k) != v:
                     raise ValidationError(f"{path}: was made with {k[:40].replace('_', '-')} {repr(v)[:80]}, this run "

@@ -933,6 +933,7 @@ def _garment_schema():
     from .garment.scaling import ProportionalScaling
     from .garment.shape import ShapeSystem
     from .garment.bind import GarmentBinding
+    from .garment.rigid import RigidPieces
     from .geometry.surface import Surface
 
     def ldl_check(ldl, scope):
@@ -956,6 +957,11 @@ def _garment_schema():
         _same(b.body_F, b.skin.F, "the body's and the skin's triangles")
         for key, system in b.systems.items():
             _same(system.F, b.garment.F, "the shape system's and the garment's triangles")
+        n = scope.get("garments")
+        if (b.owner is None) != (n == 1) or (b.owner is not None and np.unique(b.owner).size != n):
+            raise Invalid(f"a binding of {1 if b.owner is None else np.unique(b.owner).size} garments for {n}")
+        if b.rigid is not None and b.rigid.vertex_mask.size != b.garment.n_vertices:
+            raise Invalid("its rigid pieces' mask and the garment differ in size")
         size = scope.get("body_size")
         if b.margin > size / 10:
             raise Invalid(f"a margin of {b.margin:g}, larger than a tenth of the source body ({size:.3g} across)")
@@ -985,7 +991,14 @@ def _garment_schema():
             "body_skin": _skin_report(),
             "systems": Map(Tuple([Num(low=0, high=1e6), Num(low=0, high=1e6)]),
                            Obj("ShapeSystem"), max_items=16),
+            "owner": Arr(I8, ("garment_V",), index="garments", ascending=True, optional=True),
+            "rigid": Obj("RigidPieces", optional=True),
         }, check=binding_check),
+        "RigidPieces": ClassSpec(RigidPieces, {
+            "pieces": Seq(Arr(I8, (None,), index="garment_V"), max_len="garment_V", dim="rigid"),
+            "named": Arr(B1, ("rigid",)),
+            "vertex_mask": Arr(B1, ("garment_V",)),
+        }),
         "Surface": _surface(Surface),
         "ProportionalScaling": ClassSpec(ProportionalScaling, {
             "body_F": Arr(I8, ("skin_F", 3), index="body_V"),
@@ -1067,16 +1080,19 @@ def _garment_sizes(inputs, scope):
     scope.bind("bones", len(skel.names), "bones")
     scope.bind("garment_V", garment.V.shape[0], "garment vertices")
     scope.bind("garment_T", garment.F.shape[0], "garment triangles")
+    scope.bind("garments", 1 + sum(1 for name in inputs if name.startswith("garment_")), "garments")
     scope.dims["body_size"] = float(np.linalg.norm(np.ptp(body.V, axis=0))) if body.V.size else 0.0
     scope.dims["box"] = _box(body.V, garment.V)
 
 
 def _box(*points):
     """(low, high) corners of the points' bounding box grown by its diagonal: where a binding's points lie."""
-    P = np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in points])
-    if not P.size:
+    from .kernels.bounds import box
+
+    boxes = [box(np.asarray(p, np.float64).reshape(-1, 3)) for p in points if len(p)]
+    if not boxes:
         return np.zeros(3), np.zeros(3)
-    lo, hi = P.min(axis=0), P.max(axis=0)
+    lo, hi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
     d = float(np.linalg.norm(hi - lo))
     return lo - d, hi + d
 

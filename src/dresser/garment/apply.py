@@ -31,7 +31,7 @@ from ..geometry.tracking import InsideTracker
 from ..geometry.validate import check_not_collapsed, check_same_bones, check_solid
 from .contact import Contacts, vertex_normals
 from .qa import qa_report
-from .repair import run_repairs
+from .repair import crossing_keys, run_repairs
 from .result import GarmentResult
 from .shape import ConstrainedSolve
 
@@ -66,14 +66,22 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     t = time.perf_counter()
     skin = binding.skin.with_positions(target_body.V)
     body_N = vertex_normals(target_body.V, binding.body_F)
-    tracker = InsideTracker(skin, step1)
-    step1_inside = int(tracker.ins.sum())
+    # stiff pieces: step 1 replaced by each piece's scaled copy, off the body as a whole where it can be; step 2 then
+    # keeps that shape and bends it only where the body still comes through
+    stiff = binding.rigid
+    start, rigid_info = step1, []
+    if stiff is not None and stiff.count:
+        start, rigid_info = stiff.place(binding.garment.V, step1, step1, clear=_clearance(skin, binding.margin))
+    tracker = InsideTracker(skin, start)
+    step1_inside = int(InsideTracker(skin, step1).ins.sum()) if rigid_info else int(tracker.ins.sum())
     timings["skin_index"] = time.perf_counter() - t
     t = time.perf_counter()
     contacts = Contacts(binding.coverage, binding.layers, binding.garment.F, target_body.V, body_N, (p_m, d_q),
                         binding.margin, tracker=tracker)
-    solver = ConstrainedSolve(system, step1, d_b, d_q, contacts, binding.margin, rho=RHO)
-    contacts.check_skin(step1)
+    if rigid_info:
+        contacts.skin_only = stiff.placed_mask(rigid_info)
+    solver = ConstrainedSolve(system, start, d_b, d_q, contacts, binding.margin, rho=RHO)
+    contacts.check_skin(start)
     solver.activate(np.flatnonzero(solver.violated()))
     solver.run(iterations, checkpoints=_checkpoints(iterations))
     timings["step2"] = time.perf_counter() - t
@@ -85,7 +93,10 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     selfx, bodyx = _side_by_side(lambda: CrossingTracker(binding.garment.F, V, compiled=True),
                                  lambda: CrossingTracker(binding.garment.F, V, A=(target_body.V, binding.body_F),
                                                          compiled=True))
+    before_keys = crossing_keys(selfx.update(V), binding.garment.n_vertices, binding.garment.F.shape[0])
     V, fixes, layer_fixes, cr_body = run_repairs(binding, V, selfx, bodyx, target_body, skin, body_N, tracker, d_q)
+    if rigid_info:
+        _bent(stiff, rigid_info, start, V)
     timings["verify"] = time.perf_counter() - t
     t = time.perf_counter()
     solve_info = solver.info()
@@ -95,11 +106,40 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     report, spots = qa_report(binding, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info,
                               {"step1_inside": step1_inside, "final_in": final_in,
                                "inside_tests": tracker.tested, "lower_bound": tracker.lower_bound(V)},
-                              target_body, cr_body, selfx.update(V))
+                              target_body, cr_body, selfx.update(V), before_keys=before_keys)
+    if rigid_info:
+        report["rigid_pieces"] = rigid_info
     timings["qa"] = time.perf_counter() - t
     report["body_skin"] = binding.body_skin
     report["timings_s"] = {**{f"bind_{k}": v for k, v in binding.timings.items()}, **timings}
     return GarmentResult(binding.garment.with_points(V), report, step1, spots)
+
+
+def _clearance(skin, margin):
+    """``clear(P)`` for :meth:`~dresser.garment.rigid.RigidPieces.place`: the points inside ``skin`` or within the
+    margin of it, and the points the margin (and a half) outside it, straight out."""
+    from ..geometry.pushout import way_out
+
+    def clear(P):
+        ins = skin.inside(P)
+        C, d, u = way_out(skin, P, ins)
+        bad = ins | (d < margin)
+        return bad, C + 1.5 * margin * u
+
+    return clear
+
+
+def _bent(stiff, info, placed, V):
+    """Record in ``info`` how far step 2 and the repairs moved each placed stiff piece off its scaled copy (where
+    the body forced them): the largest move as a share of the piece's size, and how many vertices moved more than
+    0.1 % of it."""
+    for verts, i in zip(stiff.pieces, info):
+        if not i["placed"]:
+            continue
+        move = np.linalg.norm(V[verts] - placed[verts], axis=1)
+        size = float(np.linalg.norm(np.ptp(placed[verts], axis=0))) or 1.0
+        i["bent_vertices"] = int(np.count_nonzero(move > 1e-3 * size))  # moved by more than 0.1 % of its size
+        i["bent_max"] = float(move.max()) / size
 
 
 def _side_by_side(*jobs):

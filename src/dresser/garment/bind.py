@@ -17,6 +17,7 @@ Data flow::
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -65,6 +66,8 @@ class GarmentBinding:
     part_crossings: np.ndarray  # (parts,) crossings of every rigid part with the rest in the source
     body_F: np.ndarray = None  # (t, 3) the triangles of the body's skin (every target's too)
     body_skin: dict = None  # how the skin was chosen (report)
+    owner: np.ndarray = None  # (k,) the garment of every vertex of an outfit (outfit.py); None: one garment
+    rigid: object = None  # stiff pieces moved as scaled copies (rigid.RigidPieces)
     systems: dict = field(default_factory=dict, repr=False)  # (w_rl, w_fit) -> ShapeSystem
     cache: dict = field(default_factory=dict, repr=False)  # topology facts built on first use (edge rings)
 
@@ -104,6 +107,20 @@ class GarmentBinding:
             self.cache[key] = ring_neighbourhood(self.garment.F, self.garment.n_vertices, n)
         return self.cache[key]
 
+    @property
+    def n_garments(self):
+        """How many garments the binding holds (an outfit: several)."""
+        return 1 if self.owner is None else int(self.owner.max()) + 1
+
+    def split(self, result, garments):
+        """The meshes of ``result`` (:class:`~dresser.garment.result.GarmentResult`), one per garment of
+        ``garments`` (the meshes the binding was made from, in the same order): their topology, groups and UVs,
+        the result's positions."""
+        garments = list(garments) if isinstance(garments, (list, tuple)) else [garments]
+        if self.owner is None:
+            return [garments[0].with_points(result.garment.V)]
+        return [g.with_points(result.garment.V[self.owner == i]) for i, g in enumerate(garments)]
+
     def apply(self, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
         """Transfer onto ``target_body`` (same topology as the source body) posed by ``target_skeleton``. Returns
         :class:`~dresser.garment.result.GarmentResult`; see :func:`dresser.garment.apply.apply`."""
@@ -113,11 +130,22 @@ class GarmentBinding:
 
 
 def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_group=None, margin=None,
-                 body_group=None):
+                 body_group=None, layers=None, rigid="auto", rigid_group=None):
     """Bind a garment fitted on ``source_body`` (with ``source_skeleton``) once; apply it to many bodies.
 
     Parameters
     ----------
+    garment : Mesh or list of Mesh
+        The garment, or an outfit: several garments worn together, bound as one (:mod:`.outfit`), each result
+        split back with :meth:`GarmentBinding.split`.
+    layers : sequence of int, optional
+        An outfit's garments (their positions in ``garment``) from the inner to the outer layer: decides which lies
+        over which wherever two of them meet (default: the source's order, region by region).
+    rigid : 'auto' or 'none'
+        Whether stiff pieces (shoes, hats, helmets) are found by their shape and moved as scaled copies
+        (:mod:`.rigid`).
+    rigid_group : str or list of str, optional
+        Groups of the garment whose pieces are rigid (with ``rigid='none'`` too).
     tight : sequence of int, optional
         Garment vertices that must hug the body (E_fit).
     tight_group : str, optional
@@ -132,8 +160,16 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         the same polygons (the bodies share their topology).
     """
     t0 = time.perf_counter()
-    if not isinstance(garment, Mesh):
-        raise ValidationError("the garment must be a mesh")
+    from .outfit import join
+    from .rigid import find_rigid_pieces
+
+    garments = list(garment) if isinstance(garment, (list, tuple)) else [garment]
+    if not garments or not all(isinstance(g, Mesh) for g in garments):
+        raise ValidationError("the garment must be a mesh (or a list of meshes: an outfit)")
+    if rigid not in ("auto", "none"):
+        raise ValidationError(f"rigid must be 'auto' or 'none', got {rigid!r}")
+    order = _layer_order(layers, len(garments))
+    garment, owner = join(garments)
     from ..kernels import available
 
     available()  # the garment's step 2 runs the compiled kernels: started now, so every check may use them
@@ -164,7 +200,12 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     # the source's own crossings (the longest bind step) beside the contacts
     source_job = p.submit(_source_checks, source_body.V, body_F, garment.V, G_F) if p is not None else None
     structure = PieceStructure.of(garment)
-    parts = find_rigid_parts(garment.V, G_F, structure.piece, reach=3.0 * body_edge)
+    groups = [rigid_group] if isinstance(rigid_group, str) else list(rigid_group or ())
+    height = float(np.ptp(source_body.V[np.unique(body_F)], axis=0).max())
+    stiff = find_rigid_pieces(garment, structure.piece, owner, height,
+                              reach=3.0 * body_edge, auto=rigid == "auto", groups=groups)
+    parts = find_rigid_parts(garment.V, G_F, structure.piece, reach=3.0 * body_edge, owner=owner,
+                             skip=stiff.vertex_mask)
     cover_faces = np.flatnonzero(~parts.vertex_mask[G_F].any(axis=1))
     coverage = find_coverage(source_body.V, body_F, garment.V, G_F, depth=1.5 * body_edge,
                              reach=6.0 * body_edge, faces=cover_faces)
@@ -172,6 +213,10 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     rings2 = ring_neighbourhood(G_F, garment.n_vertices, 2)
     layers = find_layers(garment.V, G_F, reach=4.0 * body_edge, margin=margin, body=scaling.body,
                          exclude=parts.vertex_mask, neighbourhood=rings2)
+    if order is not None:
+        from .outfit import ordered_sides
+
+        layers = dataclasses.replace(layers, side=ordered_sides(garment.V, G_F, layers, owner, scaling.body, order))
     timings["contacts"] = time.perf_counter() - t
     t = time.perf_counter()
     # the default weights' system and factorization, once per garment (still beside the source checks)
@@ -188,8 +233,21 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
                              (np.sort(crossing_keys(src_self, garment.n_vertices, G_F.shape[0])), src_self.count),
                              src_body, qa_spots(source_body.V, garment.V, src_body_cr, src_self),
                              crossings_per_part(parts, garment.V, G_F), body_F, body_skin,
+                             owner if len(garments) > 1 else None, stiff,
                              systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
     return binding
+
+
+def _layer_order(layers, n):
+    """The user's layer order as a list of garment positions (None: the source's), checked."""
+    if layers is None:
+        return None
+    order = [int(i) for i in layers]
+    if n < 2:
+        raise ValidationError("a layer order is for several garments worn together")
+    if len(set(order)) != len(order) or any(i < 0 or i >= n for i in order):
+        raise ValidationError(f"the layer order must name distinct garments among the {n}, got {order}")
+    return order
 
 
 def transfer_garment(source_body, source_skeleton, garment, target_body, target_skeleton, **kwargs):

@@ -245,6 +245,9 @@ class Contacts:
         self.margin = margin
         self.p_m, self.d_q = reference
         self.tracker = tracker
+        #: vertices held only by the real skin, not by Brouet et al.'s reference surface (stiff pieces placed as a
+        #: whole: step 1's per-vertex references would bend them where the real skin is far)
+        self.skin_only = None
         k = self.p_m.shape[0]
         self.k = k
         # the real skin, linearized where a vertex came near it (see check_skin): a half-space per such vertex
@@ -339,7 +342,8 @@ class Contacts:
         if i.size:
             v = rows[i]
             for _ in range(2):  # two half-spaces (reference surface, real skin): alternate projections
-                _onto_halfspace(z, i, self.p_m[v], self.d_q[v], self.margin)
+                ref = i if self.skin_only is None else i[~self.skin_only[v]]
+                _onto_halfspace(z, ref, self.p_m[rows[ref]], self.d_q[rows[ref]], self.margin)
                 s = self.near_skin[v]
                 if not s.any():
                     break

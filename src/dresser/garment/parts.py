@@ -93,7 +93,7 @@ def seat(parts, V_source, V, F, source_counts, step, max_lift):
     return V, lifts
 
 
-def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):
+def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5, owner=None, skip=None):
     """Small parts of a garment (see the module docstring).
 
     Parameters
@@ -105,6 +105,11 @@ def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):
         Largest share of the garment's area a part may have.
     min_on_host : float
         Share of the part's vertices that must lie within ``reach`` of the host.
+    owner : (k,) int64, optional
+        Garment of every vertex (an outfit): a part's host is a piece of its own garment, and its share is of that
+        garment's area.
+    skip : (k,) bool, optional
+        Vertices that move otherwise (rigid pieces, :mod:`.rigid`): never a part, never a host.
     """
     k = V.shape[0]
     mask = np.zeros(k, bool)
@@ -114,11 +119,18 @@ def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):
         return RigidParts((), mask)
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     piece_area = np.bincount(face_piece, weights=area, minlength=n_pieces)
-    total = float(piece_area.sum())
+    owner = np.zeros(k, np.int64) if owner is None else np.asarray(owner, np.int64)
+    skip = np.zeros(k, bool) if skip is None else np.asarray(skip, bool)
+    piece_owner = np.zeros(n_pieces, np.int64)
+    piece_owner[piece[piece >= 0]] = owner[piece >= 0]
+    owner_area = np.bincount(piece_owner, weights=piece_area)
+    face_free = ~skip[F].any(axis=1)
     parts = []
-    for p in np.flatnonzero((piece_area > 0) & (piece_area <= max_share * total)):
+    for p in np.flatnonzero((piece_area > 0) & (piece_area <= max_share * owner_area[piece_owner])):
         verts = np.flatnonzero(piece == p)
-        others = np.flatnonzero(face_piece != p)
+        if skip[verts].any():
+            continue
+        others = np.flatnonzero((face_piece != p) & (piece_owner[face_piece] == piece_owner[p]) & face_free)
         if others.size == 0:
             continue
         d2, tri, C = igl.point_mesh_squared_distance(np.ascontiguousarray(V[verts]), V, F[others])
@@ -128,7 +140,7 @@ def find_rigid_parts(V, F, piece, *, reach, max_share=0.05, min_on_host=0.5):
         tri = others[tri.astype(np.int64)]
         # the host is the piece most of the near vertices sit on; every vertex of the part follows that piece
         host = np.bincount(face_piece[tri[near]]).argmax()
-        host_faces = np.flatnonzero(face_piece == host)
+        host_faces = np.flatnonzero((face_piece == host) & face_free)
         _, tri, C = igl.point_mesh_squared_distance(np.ascontiguousarray(V[verts]), V, F[host_faces])
         tri = host_faces[tri.astype(np.int64)]
         P = V[F[tri]]

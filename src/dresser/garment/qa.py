@@ -11,13 +11,14 @@ from .repair import crossing_keys
 
 
 def qa_report(binding, V, step1, skin, d_q, energies, fixes, layer_fixes, contacts, solve_info, checks, body, cr_body,
-              cr_self):
+              cr_self, before_keys=None):
     """The QA figures of the garment at ``V (k, 3)`` on ``body`` (with its ``skin``), and its QA spots.
 
     ``step1 (k, 3)``: step 1's positions; ``d_q (k, 3)``: step 1's offset directions; ``fixes`` /
     ``layer_fixes``: the repairs' counts (:func:`~dresser.garment.repair.run_repairs`); ``checks``: the inside
     tests (``step1_inside``, ``final_in (k,) bool``, ``inside_tests``, ``lower_bound (k,)``); ``cr_body`` /
-    ``cr_self``: the body/garment and self crossings at ``V``.
+    ``cr_self``: the body/garment and self crossings at ``V``; ``before_keys``: the self crossings' keys before the
+    repairs. An outfit's report has a part per garment and per garment pair (:func:`.outfit.breakdown`).
 
     Returns (report, spots): the report dict, and name -> (q, 3) points where crossings are left."""
     G = binding.garment
@@ -81,6 +82,13 @@ def qa_report(binding, V, step1, skin, d_q, energies, fixes, layer_fixes, contac
         "reference_bones": {"kept": int(binding.scaling.refs.bone.size), "dropped": list(binding.scaling.refs.dropped)},
         "off_ray_vertices": int(binding.scaling.off_ray.sum()),
     }
+    if binding.owner is not None:
+        from .outfit import breakdown, layer_order
+
+        bad_layers = contacts.violated(V, 1e-6 * binding.margin, contacts.layer_rows)
+        report["garments"], report["garment_pairs"] = breakdown(binding, V, cr_self, cr_body, checks["final_in"],
+                                                                bad_layers, before_keys)
+        report["layer_order"] = layer_order(binding)
     return report, spots
 
 

@@ -138,6 +138,11 @@ def untangle(binding, V, crossings, outward, rounds=6):
         wrong = np.maximum(-np.einsum("qd,qd->q", V[e[:, 0]] - h, n), -np.einsum("qd,qd->q", V[e[:, 1]] - h, n))
         need = np.maximum(wrong, 0.0) + 0.5 * binding.margin
         edge_outer = db[e].mean(axis=1) >= db[F[tri]].mean(axis=1)
+        if binding.owner is not None:  # between two garments: the outer garment of the pair moves, as a whole
+            ge, gt = binding.owner[e[:, 0]], binding.owner[F[tri, 0]]
+            outer = _outer_garments(binding)
+            between = ge != gt
+            edge_outer[between] = outer[ge[between], gt[between]]
         idx, moves = [], []
         u_e = outward[e].mean(axis=1)
         u_f = outward[F[tri]].mean(axis=1)
@@ -165,6 +170,22 @@ def untangle(binding, V, crossings, outward, rounds=6):
         V, e, tri, t = V_try, e_try, tri_try, t_try
         pushed += int(ok.sum())
     return V, {"new_found": found, "pushed": pushed, "rounds": r + 1}
+
+
+def _outer_garments(binding):
+    """(n, n) bool of an outfit: garment i lies over garment j (most of their layer pairs say so, the user's order
+    where given: :func:`~dresser.garment.outfit.layer_order`); cached on the binding."""
+    if "outer" not in binding.cache:
+        from .outfit import count_garments, layer_order
+
+        n = count_garments(binding.owner)
+        outer = np.zeros((n, n), bool)
+        for row in layer_order(binding):
+            a, b = row["a"], row["b"]
+            outer[a, b] = row["a_over_b"] >= row["b_over_a"]
+            outer[b, a] = not outer[a, b]
+        binding.cache["outer"] = outer
+    return binding.cache["outer"]
 
 
 def new_self_crossings(binding, V, crossings):
@@ -251,7 +272,8 @@ def verify(binding, V, crossings, body, skin, body_N, tracker, rounds=12):
             fresh = True  # clean by the tracker: confirm with a full winding-number pass
             continue
         fresh = False
-        V = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+        V_new = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+        V = carry_layers(binding, V, V_new, spread)
     else:
         tracker(V)
         ins = tracker.refresh()
@@ -260,6 +282,41 @@ def verify(binding, V, crossings, body, skin, body_N, tracker, rounds=12):
             "inside_vertices": int(ins.sum())}
     return V, {"before": before, "vertices_pushed": int(pushed_v), "garment_edges_pushed": int(pushed_ge),
                "garment_faces_pushed": int(pushed_bf), "rounds": r + 1, "left": left}, cr
+
+
+def carry_layers(binding, V_old, V, spread, rounds=3):
+    """After a push of the body repair (``V_old`` -> ``V``): the layers over what moved move with it. A layer pair
+    (vertex over a face, :class:`~dresser.garment.contact.Layers`) that the push brought nearer than its gap (the
+    face pushed into the layer above it, or a vertex into the layer above it) moves the one that was pushed less by
+    the deficit along the face's normal, away from the other, so cloth pushed out of the body never goes through the
+    cloth over it; a few rounds for layers stacked on layers. Returns V."""
+    L = binding.layers
+    if L.vertex.size == 0:
+        return V
+    F = binding.garment.F
+    corners = F[L.face]
+
+    def deficit(X):
+        c = np.einsum("qk,qkd->qd", L.bary, X[corners])
+        n = face_normals(X, corners) * L.side[:, None]
+        return L.gap - np.einsum("qd,qd->q", X[L.vertex] - c, n), n
+
+    d_old, _ = deficit(V_old)
+    for _ in range(rounds):
+        d_new, n = deficit(V)
+        worse = (d_new > 0) & (d_new > d_old + 1e-12)
+        if not worse.any():
+            break
+        D = V - V_old
+        move_v = np.linalg.norm(D[L.vertex], axis=1)
+        move_f = np.linalg.norm(np.einsum("qk,qkd->qd", L.bary, D[corners]), axis=1)
+        i = np.flatnonzero(worse)
+        need = (d_new[i] - np.maximum(d_old[i], 0.0))[:, None] * n[i]
+        by_v = move_v[i] <= move_f[i]  # the face was pushed into the vertex: the vertex goes on
+        idx = [L.vertex[i[by_v]]] + [corners[i[~by_v], j] for j in range(3)]
+        moves = [need[by_v]] + [-need[~by_v]] * 3
+        V = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
+    return V
 
 
 def _inside_stretches(edges, t, k):

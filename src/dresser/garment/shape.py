@@ -198,9 +198,13 @@ class _State:
         kernels.vertex_terms(X, self.step1, self.B, self.lag, self.rhs_fixed, rhs, w["e_p"])
         e = e_shape + float(w["e_p"].sum())
         self.energies.append(e)
-        if self.prev is not None and abs(self.prev - e) <= tol * max(self.prev, 1e-300):
+        # at rounding level (an identity body, a stiff piece placed as a whole): nothing left to fit but noise,
+        # unless contact rows still push (their penalties are not in e)
+        flat = e <= 1e-16 * s.area_total
+        if self.prev is not None and abs(self.prev - e) <= tol * max(self.prev, 1e-300) and not (
+                flat and extra_rhs is not None):
             return False
-        if e <= 1e-16 * s.area_total:  # at rounding level (an identity body): nothing left to fit but noise
+        if flat and extra_rhs is None:
             return False
         self.prev = e
         # right-hand side of the three vertices with the fourth eliminated: sum over corners of T_t G_ta

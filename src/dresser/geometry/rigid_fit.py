@@ -54,6 +54,17 @@ def similarity_fit(A, B, w=None):
     return s, R, cb - s * R @ ca
 
 
+def scale_fit(A, B, w=None):
+    """Scale and translation (no rotation) minimizing ``sum w |s a + t - b|^2`` over the rows of ``A, B (m, 3)``:
+    (s, t); ``w (m,)`` nonnegative weights, None weighs every pair alike."""
+    w = np.full(A.shape[0], 1.0 / A.shape[0]) if w is None else w / w.sum()
+    ca, cb = w @ A, w @ B
+    A0, B0 = A - ca, B - cb
+    var = float((w * (A0 * A0).sum(axis=1)).sum())
+    s = float((w * (A0 * B0).sum(axis=1)).sum() / var) if var > 0 else 1.0
+    return s, cb - s * ca
+
+
 def _rotation(H):
     """The proper rotation R maximizing trace(R H) for the covariance ``H = sum a b^T (3, 3)``, the singular values
     of ``H`` and the sign matrix ``D`` that makes R proper: (R, S (3,), D (3, 3))."""

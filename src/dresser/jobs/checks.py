@@ -54,3 +54,15 @@ def same_topology(source, paths, meshes, what, hint=""):
             check_same_topology(source, mesh, f"source {what}", f"target {what}")
         except TopologyError as e:
             raise TopologyError(f"{path}: {e}{hint}") from None
+
+
+def distinct_inputs(paths, option):
+    """No file given twice to ``option`` (by its real path)."""
+    import os
+
+    seen = {}
+    for p in paths:
+        key = os.path.realpath(str(p))
+        if key in seen:
+            raise ValidationError(f"{option}: {p} is given twice (as {seen[key]})")
+        seen[key] = p

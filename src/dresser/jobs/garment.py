@@ -34,8 +34,11 @@ class GarmentJob:
     target_body: list
     source_skeleton: str
     target_skeleton: list
-    garment: str
+    garment: list
     output: str
+    layers: list | None = None
+    rigid: str = "auto"
+    rigid_group: list | None = None
     tight: str | None = None
     tight_group: str | None = None
     body_group: list | None = None
@@ -49,7 +52,14 @@ class GarmentJob:
     allow_imperfect: bool = False
 
     def __post_init__(self):
+        if isinstance(self.garment, (str, Path)):  # one garment, named as text
+            object.__setattr__(self, "garment", [self.garment])
         check_values(self)
+
+    @property
+    def outfit(self):
+        """Several garments worn together."""
+        return len(self.garment) > 1
 
     @classmethod
     def from_args(cls, args):
@@ -60,7 +70,9 @@ class GarmentJob:
 @dataclass
 class PreparedGarment:
     """A garment job's inputs read, in one frame and checked (``bodies`` and ``skeletons`` per target), ``tight`` the
-    tight vertices (or None), ``units`` the units report, ``inputs`` every file read, ``outputs`` per target."""
+    tight vertices (or None), ``units`` the units report, ``inputs`` every file read, ``outputs`` per target: its
+    output file, or for an outfit a tuple of one per garment. ``garment`` is the garment, or the outfit's garments
+    joined into one mesh (``garments`` each of them, ``layers`` their order as positions)."""
 
     job: GarmentJob
     garment: object
@@ -72,6 +84,8 @@ class PreparedGarment:
     units: dict
     inputs: list
     outputs: list
+    garments: list = field(default_factory=list)
+    layers: list | None = None
 
 
 @dataclass
@@ -88,7 +102,8 @@ class GarmentRun:
 
 
 def read(job, targets=True):
-    """(source body, source skeleton, garment, target bodies, target skeletons) read from the job's files."""
+    """(source body, source skeleton, garments [one mesh per --garment], target bodies, target skeletons) read from
+    the job's files."""
     from .. import io
     from ..errors import ValidationError
 
@@ -97,7 +112,7 @@ def read(job, targets=True):
                               "--target-skeleton: give them in pairs")
     source = io.read(job.source_body, kind="mesh")
     skeleton = io.read(job.source_skeleton, kind="skeleton")
-    garment = io.read(job.garment, kind="mesh")
+    garment = [io.read(g, kind="mesh") for g in job.garment]
     if not targets:
         return source, skeleton, garment, [], []
     return (source, skeleton, garment, [io.read(b, kind="mesh") for b in job.target_body],
@@ -106,32 +121,91 @@ def read(job, targets=True):
 
 def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, make_folders=False):
     """The job's inputs in one frame, checked as every front end checks them, its tight vertices read, and its
-    outputs checked: :class:`PreparedGarment`."""
-    objs, units = checks.harmonize(job.units, [(job.garment, garment), (job.source_body, source),
+    outputs checked: :class:`PreparedGarment`. ``garment``: one mesh per ``--garment`` (or the one mesh)."""
+    from ..garment.outfit import join
+
+    garments = list(garment) if isinstance(garment, (list, tuple)) else [garment]
+    if len(garments) != len(job.garment):
+        from ..errors import ValidationError
+
+        raise ValidationError(f"{len(garments)} garment meshes for {len(job.garment)} --garment")
+    n = len(garments)
+    objs, units = checks.harmonize(job.units, [*zip(job.garment, garments), (job.source_body, source),
                                                (job.source_skeleton, skeleton), *zip(job.target_body, bodies),
                                                *zip(job.target_skeleton, skeletons)], note,
-                                   infer_from={i: "body" for i in (1, *range(3, 3 + len(bodies)))})
-    garment, source, skeleton = objs[:3]
-    bodies, skeletons = objs[3:3 + len(bodies)], objs[3 + len(bodies):]
+                                   infer_from={i: "body" for i in (n, *range(n + 2, n + 2 + len(bodies)))})
+    garments, (source, skeleton) = objs[:n], objs[n:n + 2]
+    bodies, skeletons = objs[n + 2:n + 2 + len(bodies)], objs[n + 2 + len(bodies):]
     checks.same_topology(source, job.target_body, bodies, "body")
     checks.groups([job.source_body], [source], job.body_group)
-    _check_bodies(job, source, skeleton, garment, bodies, skeletons)
-    inputs = [job.source_body, job.source_skeleton, job.garment, *job.target_body, *job.target_skeleton]
+    layers = _layers(job)
+    for path, g in zip(job.garment, garments):
+        _check_bodies(job, source, skeleton, g, bodies, skeletons, path)
+    checks.distinct_inputs(job.garment, "--garment")
+    garment = join(garments)[0]
+    _check_groups(job, garments)
+    inputs = [job.source_body, job.source_skeleton, *job.garment, *job.target_body, *job.target_skeleton]
     if job.tight:
         inputs.append(job.tight)
+    tight = _tight(job, garment)
     if job.output is None:  # computed, not written (the Blender operator makes objects of the results)
-        return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, _tight(job, garment), units,
-                               inputs, [None] * len(job.target_body))
-    outputs = paths.output_paths(job.output, job.garment, job.target_body)
-    paths.check_outputs(outputs, inputs, garment, job.garment, make_folders=make_folders)
+        return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs,
+                               [None] * len(job.target_body), garments, layers)
+    if job.outfit:
+        outputs = paths.outfit_paths(job.output, job.garment, job.target_body)
+        for g, path, outs in zip(garments, job.garment, zip(*outputs)):
+            paths.check_outputs(list(outs), inputs, g, path, make_folders=make_folders)
+    else:
+        outputs = paths.output_paths(job.output, job.garment[0], job.target_body)
+        paths.check_outputs(outputs, inputs, garment, job.garment[0], make_folders=make_folders)
     if not make_folders:  # (a batch checks what its rows write itself, and makes their folders as it writes)
         paths.check_reports((job.report, job.report_html), job.target_body, inputs)
         paths.check_binding_paths(job, inputs)
-    return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, _tight(job, garment), units, inputs,
-                           outputs)
+    return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs, outputs,
+                           garments, layers)
 
 
-def _check_bodies(job, source, skeleton, garment, bodies, skeletons):
+def _layers(job):
+    """``--layers`` as positions among the job's garments (each named by its file as given, or its file name or
+    stem), or None."""
+    from ..errors import ValidationError
+
+    if job.layers is None:
+        return None
+    if not job.outfit:
+        raise ValidationError("--layers is for several garments worn together (--garment A B ...)")
+    order = []
+    for name in job.layers:
+        hits = [i for i, g in enumerate(job.garment)
+                if str(name) in (str(g), Path(str(g)).name, Path(str(g)).stem)]
+        if len(hits) != 1:
+            raise ValidationError(f"--layers {name}: {'names no' if not hits else 'names more than one'} garment of "
+                                  f"--garment ({', '.join(Path(str(g)).name for g in job.garment)})")
+        if hits[0] in order:
+            raise ValidationError(f"--layers {name}: given twice")
+        order.append(hits[0])
+    return order
+
+
+def _check_groups(job, garments):
+    """--tight-group and --rigid-group name groups of some garment of the job."""
+    if not job.outfit:
+        checks.groups([job.garment[0]], garments, job.tight_group)
+    for option, names in (("--tight-group", [job.tight_group] if job.tight_group and job.outfit else []),
+                          ("--rigid-group", job.rigid_group or [])):
+        for name in names:
+            if not any(_has_group(g, name) for g in garments):
+                from ..errors import ValidationError
+
+                raise ValidationError(f"{option} {name}: no garment of {', '.join(map(str, job.garment))} has "
+                                      "that group")
+
+
+def _has_group(mesh, name):
+    return any(key in mesh.face_sets and mesh.face_sets[key].mask(name).any() for key in ("group", "object"))
+
+
+def _check_bodies(job, source, skeleton, garment, bodies, skeletons, garment_path):
     """Bodies are solids, every target skeleton has the source's bones, the garment is on the source body, the margin
     fits the body."""
     import numpy as np
@@ -143,8 +217,7 @@ def _check_bodies(job, source, skeleton, garment, bodies, skeletons):
     checks.solids(job.target_body, bodies)
     for path, skel in zip(job.target_skeleton, skeletons):
         check_same_bones(skeleton, skel, f"the source skeleton {job.source_skeleton}", str(path))
-    check_near(garment.V, source.V, str(job.garment), f"the source body {job.source_body}")
-    checks.groups([job.garment], [garment], job.tight_group)
+    check_near(garment.V, source.V, str(garment_path), f"the source body {job.source_body}")
     size = float(np.linalg.norm(np.ptp(source.V, axis=0)))
     if job.margin is not None and job.margin > size / 10:
         raise ValidationError(f"--margin {job.margin:g}: larger than a tenth of the source body {job.source_body} "
@@ -161,17 +234,18 @@ def _tight(job, garment):
     tight = read_tight(job.tight)
     if tight and (min(tight) < 0 or max(tight) >= garment.n_vertices):
         bad = next(v for v in tight if v < 0 or v >= garment.n_vertices)
-        raise FormatError(job.tight, f"tight vertex {bad} is not a vertex of the garment {job.garment} "
-                                     f"(0 to {garment.n_vertices - 1})")
+        raise FormatError(job.tight, f"tight vertex {bad} is not a vertex of the garment "
+                                     f"{', '.join(map(str, job.garment))} (0 to {garment.n_vertices - 1})")
     return tight
 
 
 def binding_inputs(prepared):
     """The files a garment binding is made from, with what was read from them (the tight file: digested only)."""
     job = prepared.job
+    more = {f"garment_{i + 1}": (path, None) for i, path in enumerate(job.garment) if i}
     return {"source_body": (job.source_body, prepared.source),
-            "source_skeleton": (job.source_skeleton, prepared.skeleton), "garment": (job.garment, prepared.garment),
-            **({"tight": (job.tight, None)} if job.tight else {})}
+            "source_skeleton": (job.source_skeleton, prepared.skeleton), "garment": (job.garment[0], prepared.garment),
+            **more, **({"tight": (job.tight, None)} if job.tight else {})}
 
 
 def bind(prepared, load_from=None):
@@ -182,8 +256,10 @@ def bind(prepared, load_from=None):
 
     job = prepared.job
     return obtain("garment", binding_inputs(prepared), binding_options(job),
-                  lambda: bind_garment(prepared.source, prepared.skeleton, prepared.garment, tight=prepared.tight,
-                                       tight_group=job.tight_group, margin=job.margin, body_group=job.body_group),
+                  lambda: bind_garment(prepared.source, prepared.skeleton, prepared.garments or prepared.garment,
+                                       tight=prepared.tight, tight_group=job.tight_group, margin=job.margin,
+                                       body_group=job.body_group, layers=prepared.layers, rigid=job.rigid,
+                                       rigid_group=job.rigid_group),
                   load_from=job.binding or load_from, save_to=job.save_binding, protect=prepared.inputs)
 
 
@@ -192,22 +268,48 @@ def onto(prepared, binding, i):
     units)."""
     job = prepared.job
     res = binding.apply(prepared.bodies[i], prepared.skeletons[i], iterations=job.iterations)
+    out = prepared.outputs[i]
     rep = dict(res.report, source_body=str(job.source_body), target_body=str(job.target_body[i]),
-               garment=str(job.garment), output=str(prepared.outputs[i]), units=prepared.units)
+               garment=[str(g) for g in job.garment] if job.outfit else str(job.garment[0]),
+               output=[str(o) for o in out] if isinstance(out, tuple) else str(out), units=prepared.units)
+    if job.outfit:
+        _name_garments(rep, job)
     return res, rep
 
 
+def _name_garments(rep, job):
+    """An outfit report's garments and pairs named by their files."""
+    names = [str(g) for g in job.garment]
+    for row, name in zip(rep.get("garments", []), names):
+        row["garment"] = name
+    for key in ("garment_pairs", "layer_order"):
+        for row in rep.get(key, []):
+            row["a"], row["b"] = names[row["a"]], names[row["b"]]
+
+
 def write(prepared, i, result):
-    """Write body ``i``'s output: (what its format could not hold, the writer's notes)."""
+    """Write body ``i``'s output (an outfit: one file per garment): (what the formats could not hold, the writers'
+    notes)."""
     import dataclasses
 
     from .. import io
 
-    garment = result.garment
-    if dict(garment.metadata) != dict(prepared.garment.metadata):  # a shared binding made from another units' input
-        garment = dataclasses.replace(garment, metadata=prepared.garment.metadata)
-    notes = []
-    lost = io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=notes)
+    if not prepared.job.outfit:
+        garment = result.garment
+        if dict(garment.metadata) != dict(prepared.garment.metadata):  # a shared binding made from another units'
+            garment = dataclasses.replace(garment, metadata=prepared.garment.metadata)  # input
+        notes = []
+        lost = io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=notes)
+        return lost, notes
+    lost, notes = [], []
+    V = result.garment.V
+    start = 0
+    for path, g in zip(prepared.outputs[i], prepared.garments):
+        mine = []
+        gone = io.write(path, g.with_points(V[start:start + g.n_vertices]), inputs=prepared.inputs, notes=mine)
+        start += g.n_vertices
+        lost += [f"{item} ({path})" for item in gone]
+        notes += [f"{path}: {item}" for item in mine]
     return lost, notes
 
 
@@ -215,7 +317,8 @@ def page(prepared, binding, items):
     """The report page of the results ``items`` [(label, body, result)]."""
     from ..report import garment_page
 
-    return garment_page(binding, items, title=f"{Path(prepared.job.garment).name}: garment transfer")
+    names = ", ".join(Path(str(g)).name for g in prepared.job.garment)
+    return garment_page(binding, items, title=f"{names}: {'outfit' if prepared.job.outfit else 'garment'} transfer")
 
 
 def label(path):
@@ -255,7 +358,8 @@ def run(job, *, note=None, say=None, bar=None):
             results.append(res)
             reports[str(path)] = rep
             step(label(path))
-    outputs = [(out, *write(prepared, i, res)) for i, (out, res) in enumerate(zip(prepared.outputs, results))]
+    outputs = [(", ".join(map(str, out)) if isinstance(out, tuple) else out, *write(prepared, i, res))
+               for i, (out, res) in enumerate(zip(prepared.outputs, results))]
     pages = finish(prepared, binding, results, reports)
     return GarmentRun(job, binding, results, reports, outputs, pages, time.perf_counter() - t0)
 

@@ -148,9 +148,21 @@ GARMENT = (
            help="target body; repeat with --target-skeleton for several"),
     Option("source_skeleton", ("--source-skeleton",), required=True, metavar="SS", role="read", binding=True),
     Option("target_skeleton", ("--target-skeleton",), required=True, many="append", metavar="TS", role="read"),
-    Option("garment", ("--garment",), required=True, metavar="G", role="read", binding=True,
-           help="garment fitted on the source body (a mesh)"),
-    OUTPUT,
+    Option("garment", ("--garment",), required=True, many="+", metavar="G", role="read", binding=True,
+           help="garment fitted on the source body (a mesh); several: an outfit, worn together, transferred as one "
+                "(each stays in its layer; -o a folder or a pattern with {garment})"),
+    Option("output", ("-o", "--output"), required=True, metavar="OUT", role="write",
+           help="output file; with several targets a folder or a pattern with {target}; with several garments a "
+                "folder or a pattern with {garment} (and {target})"),
+    Option("layers", ("--layers",), many="+", metavar="G", binding=True,
+           help="an outfit's garments from the inner to the outer layer (their files or file names, as given to "
+                "--garment): which lies over which wherever two meet (default: the source's order, region by "
+                "region)"),
+    Option("rigid", ("--rigid",), choices=("auto", "none"), default="auto", binding=True,
+           help="auto (default): stiff pieces (shoes, hats, helmets: compact and bulky) move as a whole, scaled, "
+                "bent only where the body forces it; none: every piece is cloth"),
+    Option("rigid_group", ("--rigid-group",), metavar="NAME", many="append", binding=True,
+           help="OBJ group of the garment whose pieces are rigid; repeat for several"),
     Option("tight", ("--tight",), metavar="FILE", role="read", binding=True,
            help="tight vertices: indices one a line, or a JSON list"),
     Option("tight_group", ("--tight-group",), metavar="NAME", binding=True,

@@ -42,6 +42,33 @@ def output_paths(pattern, asset_path, targets):
     return paths
 
 
+def outfit_paths(pattern, garments, targets):
+    """Output paths per target of an outfit, a tuple of one per garment: a pattern with ``{garment}`` (the garment's
+    file stem) and, for several targets, ``{target}``; or a folder (``garment_on_target.ext``).
+
+    >>> [[str(p) for p in t] for t in outfit_paths("out/{target}/{garment}.obj", ["a/shirt.obj", "jeans.obj"], ["b1.obj"])]
+    [['out/b1/shirt.obj', 'out/b1/jeans.obj']]
+    """
+    from ..io.common import split_object
+
+    assets = [Path(split_object(str(g))[0]) for g in garments]
+    stems = target_names([str(a) for a in assets])
+    names = target_names(targets)
+    out = Path(pattern)
+    if "{garment}" in pattern:
+        if len(targets) > 1 and "{target}" not in pattern:
+            raise OutputError(f"-o {pattern}: with {len(targets)} target bodies, the pattern needs {{target}} too")
+        paths = [tuple(Path(pattern.replace("{garment}", g).replace("{target}", t)) for g in stems) for t in names]
+    elif out.is_dir() or pattern.endswith(("/", "\\")):
+        paths = [tuple(out / f"{g}_on_{t}{a.suffix}" for g, a in zip(stems, assets)) for t in names]
+    else:
+        raise OutputError(f"-o {pattern}: with {len(garments)} garments, give a folder or a pattern with {{garment}}")
+    flat = [p for t in paths for p in t]
+    if len(set(flat)) != len(flat):
+        raise OutputError(f"-o {pattern}: several garments or targets map to the same output file")
+    return paths
+
+
 def target_names(targets):
     """A short unique name per target file: its stem, or folder_stem when stems repeat (one folder per body).
 

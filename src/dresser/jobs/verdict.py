@@ -35,9 +35,21 @@ def garment_failures(rep):
         what.append(f"{rep['penetrating_vertices']['final']} vertices inside the skin")
     if rep["body_garment_crossings"]["final"]:
         what.append(f"{rep['body_garment_crossings']['final']} body/garment edge-triangle crossings")
-    sx = rep["self_intersections"]
-    if sx["final"] > sx["source"]:
-        what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
+    if "garments" not in rep:
+        sx = rep["self_intersections"]
+        if sx["final"] > sx["source"]:
+            what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
+        return what
+    for g in rep["garments"]:  # an outfit: each garment, then each pair worn together
+        sx = g["self_intersections"]
+        if sx["final"] > sx["source"]:
+            what.append(f"{g.get('garment', 'a garment')}: {sx['final']} self-intersections where the source has "
+                        f"{sx['source']}")
+    for pair in rep.get("garment_pairs", []):
+        c = pair["crossings"]
+        if c["final"] > c["source"]:
+            what.append(f"{pair['a']} and {pair['b']}: {c['final']} crossings between them where the source has "
+                        f"{c['source']}")
     return what
 
 
@@ -62,7 +74,12 @@ def garment_summary(rep):
     """One line of a garment result's report."""
     pen, bg, sx = rep["penetrating_vertices"], rep["body_garment_crossings"], rep["self_intersections"]
     dev, dev1 = rep["normal_deviation_deg"], rep["normal_deviation_deg_step1"]
-    return (f"{rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
+    outfit = ""
+    if "garment_pairs" in rep:
+        c = [p["crossings"] for p in rep["garment_pairs"]]
+        outfit = (f"{len(rep['garments'])} garments; crossings between them {sum(x['final'] for x in c)} (source: "
+                  f"{sum(x['source'] for x in c)}); ")
+    return (f"{outfit}{rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
             f"{pen['source']}); body/garment crossings {bg['final']} (source: {bg['source']}); self-intersections "
             f"{sx['final']} (source: {sx['source']}); normal deviation median / p95 {dev['median']:.1f} / "
             f"{dev['p95']:.1f} deg (step 1: {dev1['median']:.1f} / {dev1['p95']:.1f}); min clearance "
