@@ -282,6 +282,54 @@ def test_a_garment_of_quads_and_ngons_under_a_rotated_parent_is_the_command_line
 
 
 @needs_bpy
+def test_an_outfit_of_selected_garments_is_the_command_lines_bit_for_bit(tmp_path, data):
+    """Issue 32: a suit and shoes selected together (a Targets collection in the panel, so the selection is the
+    outfit) are transferred as one outfit: an object per garment, each the command line's outfit output bit for
+    bit, one report on each with both garments and their pair."""
+    bodies = data / "bodies"
+    files = {"suit": f32(io.read(data / "garments/neutral_default/male_casualsuit04.obj")),
+             "shoes": f32(io.read(data / "garments/neutral_default/shoes02.obj")),
+             "body": f32(io.read(bodies / "neutral_default/body_skin.obj")),
+             "fem": f32(io.read(bodies / "female_avg/body_skin.obj")),
+             "rig": f32(io.read(bodies / "neutral_default/skeleton_default.json")),
+             "rig_fem": f32(io.read(bodies / "female_avg/skeleton_default.json"))}
+    for name, obj in files.items():
+        io.write(tmp_path / f"{name}.{'json' if name.startswith('rig') else 'obj'}", obj)
+    proc = dresser_cli("garment", "--garment", tmp_path / "suit.obj", tmp_path / "shoes.obj", "--source-body",
+                       tmp_path / "body.obj", "--source-skeleton", tmp_path / "rig.json", "--target-body",
+                       tmp_path / "fem.obj", "--target-skeleton", tmp_path / "rig_fem.json", "-o",
+                       str(tmp_path / "cli_{garment}.obj"))
+    assert proc.returncode == 0, proc.stderr
+    res = blender(tmp_path, """
+        import dresser.blender
+        from dresser import io
+        bs.empty_scene()
+        dresser.blender.register()
+        obj = {n: bs.mesh_object(n, io.read(n + ".obj")) for n in ("body", "fem", "suit", "shoes")}
+        obj.update({n: bs.armature_object(n, io.read(n + ".json")) for n in ("rig", "rig_fem")})
+        for body, arm in (("body", "rig"), ("fem", "rig_fem")):
+            obj[body].modifiers.new("Armature", "ARMATURE").object = obj[arm]
+        targets = bpy.data.collections.new("targets")
+        bpy.context.scene.collection.children.link(targets)
+        targets.objects.link(obj["fem"])
+        settings = bpy.context.scene.dresser
+        settings.targets, settings.source_body = targets, obj["body"]
+        for o in bpy.context.scene.objects:
+            o.select_set(o.name in ("suit", "shoes"))
+        bpy.context.view_layer.objects.active = obj["suit"]
+        assert bpy.ops.dresser.garment_transfer() == {"FINISHED"}
+        for n in ("suit", "shoes"):
+            np.save(n + ".npy", bs.local_points(bpy.data.objects[n + " on fem"]))
+        rep = json.loads(bpy.data.objects["shoes on fem"]["dresser_report"])
+        result(qa=rep["qa"], garments=[g["garment"] for g in rep["garments"]], pairs=len(rep["garment_pairs"]))
+    """)
+    assert res["qa"]["passed"] and res["garments"] == ["suit", "shoes"] and res["pairs"] == 1
+    for n in ("suit", "shoes"):
+        expect = io.read(tmp_path / f"cli_{n}.obj").V.astype(np.float32).astype(np.float64)
+        assert np.array_equal(np.load(tmp_path / f"{n}.npy"), expect), n
+
+
+@needs_bpy
 def test_a_target_head_is_read_as_blender_shows_it(tmp_path, data):
     """A target head whose shape comes from a shape key (the base head's data, the wide head as a key at 1.0) is
     read evaluated: the result is the command line's on the evaluated vertices Blender shows, not on the basis."""

@@ -148,3 +148,62 @@ def _within(binding):
     """Layer pairs within one garment."""
     L, owner = binding.layers, binding.owner
     return int((owner[L.vertex] == owner[binding.garment.F[L.face, 0]]).sum())
+
+
+@pytest.fixture(scope="module")
+def fine_suit(data, source):
+    """male_worksuit01 subdivided once (14519 vertices): a multi-layer suit at a finer resolution than the body."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from garment import subdivide
+
+    from dresser.garment import bind_garment
+
+    G = subdivide(_garment(data, "neutral_default", "male_worksuit01"))
+    return G, bind_garment(*source, G)
+
+
+@pytest.mark.parametrize("body", ["female_avg", "male_heavy"])
+def test_a_finer_layered_suit_crosses_itself_no_more_than_its_source(data, fine_suit, body):
+    """Issue 32.3: the contacts' penalty follows the garment's resolution, so a fine suit does not kink into the
+    layer beside it (at the former fixed weight: 344 and 242 self-intersections where the source has 227)."""
+    G, binding = fine_suit
+    tgt = io.read(data / f"bodies/{body}/body_skin.obj")
+    res = binding.apply(tgt, io.read(data / f"bodies/{body}/skeleton_default.json"))
+    ours, src = self_crossings(res.garment.V, G.F), self_crossings(G.V, G.F)
+    print(f"\nworksuit01 subdivided on {body}: self-intersections {ours} (source {src})")
+    assert ours <= src
+    assert sum(body_garment_crossings(tgt.V, tgt.F, res.garment.V, G.F)) == 0
+
+
+def test_a_batch_row_with_several_garments_writes_what_the_single_run_writes_and_resumes(data, tmp_path, capsys):
+    """An outfit in a batch row: the garment cell holds the garments separated by ';', the output a {garment}
+    pattern; every file is byte-identical to the single command's, and --resume skips the row."""
+    import csv
+
+    from dresser.cli import main
+
+    g = data / "garments/neutral_default"
+    b = data / "bodies"
+    with open(tmp_path / "jobs.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["kind", "source_body", "source_skeleton", "garment", "target_body",
+                                          "target_skeleton", "output"])
+        w.writeheader()
+        w.writerow({"kind": "garment", "source_body": b / "neutral_default/body_skin.obj",
+                    "source_skeleton": b / "neutral_default/skeleton_default.json",
+                    "garment": f"{g / 'male_casualsuit04.obj'};{g / 'shoes02.obj'}",
+                    "target_body": b / "female_avg/body_skin.obj",
+                    "target_skeleton": b / "female_avg/skeleton_default.json", "output": "fem/{garment}.obj"})
+    assert main(["batch", str(tmp_path / "jobs.csv"), "-o", str(tmp_path / "out")]) == 0, capsys.readouterr().err
+    code = main(["garment", "--source-body", str(b / "neutral_default/body_skin.obj"), "--source-skeleton",
+                 str(b / "neutral_default/skeleton_default.json"), "--garment", str(g / "male_casualsuit04.obj"),
+                 str(g / "shoes02.obj"), "--target-body", str(b / "female_avg/body_skin.obj"), "--target-skeleton",
+                 str(b / "female_avg/skeleton_default.json"), "-o", str(tmp_path / "single_{garment}.obj")])
+    assert code == 0
+    for name in ("male_casualsuit04", "shoes02"):
+        assert (tmp_path / f"out/fem/{name}.obj").read_bytes() == (tmp_path / f"single_{name}.obj").read_bytes()
+    assert "1 jobs: 1 ok" in capsys.readouterr().out
+    assert main(["batch", str(tmp_path / "jobs.csv"), "-o", str(tmp_path / "out"), "--resume"]) == 0
+    assert "0 ran, 1 skipped (resumed)" in capsys.readouterr().out

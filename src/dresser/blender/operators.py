@@ -56,6 +56,24 @@ def _targets(context, names, exclude, what):
     return objs
 
 
+def _garments(context, names, body):
+    """The garments of a transfer: the named ones (several: an outfit); else, with a Targets collection in the panel
+    (the selection is then free), every selected mesh but the source body, the active one first; else the active
+    object."""
+    if names.strip():
+        return _objects(names, "garment")
+    active = context.active_object
+    if context.scene.dresser.targets is not None:
+        chosen = sorted((o for o in context.selected_objects if o.type == "MESH" and o is not body and o is not active),
+                        key=lambda o: o.name)
+        objs = ([active] if active is not None and active is not body else []) + chosen
+        if objs:
+            return objs
+    if active is None:
+        raise DresserError("no garment: make the garment the active object or name it")
+    return [active]
+
+
 class _Job:
     """Shared execution: progress on the window manager, errors as one-line reports, the summary on the status bar."""
 
@@ -127,7 +145,9 @@ class DRESSER_OT_garment_transfer(_Job, bpy.types.Operator):
     bl_idname = "dresser.garment_transfer"
     bl_label = "Transfer Garment"
 
-    garment: StringProperty(name="Garment", description="Garment mesh (default: the active object)")
+    garment: StringProperty(name="Garment", description="Garment mesh, or several comma-separated: an outfit worn "
+                                                        "together (default: the active object; with a Targets "
+                                                        "collection in the panel, every selected mesh)")
     source_body: StringProperty(name="Source body", description="Default: the panel's")
     source_armature: StringProperty(name="Source armature",
                                     description="Default: the panel's, else the source body's rig")
@@ -139,15 +159,13 @@ class DRESSER_OT_garment_transfer(_Job, bpy.types.Operator):
     def execute(self, context):
         def job(progress):
             settings = context.scene.dresser
-            cloth = _one(self.garment, "garment") or context.active_object
-            if cloth is None:
-                raise DresserError("no garment: make the garment the active object or name it")
             body = _one(self.source_body, "source body") or settings.source_body
+            cloths = _garments(context, self.garment, body)
             if body is None:
-                raise DresserError(f"no source body for {cloth.name!r}: name it or pick it in the Dresser panel")
+                raise DresserError(f"no source body for {cloths[0].name!r}: name it or pick it in the Dresser panel")
             arm = (_one(self.source_armature, "source armature") or settings.source_armature
                    or run.target_armature(body))
-            targets = _targets(context, self.targets, {cloth, body}, "target bodies")
+            targets = _targets(context, self.targets, {*cloths, body}, "target bodies")
             if self.target_armatures.strip():
                 arms = _objects(self.target_armatures, "target armatures")
                 if len(arms) != len(targets):
@@ -155,8 +173,8 @@ class DRESSER_OT_garment_transfer(_Job, bpy.types.Operator):
                                        "per target, in the same order")
             else:
                 arms = [run.target_armature(t) for t in targets]
-            return run.garment(bpy.data, context.evaluated_depsgraph_get(), cloth, body, arm, targets, arms,
-                               iterations=self.iterations, progress=progress)
+            return run.garment(bpy.data, context.evaluated_depsgraph_get(), cloths if len(cloths) > 1 else cloths[0],
+                               body, arm, targets, arms, iterations=self.iterations, progress=progress)
 
         return self._run(context, job)
 

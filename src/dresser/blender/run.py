@@ -108,29 +108,38 @@ def target_armature(body):
 
 def garment(data, depsgraph, garment_obj, body_obj, armature_obj, target_objs, target_armatures, *, iterations=25,
             progress=None):
-    """Transfer ``garment_obj`` from ``body_obj`` (rigged by ``armature_obj``) onto every body of ``target_objs``
-    (rigged by ``target_armatures``, same bones by name). Returns [(new object, report, failures)]."""
+    """Transfer ``garment_obj`` (an object, or a list of objects worn together: an outfit, transferred as one) from
+    ``body_obj`` (rigged by ``armature_obj``) onto every body of ``target_objs`` (rigged by ``target_armatures``, same
+    bones by name). Returns [(new object, report, failures)]: per target, one per garment."""
     from ..jobs import GarmentJob, garment as steps
 
     progress = progress or (lambda label: None)
+    garment_objs = list(garment_obj) if isinstance(garment_obj, (list, tuple)) else [garment_obj]
     frame = Frame(body_obj)
     source = mesh_of(body_obj, frame, depsgraph)
     skel = skeleton_of(armature_obj, frame)
-    cloth = _asset(garment_obj, frame, "garment")
-    if not hasattr(cloth, "face_sizes"):
-        raise ValidationError(f"Blender object {garment_obj.name!r}: a garment must be a mesh")
+    cloths = [_asset(g, frame, "garment") for g in garment_objs]
+    for g, cloth in zip(garment_objs, cloths):
+        if not hasattr(cloth, "face_sizes"):
+            raise ValidationError(f"Blender object {g.name!r}: a garment must be a mesh")
     bodies = [mesh_of(t, frame, depsgraph) for t in target_objs]
     skels = [skeleton_of(a, frame, names=skel.names) for a in target_armatures]
+    names = [g.name for g in garment_objs]
     job = GarmentJob(source_body=body_obj.name, target_body=[t.name for t in target_objs],
                      source_skeleton=armature_obj.name, target_skeleton=[a.name for a in target_armatures],
-                     garment=garment_obj.name, output=None, iterations=iterations)
-    prepared = steps.prepare(job, source, skel, cloth, bodies, skels)
-    progress(f"binding {garment_obj.name}")
+                     garment=names, output=None, iterations=iterations)
+    prepared = steps.prepare(job, source, skel, cloths, bodies, skels)
+    progress(f"binding {', '.join(names)}")
     binding = steps.bind(prepared)
     out = []
     for i, obj in enumerate(target_objs):
         progress(f"transferring onto {obj.name}")
         res, rep = steps.onto(prepared, binding, i)
-        rep.update(source_body=body_obj.name, target_body=obj.name, garment=garment_obj.name)
-        out.append((obj, np.asarray(res.garment.V), rep, steps.failures(rep)))
-    return [_finish(data, garment_obj, obj, P, rep, failures, frame) for obj, P, rep, failures in out]
+        rep.update(source_body=body_obj.name, target_body=obj.name)
+        failures = steps.failures(rep)
+        start = 0
+        for g, cloth in zip(garment_objs, cloths):
+            P = np.asarray(res.garment.V[start:start + cloth.n_vertices])
+            start += cloth.n_vertices
+            out.append((g, obj, P, dict(rep), failures))
+    return [_finish(data, g, obj, P, rep, failures, frame) for g, obj, P, rep, failures in out]

@@ -36,7 +36,9 @@ from .result import GarmentResult
 from .shape import ConstrainedSolve
 
 W_RL, W_FIT = 0.05, 10.0  # default weights of E_rl and E_fit (E_shape has weight 1)
-RHO = 1.0  # contact penalty weight, relative to the shape stiffness of the row's vertices
+#: contact penalty weight relative to the shape stiffness of the row's vertices, times the square of the garment's
+#: mean edge over the body's (at most RHO_MAX): see contact_weight
+RHO, RHO_MAX = 0.07, 0.3
 
 
 def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
@@ -80,7 +82,7 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
                         binding.margin, tracker=tracker)
     if rigid_info:
         contacts.skin_only = stiff.placed_mask(rigid_info)
-    solver = ConstrainedSolve(system, start, d_b, d_q, contacts, binding.margin, rho=RHO)
+    solver = ConstrainedSolve(system, start, d_b, d_q, contacts, binding.margin, rho=contact_weight(binding))
     contacts.check_skin(start)
     solver.activate(np.flatnonzero(solver.violated()))
     solver.run(iterations, checkpoints=_checkpoints(iterations))
@@ -140,6 +142,25 @@ def _bent(stiff, info, placed, V):
         size = float(np.linalg.norm(np.ptp(placed[verts], axis=0))) or 1.0
         i["bent_vertices"] = int(np.count_nonzero(move > 1e-3 * size))  # moved by more than 0.1 % of its size
         i["bent_max"] = float(move.max()) / size
+
+
+def contact_weight(binding):
+    """(k,) the contact rows' penalty weight at every garment vertex, relative to its shape stiffness: ``RHO`` times
+    the square of the vertex's mean edge over the body's mean edge, at most ``RHO_MAX`` (per vertex, so the pieces
+    of an outfit at other resolutions each get their own). The shape stiffness of a vertex does not change when a
+    mesh is refined, but a push of one vertex against it then bends a smaller patch: at a fixed weight a finer
+    garment kinks under its contacts and folds into the layer beside it (a suit subdivided once crossed itself in
+    836-3171 new places after step 2 at the weight 1, in 13-33 at 0.1)."""
+    key = "contact_weight"
+    if key not in binding.cache:
+        E = binding.structure.segments
+        k = binding.garment.n_vertices
+        length = np.linalg.norm(binding.garment.V[E[:, 1]] - binding.garment.V[E[:, 0]], axis=1)
+        total = np.bincount(E.ravel(), weights=np.repeat(length, 2), minlength=k)
+        count = np.bincount(E.ravel(), minlength=k)
+        edge = np.where(count > 0, total / np.maximum(count, 1), binding.body_edge)
+        binding.cache[key] = np.minimum(RHO_MAX, RHO * (edge / binding.body_edge) ** 2)
+    return binding.cache[key]
 
 
 def _side_by_side(*jobs):

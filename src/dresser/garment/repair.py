@@ -37,7 +37,10 @@ def run_repairs(binding, V, selfx, bodyx, body, skin, body_N, tracker, outward):
     fixes = None
     for p in range(3):
         V, fold_fixes = smooth_folds(binding, V, selfx, skin, tracker)
+        V, apart = untangle(binding, V, selfx, outward, between=True)  # an outfit's garments first
         V, untangled = untangle(binding, V, selfx, outward)
+        if binding.owner is not None:
+            untangled["between_garments"] = apart
         if binding.parts.count:  # the repairs moved the hosts: the parts sit on them again
             G = binding.garment
             V, lifts = seat(binding.parts, G.V, binding.parts.place(G.V, V, G.F), G.F, binding.part_crossings,
@@ -103,14 +106,16 @@ def smooth_folds(binding, V, crossings, skin=None, tracker=None, rounds=8, rings
     return V, {"new_found": found_all, "folds_found": found, "vertices_smoothed": smoothed, "rounds": r + 1}
 
 
-def untangle(binding, V, crossings, outward, rounds=6):
+def untangle(binding, V, crossings, outward, rounds=6, between=False):
     """Push apart the layers that cross each other where the source does not. For every edge-triangle pair
     crossing on the target and not in the source, the outer of the two (farther from the body in the source)
     moves outward (``outward (k, 3)``: away from the body at every vertex) until the edge is back on the side of
     the triangle it had in the source, plus half the margin; the falloff spreads the move over its piece. Pairs
     whose source side and layer order disagree (no clear order) are left alone, and a round that leaves as many
     new crossings as it found is not taken (near the source's own intersections, where a crossing only moves, a
-    push often does not pay). Moving only outward never pushes cloth into the body.
+    push often does not pay). Moving only outward never pushes cloth into the body. ``between`` (an outfit): only
+    the crossings between two garments, a round taken when it leaves fewer of them and no more new crossings in all
+    (the garments' own crossings, a shoe's hundreds, do not decide whether the shoe and the trousers part).
 
     Returns (V, counts)."""
     F = binding.garment.F
@@ -120,10 +125,17 @@ def untangle(binding, V, crossings, outward, rounds=6):
     db = binding.body_distance
     R = binding.rings(2)
     e, tri, t = new_self_crossings(binding, V, crossings)
+    owner = binding.owner if between else None
+    if between and owner is None:
+        return V, {"new_found": 0, "pushed": 0, "rounds": 0}
+
+    def chosen(e, tri):
+        return owner[e[:, 0]] != owner[binding.garment.F[tri, 0]] if owner is not None else np.ones(e.shape[0], bool)
+
     for r in range(rounds):
         # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
-        far = ~(near_triangle(R, e[:, 0], F[tri]))
-        count = int(e.shape[0])
+        far = ~(near_triangle(R, e[:, 0], F[tri])) & chosen(e, tri)
+        count, total = int(far.sum()), int(e.shape[0])
         e, tri, t = e[far], tri[far], t[far]
         if r == 0:
             found = int(e.shape[0])
@@ -141,8 +153,8 @@ def untangle(binding, V, crossings, outward, rounds=6):
         if binding.owner is not None:  # between two garments: the outer garment of the pair moves, as a whole
             ge, gt = binding.owner[e[:, 0]], binding.owner[F[tri, 0]]
             outer = _outer_garments(binding)
-            between = ge != gt
-            edge_outer[between] = outer[ge[between], gt[between]]
+            across = ge != gt
+            edge_outer[across] = outer[ge[across], gt[across]]
         idx, moves = [], []
         u_e = outward[e].mean(axis=1)
         u_f = outward[F[tri]].mean(axis=1)
@@ -164,7 +176,8 @@ def untangle(binding, V, crossings, outward, rounds=6):
             break
         V_try = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
         e_try, tri_try, t_try = new_self_crossings(binding, V_try, crossings)
-        if e_try.shape[0] >= count:  # a push that tangles more than it frees is not taken
+        fewer = int(chosen(e_try, tri_try).sum()) < count if between else e_try.shape[0] < total
+        if not fewer or (between and e_try.shape[0] > total):  # a push that tangles more than it frees: not taken
             crossings.update(V)
             break
         V, e, tri, t = V_try, e_try, tri_try, t_try

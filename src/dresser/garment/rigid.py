@@ -1,23 +1,22 @@
 """Stiff garments and pieces that move as a whole: shoes, hats, helmets, glasses, a buckle the size of a fist.
 
-Solved as cloth, a shoe bends around the target's foot: its sole warps, its toe cap creases. A stiff thing may
-scale and move, not bend. A **rigid (stiff) piece** is a cluster of the garment's connected pieces (pieces of one garment
-closer than ``reach`` to each other are one cluster: a sole and its upper; the left and the right shoe are two):
+Solved as cloth, a shoe bends around the target's foot: its sole warps, its toe cap creases. A stiff thing may scale
+and move, not bend. A **stiff piece** is a cluster of one garment's connected pieces (pieces closer than ``reach`` to
+each other are one cluster: a sole and its upper; the left and the right shoe are two):
 
 - named: every cluster with a face in a ``--rigid-group``;
-- found by shape (``auto``): a compact, bulky cluster, at most ``max_size`` of the body's height across and whose
-  thinnest principal extent is at least ``min_bulk`` of its longest (a shoe, a hat, a helmet; not a sleeve, a
-  skirt, a belt, a collar band or a flat pocket) and that is not the whole of a garment of several clusters' size
-  class (a suit's jacket never passes the size test).
+- found by its shape (``auto``): compact and bulky, at most ``MAX_SIZE`` of the body's height across, its thinnest
+  principal extent at least ``MIN_BULK`` of its longest (a shoe, a hat, a helmet; never a suit, a sleeve, a skirt,
+  a belt, a collar band or a flat pocket).
 
 On a target (:meth:`RigidPieces.place`) each piece takes the scale and translation (no rotation: source and target
-share their pose) that best carry its source positions onto step 1's, refitted with the vertices that came inside the
-skin or nearer than the margin pulled out of it, so the piece clears the body as a whole where it can. Step 2 starts
-from that copy (:mod:`.apply`): the shape term is at rest there, and the real skin alone (not step 1's per-vertex
-references) holds the piece's vertices, so it bends only where the skin still comes through. An automatic piece whose
-step 1 is no scaled copy (a p95 residual above ``MAX_RESIDUAL`` of its size: the body under it changes shape, a bra on
-another chest) stays cloth on that target; a named piece is always placed. The report says which pieces were placed,
-their scale and how far the body made them bend.
+share their pose) that best carry its source positions onto step 1's, refitted with the vertices that came inside
+the skin or nearer than the margin pulled out of it, so the piece clears the body as a whole where it can. Step 2
+starts from that copy (:mod:`.apply`): the piece's shape term (``STIFFNESS`` times a cloth triangle's) is at rest
+there, and the real skin alone (not step 1's per-vertex references) holds its vertices, so it bends only where the
+skin still comes through. An automatic piece whose step 1 is no scaled copy (a p95 residual above ``MAX_RESIDUAL``
+of its size: the body under it changes shape, a bra on another chest) stays cloth on that target; a named piece is
+always placed. The report says which pieces were placed, their scale and how far the body made them bend.
 """
 
 from __future__ import annotations
@@ -31,6 +30,7 @@ from ..geometry.rigid_fit import scale_fit
 
 MAX_SIZE = 0.3  # largest diagonal of an automatic rigid piece, as a share of the body's height
 MIN_BULK = 0.25  # smallest ratio of its thinnest to its longest principal extent
+STIFFNESS = 10.0  # the shape term of a stiff piece's triangles, times their area: they give way less than cloth
 MAX_RESIDUAL = 0.05  # largest p95 distance of step 1 from the fitted scaled copy, as a share of the piece's diagonal
 
 
@@ -48,9 +48,9 @@ class RigidPieces:
         return len(self.pieces)
 
     def place(self, V_source, step1, V, clear=None, rounds=8):
-        """``V (k, 3)`` copied with every piece moved by its scale and translation onto ``step1``; returns (V, info) with info
-        one dict per piece: placed (bool), scale, residual_p95 (share of its diagonal), the vertices still too near
-        the body after the fit (``clear`` given).
+        """``V (k, 3)`` copied with every piece moved by its scale and translation onto ``step1``; returns (V, info),
+        info one dict per piece: placed (bool), scale, residual_p95 (share of its diagonal), the vertices still too
+        near the body after the fit (``clear`` given).
 
         ``clear(P) -> (q,) bool, (q, 3)``: the points of ``P`` inside the skin or nearer than the margin, and where
         each should be (the margin outside). The fit is then redone with those targets, heavily weighted, a few
@@ -83,9 +83,9 @@ class RigidPieces:
 
 
 def _clear_fit(A, B, fit, clear, rounds, weight=100.0):
-    """The scale-and-translation fit of ``A`` onto ``B`` redone with the points that ``clear`` finds too near the body pulled
-    to where it says (weighted ``weight`` times the others), keeping every target found so far, ``rounds`` times
-    at most; returns (the fitted points, how many are still too near)."""
+    """The scale-and-translation fit of ``A`` onto ``B`` redone with the points that ``clear`` finds too near the
+    body pulled to where it says (weighted ``weight`` times the others), keeping every target found so far,
+    ``rounds`` times at most; returns (the fitted points, how many are still too near)."""
     target = B.copy()
     w = np.ones(A.shape[0])
     bad, where = clear(fit)

@@ -78,7 +78,7 @@ class ShapeSystem:
     def _rebuild_unsaved(self):
         self.chol = self.ldl.factor(self.base_data)
 
-    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=()):
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=(), stiff=None):
         k = src_V.shape[0]
         m = F.shape[0]
         self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
@@ -93,23 +93,25 @@ class ShapeSystem:
         g[:, :3, :] = -Minv  # row j of M^-1 multiplies -(p~_j)
         g[:, 3, :] = Minv.sum(axis=1)
         self.g = g
-        a = 0.5 * self.area2
+        area = 0.5 * self.area2
+        # ``stiff (m,)``: a triangle's shape term weighs that many times its area (stiff pieces resist bending)
+        a = area if stiff is None else area * np.asarray(stiff, np.float64)
         self.a = a
-        self.area_total = float(a.sum())
+        self.area_total = float(area.sum())
         Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
         # the fourth vertex of a triangle appears in that triangle's term only: eliminate it (Schur complement)
         self.k44 = np.ascontiguousarray(Kt[:, 3, 3])
         self.k34 = np.ascontiguousarray(Kt[:, :3, 3])
         Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", self.k34, self.k34) / self.k44[:, None, None]
         L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
-        self.vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
+        self.vert_area = np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=k)
         self.is_tight = np.zeros(k, bool)
         if tight is not None and len(tight):
             self.is_tight[np.asarray(tight)] = True
         # trace(B_p) / 3: E_rl has two unit directions, E_fit one
         self.b = self.vert_area * (2.0 * w_rl + w_fit * self.is_tight) / 3.0
         # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
-        self.reg = 1e-9 * float(a.mean())
+        self.reg = 1e-9 * float(area.mean())
         self.L = L
         self.base = (L + sp.diags(self.b + self.reg)).tocsr()
         # the union of the base pattern and every contact row's (``rows``: (r, s) vertex slots of the rows that
@@ -312,13 +314,14 @@ class ConstrainedSolve:
     ``rho`` x the shape stiffness of their vertices) pulling each row's value toward its feasible value, with
     ADMM's scaled dual u (z = feasible value of c(x) + u, u += c(x) - z), so an active row is met exactly at
     convergence and the shape term smooths every correction. The matrix is refactored when rows join. Rows that are
-    not active cost nothing: no damping where nothing touches.
+    not active cost nothing: no damping where nothing touches. ``rho``: a number, or one per garment vertex.
     """
 
     def __init__(self, system, step1, d_b, d_q, contacts, margin, *, rho=1.0):
-        self.s, self.c, self.margin, self.rho = system, contacts, margin, rho
+        self.s, self.c, self.margin = system, contacts, margin
         self.state = _State(system, step1, d_b, d_q)
-        self.stiffness = system.L.diagonal()
+        self.stiffness = system.L.diagonal() * rho  # (a weight per vertex: the rows average it with the stiffness)
+        self.rho = 1.0
         self.active = np.zeros(0, np.int64)
         self.w = np.zeros(0)
         self.z = np.zeros((0, 3))

@@ -46,7 +46,8 @@ def outfit_paths(pattern, garments, targets):
     """Output paths per target of an outfit, a tuple of one per garment: a pattern with ``{garment}`` (the garment's
     file stem) and, for several targets, ``{target}``; or a folder (``garment_on_target.ext``).
 
-    >>> [[str(p) for p in t] for t in outfit_paths("out/{target}/{garment}.obj", ["a/shirt.obj", "jeans.obj"], ["b1.obj"])]
+    >>> outs = outfit_paths("out/{target}/{garment}.obj", ["a/shirt.obj", "jeans.obj"], ["b1.obj"])
+    >>> [[str(p) for p in t] for t in outs]
     [['out/b1/shirt.obj', 'out/b1/jeans.obj']]
     """
     from ..io.common import split_object
