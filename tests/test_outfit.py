@@ -106,8 +106,10 @@ def _cli(data, tmp_path, *extra):
 def test_cli_outfit_writes_a_file_per_garment_and_one_report_with_every_pair(data, tmp_path, capsys):
     suit, shoes = (str(data / f"garments/neutral_default/{n}.obj") for n in ("male_casualsuit04", "shoes02"))
     code = _cli(data, tmp_path, "--garment", suit, shoes, "-o", str(tmp_path / "{garment}_on_heavy.obj"),
-                "--report", str(tmp_path / "r.json"))
+                "--report", str(tmp_path / "r.json"), "--report-html", str(tmp_path / "r.html"))
     assert code == 0, capsys.readouterr().err
+    page = (tmp_path / "r.html").read_text()  # each garment its own layer, and where they cross marked
+    assert all(f'"{layer}"' in page for layer in ("res-garment-1", "res-garment-2", "src-garment-2", "res-between-x"))
     rep = json.loads((tmp_path / "r.json").read_text())
     assert [g["garment"] for g in rep["garments"]] == [suit, shoes]
     assert rep["garment_pairs"][0]["a"] == suit and rep["garment_pairs"][0]["b"] == shoes

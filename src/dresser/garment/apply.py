@@ -74,8 +74,10 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     start, rigid_info = step1, []
     if stiff is not None and stiff.count:
         start, rigid_info = stiff.place(binding.garment.V, step1, step1, clear=_clearance(skin, binding.margin))
-    tracker = InsideTracker(skin, start)
-    step1_inside = int(InsideTracker(skin, step1).ins.sum()) if rigid_info else int(tracker.ins.sum())
+    tracker = InsideTracker(skin, step1)
+    step1_inside = int(tracker.ins.sum())
+    if rigid_info:
+        tracker(start)  # (only the stiff pieces moved: only they are tested again)
     timings["skin_index"] = time.perf_counter() - t
     t = time.perf_counter()
     contacts = Contacts(binding.coverage, binding.layers, binding.garment.F, target_body.V, body_N, (p_m, d_q),
@@ -119,12 +121,36 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
 
 def _clearance(skin, margin):
     """``clear(P)`` for :meth:`~dresser.garment.rigid.RigidPieces.place`: the points inside ``skin`` or within the
-    margin of it, and the points the margin (and a half) outside it, straight out."""
+    margin of it, and the points the margin (and a half) outside it, straight out. Called on one piece a few times
+    as its fit moves it a little: a point is measured again only where it may have come near the skin since it was
+    last measured (it moved farther than its distance less twice the margin), so the rounds cost a fraction of the
+    first."""
     from ..geometry.pushout import way_out
 
+    last = {}
+
     def clear(P):
-        ins = skin.inside(P)
-        C, d, u = way_out(skin, P, ins)
+        n = P.shape[0]
+        if last.get("n") != n:
+            last.update(n=n, P=None)
+        if last["P"] is None:
+            side = near = np.arange(n)
+            ins, d, C, u = np.zeros(n, bool), np.full(n, np.inf), np.zeros((n, 3)), np.zeros((n, 3))
+            at = P.copy()  # where each point's side of the skin was last tested
+        else:
+            ins, d, C, u, at = (last[k].copy() for k in ("ins", "d", "C", "u", "at"))
+            moved = np.linalg.norm(P - last["P"], axis=1)
+            near = np.flatnonzero(ins | (moved >= d - 2.0 * margin))  # its distance may now be under the margin
+            side = np.flatnonzero(np.linalg.norm(P - at, axis=1) >= last["d_at"])  # it may have crossed the skin
+            near = np.union1d(near, side)
+        if side.size:
+            ins[side] = skin.inside(P[side])
+            at[side] = P[side]
+        if near.size:
+            C[near], d[near], u[near] = way_out(skin, P[near], ins[near])
+        d_at = last.get("d_at", np.full(n, np.inf)).copy() if last["P"] is not None else d.copy()
+        d_at[side] = d[side]
+        last.update(P=P.copy(), ins=ins, d=d, C=C, u=u, at=at, d_at=d_at)
         bad = ins | (d < margin)
         return bad, C + 1.5 * margin * u
 

@@ -89,7 +89,16 @@ def qa_report(binding, V, step1, skin, d_q, energies, fixes, layer_fixes, contac
         report["garments"], report["garment_pairs"] = breakdown(binding, V, cr_self, cr_body, checks["final_in"],
                                                                 bad_layers, before_keys)
         report["layer_order"] = layer_order(binding)
+        spots["between_garments"] = between_points(binding.owner, binding.garment.F, V, cr_self)
     return report, spots
+
+
+def between_points(owner, F, V, self_cr):
+    """(q, 3) points where an outfit's garments cross each other (an edge of one through a triangle of another)."""
+    e, tri = self_cr.pairs()
+    t = np.concatenate([self_cr.a_t, self_cr.b_t])
+    across = owner[e[:, 0]] != owner[F[tri, 0]] if e.size else np.zeros(0, bool)
+    return _crossing_points(V, e[across], t[across])
 
 
 def _min_clearance(skin, V, inside, lower_bound, first=256):

@@ -318,7 +318,8 @@ def page(prepared, binding, items):
     from ..report import garment_page
 
     names = ", ".join(Path(str(g)).name for g in prepared.job.garment)
-    return garment_page(binding, items, title=f"{names}: {'outfit' if prepared.job.outfit else 'garment'} transfer")
+    return garment_page(binding, items, title=f"{names}: {'outfit' if prepared.job.outfit else 'garment'} transfer",
+                        names=list(prepared.job.garment))
 
 
 def label(path):

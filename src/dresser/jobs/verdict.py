@@ -40,16 +40,19 @@ def garment_failures(rep):
         if sx["final"] > sx["source"]:
             what.append(f"{sx['final']} self-intersections where the source has {sx['source']}")
         return what
-    for g in rep["garments"]:  # an outfit: each garment, then each pair worn together
+    def name(x):  # a job names its garments by their files; a Python call's report numbers them from 1
+        return f"garment {x + 1}" if isinstance(x, int) else str(x)
+
+    for i, g in enumerate(rep["garments"]):  # an outfit: each garment, then each pair worn together
         sx = g["self_intersections"]
         if sx["final"] > sx["source"]:
-            what.append(f"{g.get('garment', 'a garment')}: {sx['final']} self-intersections where the source has "
+            what.append(f"{name(g.get('garment', i))}: {sx['final']} self-intersections where the source has "
                         f"{sx['source']}")
     for pair in rep.get("garment_pairs", []):
         c = pair["crossings"]
         if c["final"] > c["source"]:
-            what.append(f"{pair['a']} and {pair['b']}: {c['final']} crossings between them where the source has "
-                        f"{c['source']}")
+            what.append(f"{name(pair['a'])} and {name(pair['b'])}: {c['final']} crossings between them where the "
+                        f"source has {c['source']}")
     return what
 
 

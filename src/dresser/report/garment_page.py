@@ -9,11 +9,12 @@ from ..geometry.normals import face_normals
 from ..geometry.surface import Surface
 from .measures import angles, per_vertex_mean, signed_clearance
 from .page import Layer, Page, Result, clearance_coloring, degrees_coloring, ratio_coloring
-from .palette import BODY, CLOTH_THROUGH, GARMENT, INSIDE, SKIN_THROUGH, STEP1
+from .palette import BODY, CLOTH_THROUGH, GARMENT, GARMENT_THROUGH, INSIDE, SKIN_THROUGH, STEP1
 
 
-def garment_page(binding, results, *, title="dresser garment transfer"):
-    """Page for a garment on its source body and its transfers ``results`` = [(label, target_body, GarmentResult)]."""
+def garment_page(binding, results, *, title="dresser garment transfer", names=None):
+    """Page for a garment on its source body and its transfers ``results`` = [(label, target_body, GarmentResult)];
+    an outfit's garments each in a colour of their own (``names``: theirs, in order)."""
     G = binding.garment
     body = binding.source_body
     page = Page(title, "Source body and garment on the left, each target body with the transferred garment on the "
@@ -23,7 +24,7 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
                        "source they show what the source fit itself does.")
     page.source_label = "source body"
     page.source.append(Layer("src-body", "source body", "mesh", body.V, body.F, BODY, skin=True))
-    page.source.append(Layer("src-garment", "source garment", "mesh", G.V, G.F, GARMENT))
+    page.source += _garment_layers(binding, "src-garment", "source garment", G.V, {}, names)
     src_spots = binding.source_points
     page.source.append(Layer("src-body-x", f"skin through cloth ({len(src_spots['body_crossings'])})", "points",
                              src_spots["body_crossings"], color=SKIN_THROUGH, size=6))
@@ -44,18 +45,22 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
         l1 = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
         ratio = np.where(l0 > 0, l1 / np.where(l0 > 0, l0, 1), 1.0)
         inside = np.flatnonzero(clearance < 0)
-        garment = Layer("res-garment", "transferred garment", "mesh", V, G.F, GARMENT)
-        garment.values = {"clearance": clearance, "deviation": per_vertex_mean(V.shape[0], G.F, dev),
-                          "length": per_vertex_mean(V.shape[0], E, ratio)}
+        values = {"clearance": clearance, "deviation": per_vertex_mean(V.shape[0], G.F, dev),
+                  "length": per_vertex_mean(V.shape[0], E, ratio)}
+        garment = _garment_layers(binding, "res-garment", "transferred garment", V, values, names)
         spots = res.spots
         body_x = spots.get("body_crossings", np.zeros((0, 3)))
         self_x = spots.get("self_intersections", np.zeros((0, 3)))
-        layers = [Layer("tgt-body", "target body", "mesh", target.V, target.F, BODY, skin=True), garment,
+        layers = [Layer("tgt-body", "target body", "mesh", target.V, target.F, BODY, skin=True), *garment,
                   Layer("res-inside", f"inside the skin ({inside.size})", "points", V[inside], color=INSIDE, size=7),
                   Layer("res-body-x", f"skin through cloth ({len(body_x)})", "points", body_x, color=SKIN_THROUGH,
                         size=7),
                   Layer("res-self-x", f"cloth through cloth ({len(self_x)})", "points", self_x, color=CLOTH_THROUGH,
                         size=7)]
+        if "between_garments" in spots:  # an outfit: where its garments cross each other
+            between = spots["between_garments"]
+            layers.append(Layer("res-between-x", f"garment through garment ({len(between)})", "points", between,
+                                color=GARMENT_THROUGH, size=8))
         hists = [("normal deviation from the source (final)", "degrees", dev, None)]
         if res.step1 is not None:
             step1 = np.asarray(res.step1, np.float64)
@@ -82,5 +87,52 @@ def garment_page(binding, results, *, title="dresser garment transfer"):
             ("tight vertices / fit residual", f"{rep['tight_vertices']} / {rep['tight_fit_residual']:.3g}"),
             ("seconds (bind + apply)", round(sum(rep["timings_s"].values()), 3)),
         ]
+        headline += _outfit_lines(rep)
         page.results.append(Result(label, layers, headline, rep, hists))
     return page
+
+
+def _garment_layers(binding, key, label, V, values, names):
+    """The garment as one layer, or an outfit as one layer per garment (its own vertices and colour)."""
+    G = binding.garment
+    if binding.owner is None:
+        return [Layer(key, label, "mesh", V, G.F, GARMENT, values=values)]
+    from pathlib import Path
+
+    from .palette import OUTFIT
+
+    out = []
+    for i in range(int(binding.owner.max()) + 1):
+        verts = np.flatnonzero(binding.owner == i)
+        local = np.full(G.n_vertices, -1, np.int64)
+        local[verts] = np.arange(verts.size)
+        F = local[G.F[binding.owner[G.F[:, 0]] == i]]
+        name = Path(str(names[i])).stem if names and i < len(names) else f"garment {i + 1}"
+        out.append(Layer(f"{key}-{i + 1}", f"{label}: {name}", "mesh", V[verts], F, OUTFIT[i % len(OUTFIT)],
+                         values={k: v[verts] for k, v in values.items()}))
+    return out
+
+
+def _outfit_lines(rep):
+    """Headline rows of an outfit (per garment, per pair) and of its stiff pieces."""
+    from pathlib import Path
+
+    def name(x):
+        return Path(str(x)).name
+
+    rows = []
+    for g in rep.get("garments", []):
+        sx, dev = g["self_intersections"], g["normal_deviation_deg"]
+        rows.append((f"{name(g.get('garment', '?'))}: self-intersections final / source, inside, p95 deviation",
+                     f"{sx['final']} / {sx['source']}, {g['inside_skin']}, {dev['p95']:.3g} deg"))
+    for p in rep.get("garment_pairs", []):
+        c, lp = p["crossings"], p["layer_pairs"]
+        rows.append((f"{name(p['a'])} + {name(p['b'])}: crossings final / before repair / source, layer pairs "
+                     "violated / kept", f"{c['final']} / {c.get('before_repair', '-')} / {c['source']}, "
+                                       f"{lp.get('violated', '-')} / {lp['pairs']}"))
+    for i, piece in enumerate(rep.get("rigid_pieces", [])):
+        rows.append((f"stiff piece {i + 1} ({piece['vertices']} vertices): placed, scale, bent",
+                     f"{'yes' if piece['placed'] else 'no (cloth)'}, {piece['scale']:.3f}, "
+                     f"{piece.get('bent_vertices', 0)} vertices up to {100 * piece.get('bent_max', 0):.1f} % of its "
+                     "size"))
+    return rows
