@@ -24,9 +24,24 @@ import fuzz  # noqa: E402 (the forging helpers and the campaign)
 
 @pytest.fixture(scope="module")
 def cases(tmp_path_factory):
-    """Strands and cards on a sphere head, and the fedora on the bundled neutral body, each bound and saved."""
+    """Strands and cards on a sphere head, the fedora on the bundled neutral body and an outfit (the fedora and
+    shoes), each bound and saved."""
     made = fuzz.binding_cases(tmp_path_factory.mktemp("cases"))
     return {c["name"]: c for c in made}
+
+
+def _out(tmp_path, name, case):
+    """Where a case writes: a file, or for an outfit a folder (made, its path with a trailing separator)."""
+    if case["ext"] == "/":
+        (tmp_path / name).mkdir(exist_ok=True)
+        return str(tmp_path / name) + "/"
+    return tmp_path / f"{name}{case['ext']}"
+
+
+def _written(out):
+    """Whether a run wrote its output (a folder: any file in it)."""
+    out = Path(out)
+    return any(out.iterdir()) if out.is_dir() else out.exists()
 
 
 def _run(case, binding, out):
@@ -40,10 +55,10 @@ def _refused(case, data, tmp_path, name="damaged.npz"):
     """(the binding's path, the one line a run with it printed): refused with status 2, nothing written."""
     path = tmp_path / name
     path.write_bytes(data)
-    out = tmp_path / f"out{case['ext']}"
+    out = _out(tmp_path, "out", case)
     status, lines = _run(case, path, out)
     assert status == 2 and len(lines) == 1, (status, lines)
-    assert not out.exists()
+    assert not _written(out)
     return path, lines[0]
 
 
@@ -70,9 +85,9 @@ def _with_array(case, name, change):
 
 def test_an_untouched_binding_gives_the_fresh_result(cases, tmp_path):
     for case in cases.values():
-        out = tmp_path / f"{case['name']}{case['ext']}"
+        out = _out(tmp_path, case["name"], case)
         assert _run(case, case["binding"], out) == (0, [])
-        assert out.read_bytes() == case["reference"]
+        assert fuzz._output_bytes(out) == case["reference"]
 
 
 @pytest.mark.parametrize("value, why", [

@@ -209,3 +209,24 @@ def test_a_batch_row_with_several_garments_writes_what_the_single_run_writes_and
     assert "1 jobs: 1 ok" in capsys.readouterr().out
     assert main(["batch", str(tmp_path / "jobs.csv"), "-o", str(tmp_path / "out"), "--resume"]) == 0
     assert "0 ran, 1 skipped (resumed)" in capsys.readouterr().out
+
+
+def test_an_outfit_binding_saved_and_loaded_gives_the_same_bytes_and_is_checked(data, tmp_path, capsys):
+    """An outfit's saved binding (the joined garment, the owner of every vertex, the stiff pieces) is loaded back by
+    a run with the same garments and gives the same files; a run with other garments or another layer order is
+    refused in one line."""
+    suit, shoes = (str(data / f"garments/neutral_default/{n}.obj") for n in ("male_casualsuit04", "shoes02"))
+    binding = str(tmp_path / "b.npz")
+    assert _cli(data, tmp_path, "--garment", suit, shoes, "-o", str(tmp_path / "a_{garment}.obj"), "--save-binding",
+                binding) == 0
+    assert _cli(data, tmp_path, "--garment", suit, shoes, "-o", str(tmp_path / "b_{garment}.obj"), "--binding",
+                binding) == 0
+    for name in ("male_casualsuit04", "shoes02"):
+        assert (tmp_path / f"a_{name}.obj").read_bytes() == (tmp_path / f"b_{name}.obj").read_bytes()
+    capsys.readouterr()
+    for extra, line in ((["--garment", suit], "was made with a garment 2, which this run does not give"),
+                        (["--garment", suit, shoes, "--layers", "shoes02", "male_casualsuit04"],
+                         "was made with layers None")):
+        assert _cli(data, tmp_path, *extra, "-o", str(tmp_path / "c_{garment}.obj"), "--binding", binding) == 2
+        err = capsys.readouterr().err
+        assert line in err and len(err.strip().splitlines()) == 1

@@ -693,19 +693,43 @@ def binding_cases(workdir):
                data / "bodies/neutral_default/skeleton_default.json", "--garment",
                data / "garments/neutral_default/fedora.obj", "--target-body", data / "bodies/female_avg/body_skin.obj",
                "--target-skeleton", data / "bodies/female_avg/skeleton_default.json"]
+    outfit = list(garment)
+    outfit.insert(outfit.index("--garment") + 2, data / "garments/neutral_default/shoes02.obj")
     cases = []
     for name, kind, argv, ext in (("strands", "hair", hair + ["--hair", workdir / "strands.tfx"], ".tfx"),
                                   ("cards", "hair", hair + ["--hair", workdir / "cards.obj"], ".obj"),
-                                  ("fedora", "garment", garment, ".obj")):
+                                  ("fedora", "garment", garment, ".obj"),
+                                  ("outfit", "garment", outfit, "/")):  # a folder: a file per garment
         argv = [str(a) for a in argv]
-        binding, out = workdir / f"{name}.npz", workdir / f"{name}-reference{ext}"
+        binding, out = workdir / f"{name}.npz", Path(str(workdir / f"{name}-reference") + ext)
+        if ext == "/":
+            out.mkdir(exist_ok=True)
         with contextlib.redirect_stdout(_io.StringIO()), contextlib.redirect_stderr(_io.StringIO()):
-            status = main(["-q", *argv, "-o", str(out), "--save-binding", str(binding)])
+            status = main(["-q", *argv, "-o", str(out) + ("/" if ext == "/" else ""), "--save-binding",
+                           str(binding)])
         if status != 0:
             raise RuntimeError(f"the {name} case does not bind (status {status})")
         cases.append({"name": name, "kind": kind, "argv": argv, "binding": str(binding), "ext": ext,
-                      "reference": out.read_bytes()})
+                      "reference": _output_bytes(out)})
     return cases
+
+
+def _output_bytes(out):
+    """The bytes of an output: a file's, or a folder's files one after another (sorted by name)."""
+    out = Path(out)
+    if out.is_dir():
+        return b"".join(p.read_bytes() for p in sorted(out.iterdir()) if p.is_file())
+    return out.read_bytes()
+
+
+def _remove_output(out):
+    out = Path(out)
+    if out.is_dir():
+        for p in out.iterdir():
+            p.unlink()
+        out.rmdir()
+    elif out.exists():
+        out.unlink()
 
 
 def binding_trace(case):
@@ -719,6 +743,17 @@ def binding_trace(case):
               "garment": ("--garment", "mesh")})
     inputs = {n: io.read(a[a.index(opt) + 1], kind=kind, **({} if kind else {"prefer": "curves"}))
               for n, (opt, kind) in names.items()}
+    if case["kind"] == "garment":  # an outfit: every garment after --garment, joined as the job joins them
+        from dresser.garment.outfit import join
+
+        i = a.index("--garment") + 1
+        files = []
+        while i < len(a) and not a[i].startswith("--"):
+            files.append(a[i])
+            i += 1
+        garments = [io.read(f, kind="mesh") for f in files]
+        inputs["garment"] = join(garments)[0]
+        inputs.update({f"garment_{j + 1}": g for j, g in enumerate(garments) if j})
     z, buf, name = binding_file._open(case["binding"])
     with z:
         meta = binding_file._meta(z, name)
@@ -1122,6 +1157,8 @@ def _binding_worker():
     os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
     for line in sys.stdin:
         job = json.loads(line)
+        if job["output"].endswith("/"):  # an outfit's folder
+            Path(job["output"]).mkdir(exist_ok=True)
         with _captured_stderr() as err:
             try:
                 status = main(["-q", *job["argv"], "-o", job["output"], "--binding", job["binding"]])
@@ -1130,12 +1167,13 @@ def _binding_worker():
             except BaseException as e:  # noqa: BLE001 - a leak is what this looks for
                 status = f"raised {type(e).__name__}: {e}"
         result = Path(job["output"])
+        folder = job["output"].endswith("/")
+        made = result.exists() and (not folder or any(result.iterdir()))
+        size = (sum(p.stat().st_size for p in result.iterdir()) if folder else result.stat().st_size) if made else 0
         verdict = {"status": status, "stderr": err.getvalue()[-3000:],
-                   "output": result.read_bytes().hex() if result.exists() and result.stat().st_size < 50_000_000
-                   else None, "left": result.exists(),
+                   "output": _output_bytes(result).hex() if made and size < 50_000_000 else None, "left": made,
                    "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-        if result.exists():
-            result.unlink()
+        _remove_output(result)
         out.write(json.dumps(verdict) + "\n")
         out.flush()
 
@@ -1199,7 +1237,7 @@ def binding_campaign(count, seed, findings=None, workers=2, cases=None, quiet=Fa
             for j, (label, flavour, data) in enumerate(binding_variants(case, share, seed + i)):
                 jobs.append({"case": case["name"], "label": label, "flavour": flavour, "data": data,
                              "argv": case["argv"], "binding": str(scratch / f"{case['name']}-{j:04d}.npz"),
-                             "output": str(scratch / f"{case['name']}-{j:04d}-out{case['ext']}")})
+                             "output": str(scratch / f"{case['name']}-{j:04d}-out") + case["ext"]})
         by_name = {c["name"]: c for c in cases}
         summary = {"variants": len(jobs), "seed": seed, "status": {}, "flavours": {}, "findings": []}
         pool = [_BindingWorker() for _ in range(max(1, workers))]

@@ -4,7 +4,8 @@ pair and MakeHuman's fits of both, each garment's own guarantees, stiff pieces' 
     python tools/outfit_qa.py DATA [--outfits suit+shoes02+fedora ...]
 
 DATA holds bodies/<body>/{body_skin.obj,skeleton_default.json} and garments/<body>/<garment>.obj (the layout of the
-shared data and of tests/data); neutral_default is the source.
+shared data and of tests/data); the source is neutral_default (``--source`` another body: MakeHuman's fits on it
+become the source garments).
 """
 
 from __future__ import annotations
@@ -41,17 +42,20 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", type=Path)
     ap.add_argument("--outfits", nargs="+", default=DEFAULT)
-    ap.add_argument("--bodies", nargs="+", default=["female_avg", "male_avg", "male_heavy"])
+    ap.add_argument("--bodies", nargs="+", default=None, help="targets (default: every other body of the three)")
+    ap.add_argument("--source", default="neutral_default")
     args = ap.parse_args()
     D = args.data
-    src = io.read(D / "bodies/neutral_default/body_skin.obj")
-    skel = io.read(D / "bodies/neutral_default/skeleton_default.json")
+    src = io.read(D / f"bodies/{args.source}/body_skin.obj")
+    skel = io.read(D / f"bodies/{args.source}/skeleton_default.json")
+    if args.bodies is None:
+        args.bodies = [b for b in ("female_avg", "male_avg", "male_heavy", "neutral_default") if b != args.source]
     bodies = {b: (io.read(D / f"bodies/{b}/body_skin.obj"), io.read(D / f"bodies/{b}/skeleton_default.json"))
               for b in args.bodies}
     worse_src = worse_mh = runs = fails = 0
     for outfit in args.outfits:
         names = outfit.split("+")
-        G = [io.read(D / f"garments/neutral_default/{n}.obj") for n in names]
+        G = [io.read(D / f"garments/{args.source}/{n}.obj") for n in names]
         source = pairs([g.V for g in G], G)
         t = time.perf_counter()
         binding = bind_garment(src, skel, G)

@@ -131,7 +131,7 @@ class GarmentBinding:
 
 
 def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_group=None, margin=None,
-                 body_group=None, layers=None, rigid="auto", rigid_group=None):
+                 body_group=None, layers=None, rigid="auto", rigid_group=None, owner=None):
     """Bind a garment fitted on ``source_body`` (with ``source_skeleton``) once; apply it to many bodies.
 
     Parameters
@@ -147,6 +147,9 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         (:mod:`.rigid`).
     rigid_group : str or list of str, optional
         Groups of the garment whose pieces are rigid (with ``rigid='none'`` too).
+    owner : (k,) int array, optional
+        With ``garment`` an outfit already joined into one mesh (:func:`~dresser.garment.outfit.join`): the garment
+        of every vertex.
     tight : sequence of int, optional
         Garment vertices that must hug the body (E_fit).
     tight_group : str, optional
@@ -169,8 +172,17 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
         raise ValidationError("the garment must be a mesh (or a list of meshes: an outfit)")
     if rigid not in ("auto", "none"):
         raise ValidationError(f"rigid must be 'auto' or 'none', got {rigid!r}")
-    order = _layer_order(layers, len(garments))
-    garment, owner = join(garments)
+    if owner is not None:
+        if len(garments) != 1:
+            raise ValidationError("owner is for an outfit already joined into one mesh")
+        owner = np.asarray(owner, np.int64)
+        if owner.shape != (garments[0].n_vertices,) or (owner.size and (owner.min() < 0 or np.any(np.diff(owner) < 0))):
+            raise ValidationError("owner must give every vertex of the joined garment its garment, in order")
+        garment, n_garments = garments[0], int(owner.max()) + 1 if owner.size else 1
+    else:
+        garment, owner = join(garments)
+        n_garments = len(garments)
+    order = _layer_order(layers, n_garments)
     from ..kernels import available
 
     available()  # the garment's step 2 runs the compiled kernels: started now, so every check may use them
@@ -235,7 +247,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
                              (np.sort(crossing_keys(src_self, garment.n_vertices, G_F.shape[0])), src_self.count),
                              src_body, qa_spots(source_body.V, garment.V, src_body_cr, src_self),
                              crossings_per_part(parts, garment.V, G_F), body_F, body_skin,
-                             owner if len(garments) > 1 else None, stiff,
+                             owner if n_garments > 1 else None, stiff,
                              systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
     return binding
 

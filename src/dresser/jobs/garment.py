@@ -86,6 +86,7 @@ class PreparedGarment:
     outputs: list
     garments: list = field(default_factory=list)
     layers: list | None = None
+    owner: object = None  # (k,) the garment of every vertex of ``garment`` (an outfit)
 
 
 @dataclass
@@ -142,7 +143,7 @@ def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, mak
     for path, g in zip(job.garment, garments):
         _check_bodies(job, source, skeleton, g, bodies, skeletons, path)
     checks.distinct_inputs(job.garment, "--garment")
-    garment = join(garments)[0]
+    garment, owner = join(garments)
     _check_groups(job, garments)
     inputs = [job.source_body, job.source_skeleton, *job.garment, *job.target_body, *job.target_skeleton]
     if job.tight:
@@ -150,7 +151,7 @@ def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, mak
     tight = _tight(job, garment)
     if job.output is None:  # computed, not written (the Blender operator makes objects of the results)
         return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs,
-                               [None] * len(job.target_body), garments, layers)
+                               [None] * len(job.target_body), garments, layers, owner)
     if job.outfit:
         outputs = paths.outfit_paths(job.output, job.garment, job.target_body)
         for g, path, outs in zip(garments, job.garment, zip(*outputs)):
@@ -162,7 +163,7 @@ def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, mak
         paths.check_reports((job.report, job.report_html), job.target_body, inputs)
         paths.check_binding_paths(job, inputs)
     return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs, outputs,
-                           garments, layers)
+                           garments, layers, owner)
 
 
 def _layers(job):
@@ -242,7 +243,7 @@ def _tight(job, garment):
 def binding_inputs(prepared):
     """The files a garment binding is made from, with what was read from them (the tight file: digested only)."""
     job = prepared.job
-    more = {f"garment_{i + 1}": (path, None) for i, path in enumerate(job.garment) if i}
+    more = {f"garment_{i + 1}": (path, g) for i, (path, g) in enumerate(zip(job.garment, prepared.garments)) if i}
     return {"source_body": (job.source_body, prepared.source),
             "source_skeleton": (job.source_skeleton, prepared.skeleton), "garment": (job.garment[0], prepared.garment),
             **more, **({"tight": (job.tight, None)} if job.tight else {})}
@@ -256,10 +257,10 @@ def bind(prepared, load_from=None):
 
     job = prepared.job
     return obtain("garment", binding_inputs(prepared), binding_options(job),
-                  lambda: bind_garment(prepared.source, prepared.skeleton, prepared.garments or prepared.garment,
-                                       tight=prepared.tight, tight_group=job.tight_group, margin=job.margin,
-                                       body_group=job.body_group, layers=prepared.layers, rigid=job.rigid,
-                                       rigid_group=job.rigid_group),
+                  lambda: bind_garment(prepared.source, prepared.skeleton, prepared.garment, tight=prepared.tight,
+                                       tight_group=job.tight_group, margin=job.margin, body_group=job.body_group,
+                                       layers=prepared.layers, rigid=job.rigid, rigid_group=job.rigid_group,
+                                       owner=prepared.owner if job.outfit else None),
                   load_from=job.binding or load_from, save_to=job.save_binding, protect=prepared.inputs)
 
 

@@ -27,6 +27,7 @@ def output_paths(pattern, asset_path, targets):
     from ..io.common import split_object
 
     asset = Path(split_object(asset_path)[0])
+    pattern = pattern.replace("{garment}", asset.stem)  # (one garment: an outfit's pattern names it too)
     out = Path(pattern)
     names = target_names(targets)
     if "{target}" in pattern:
