@@ -132,10 +132,15 @@ def untangle(binding, V, crossings, outward, rounds=6, between=False):
     def chosen(e, tri):
         return owner[e[:, 0]] != owner[binding.garment.F[tri, 0]] if owner is not None else np.ones(e.shape[0], bool)
 
+    def own(e, tri):  # an outfit's new crossings within each garment
+        within = ~chosen(e, tri)
+        return np.bincount(owner[e[within, 0]], minlength=int(owner.max()) + 1)
+
     for r in range(rounds):
         # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
         far = ~(near_triangle(R, e[:, 0], F[tri])) & chosen(e, tri)
         count, total = int(far.sum()), int(e.shape[0])
+        e_all, tri_all = e, tri
         e, tri, t = e[far], tri[far], t[far]
         if r == 0:
             found = int(e.shape[0])
@@ -174,13 +179,20 @@ def untangle(binding, V, crossings, outward, rounds=6, between=False):
                 moves.append(d[fo])
         if not idx:
             break
-        V_try = spread.apply(V, np.concatenate(idx), np.concatenate(moves))
-        e_try, tri_try, t_try = new_self_crossings(binding, V_try, crossings)
-        fewer = int(chosen(e_try, tri_try).sum()) < count if between else e_try.shape[0] < total
-        if not fewer or (between and e_try.shape[0] > total):  # a push that tangles more than it frees: not taken
+        idx, moves = np.concatenate(idx), np.concatenate(moves)
+        taken = None
+        for scale in (1.0, 0.5):  # the push, then half of it: a full push may carry a layer through the next one
+            V_try = spread.apply(V, idx, scale * moves)
+            e_try, tri_try, t_try = new_self_crossings(binding, V_try, crossings)
+            fewer = int(chosen(e_try, tri_try).sum()) < count if between else e_try.shape[0] < total
+            # (between garments: and no garment crossing itself more, which parting two garments could make)
+            if fewer and not (between and (own(e_try, tri_try) > own(e_all, tri_all)).any()):
+                taken = (V_try, e_try, tri_try, t_try)
+                break
+        if taken is None:  # a push that tangles more than it frees is not taken
             crossings.update(V)
             break
-        V, e, tri, t = V_try, e_try, tri_try, t_try
+        V, e, tri, t = taken
         pushed += int(ok.sum())
     return V, {"new_found": found, "pushed": pushed, "rounds": r + 1}
 

@@ -164,7 +164,8 @@ GARMENT = (
     Option("rigid_group", ("--rigid-group",), metavar="NAME", many="append", binding=True,
            help="OBJ group of the garment whose pieces are rigid; repeat for several"),
     Option("tight", ("--tight",), metavar="FILE", role="read", binding=True,
-           help="tight vertices: indices one a line, or a JSON list"),
+           help="tight vertices: indices one a line, or a JSON list (an outfit: its garments' vertices one after "
+                "another, in --garment order)"),
     Option("tight_group", ("--tight-group",), metavar="NAME", binding=True,
            help="OBJ group of the garment that is tight"),
     Option("body_group", ("--body-group",), metavar="NAME", many="append", binding=True,
