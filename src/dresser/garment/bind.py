@@ -97,8 +97,7 @@ class GarmentBinding:
         if key not in self.systems:
             F = self.garment.F
             rows = (F[self.coverage.face], np.concatenate([self.layers.vertex[:, None], F[self.layers.face]], axis=1))
-            self.systems[key] = ShapeSystem(self.garment.V, F, tight=self.tight, w_rl=w_rl, w_fit=w_fit, rows=rows,
-                                            stiff=stiff_weights(self.rigid, F))
+            self.systems[key] = ShapeSystem(self.garment.V, F, tight=self.tight, w_rl=w_rl, w_fit=w_fit, rows=rows)
         return self.systems[key]
 
     def rings(self, n):
@@ -234,8 +233,7 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
     t = time.perf_counter()
     # the default weights' system and factorization, once per garment (still beside the source checks)
     rows = (G_F[coverage.face], np.concatenate([layers.vertex[:, None], G_F[layers.face]], axis=1))
-    system = ShapeSystem(garment.V, G_F, tight=idx, w_rl=W_RL, w_fit=W_FIT, rows=rows,
-                         stiff=stiff_weights(stiff, G_F))
+    system = ShapeSystem(garment.V, G_F, tight=idx, w_rl=W_RL, w_fit=W_FIT, rows=rows)
     timings["step2_system"] = time.perf_counter() - t
     t = time.perf_counter()
     src_self, src_body_cr = (source_job.result() if source_job is not None
@@ -250,18 +248,6 @@ def bind_garment(source_body, source_skeleton, garment, *, tight=None, tight_gro
                              owner if n_garments > 1 else None, stiff,
                              systems={(float(W_RL), float(W_FIT)): system}, cache={("rings", 2): rings2})
     return binding
-
-
-def stiff_weights(stiff, F):
-    """(m,) the shape term's weight of every triangle: :data:`~dresser.garment.rigid.STIFFNESS` on the triangles of
-    stiff pieces, 1 elsewhere (None without stiff pieces)."""
-    from .rigid import STIFFNESS
-
-    if stiff is None or not stiff.count:
-        return None
-    w = np.ones(F.shape[0])
-    w[stiff.vertex_mask[F].all(axis=1)] = STIFFNESS
-    return w
 
 
 def _layer_order(layers, n):

@@ -12,11 +12,11 @@ each other are one cluster: a sole and its upper; the left and the right shoe ar
 On a target (:meth:`RigidPieces.place`) each piece takes the scale and translation (no rotation: source and target
 share their pose) that best carry its source positions onto step 1's, refitted with the vertices that came inside
 the skin or nearer than the margin pulled out of it, so the piece clears the body as a whole where it can. Step 2
-starts from that copy (:mod:`.apply`): the piece's shape term (``STIFFNESS`` times a cloth triangle's) is at rest
-there, and the real skin alone (not step 1's per-vertex references) holds its vertices, so it bends only where the
-skin still comes through. An automatic piece whose step 1 is no scaled copy (a p95 residual above ``MAX_RESIDUAL``
-of its size: the body under it changes shape, a bra on another chest) stays cloth on that target; a named piece is
-always placed. The report says which pieces were placed, their scale and how far the body made them bend.
+starts from that copy (:mod:`.apply`): the piece's shape term is at rest there, and the real skin alone (not step
+1's per-vertex references) holds its vertices, so it bends only where the skin still comes through. An automatic
+piece whose step 1 is no scaled copy (a p95 residual above ``MAX_RESIDUAL`` of its size: the body under it changes
+shape, a bra on another chest) stays cloth on that target; a named piece is always placed. The report says which
+pieces were placed, their scale and how far the body made them bend.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ from ..geometry.rigid_fit import scale_fit
 
 MAX_SIZE = 0.3  # largest diagonal of an automatic rigid piece, as a share of the body's height
 MIN_BULK = 0.25  # smallest ratio of its thinnest to its longest principal extent
-STIFFNESS = 10.0  # the shape term of a stiff piece's triangles, times their area: they give way less than cloth
 MAX_RESIDUAL = 0.05  # largest p95 distance of step 1 from the fitted scaled copy, as a share of the piece's diagonal
 
 

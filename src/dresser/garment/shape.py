@@ -78,7 +78,7 @@ class ShapeSystem:
     def _rebuild_unsaved(self):
         self.chol = self.ldl.factor(self.base_data)
 
-    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=(), stiff=None):
+    def __init__(self, src_V, F, *, tight=None, w_rl=0.05, w_fit=10.0, rows=()):
         k = src_V.shape[0]
         m = F.shape[0]
         self.k, self.F, self.w_rl, self.w_fit = k, F, w_rl, w_fit
@@ -93,9 +93,7 @@ class ShapeSystem:
         g[:, :3, :] = -Minv  # row j of M^-1 multiplies -(p~_j)
         g[:, 3, :] = Minv.sum(axis=1)
         self.g = g
-        area = 0.5 * self.area2
-        # ``stiff (m,)``: a triangle's shape term weighs that many times its area (stiff pieces resist bending)
-        a = area if stiff is None else area * np.asarray(stiff, np.float64)
+        a = area = 0.5 * self.area2
         self.a = a
         self.area_total = float(area.sum())
         Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
