@@ -289,3 +289,17 @@ def test_a_campaign_of_damaged_bindings_in_child_processes_finds_nothing(cases, 
     assert summary["findings"] == [], summary["findings"][:5]
     assert summary["variants"] == 300 and set(summary["flavours"]) >= {"forged", "stale", "raw"}
     assert summary["status"].get("2", 0) >= 250  # the damage is real: nearly every variant refused
+
+
+@pytest.mark.parametrize("case_name, field, change, why", [
+    ("fedora", "binding.rigid.pieces[0]", lambda a: a[1:], "the stiff pieces' vertices and their mask differ"),
+    ("outfit", "binding.owner", lambda a: np.where(np.arange(a.size) == np.flatnonzero(a == 1)[0] - 1, 1, a),
+     "its garments' vertices and the garments this run gives differ")])
+def test_an_outfits_owner_and_stiff_pieces_are_checked_against_each_other(cases, tmp_path, case_name, field, change,
+                                                                            why):
+    """Issue 32's fields, forged with matching digests: a stiff piece that lost a vertex its mask still has, an
+    outfit whose owner array moves one vertex to the next garment (still ascending): refused in one line."""
+    case = cases[case_name]
+    name, _ = _entry(case, field)
+    path, line = _refused(case, fuzz.write_binding(*_with_array(case, name, change)), tmp_path)
+    assert line.startswith(f"dresser: error: {path}: not a valid dresser binding: binding") and why in line, line

@@ -960,11 +960,25 @@ def _garment_schema():
         n = scope.get("garments")
         if (b.owner is None) != (n == 1) or (b.owner is not None and np.unique(b.owner).size != n):
             raise Invalid(f"a binding of {1 if b.owner is None else np.unique(b.owner).size} garments for {n}")
+        sizes = scope.get("garment_sizes")
+        if b.owner is not None and sizes is not None and tuple(np.bincount(b.owner, minlength=n)) != tuple(sizes):
+            raise Invalid("its garments' vertices and the garments this run gives differ")
         if b.rigid is not None and b.rigid.vertex_mask.size != b.garment.n_vertices:
             raise Invalid("its rigid pieces' mask and the garment differ in size")
         size = scope.get("body_size")
         if b.margin > size / 10:
             raise Invalid(f"a margin of {b.margin:g}, larger than a tenth of the source body ({size:.3g} across)")
+
+    def rigid_check(r, scope):
+        seen = np.zeros(r.vertex_mask.size, np.int64)
+        for verts in r.pieces:
+            if verts.size and np.any(np.diff(verts) == 0):
+                raise Invalid("a stiff piece names a vertex twice")
+            np.add.at(seen, verts, 1)
+        if np.any(seen > 1):
+            raise Invalid("two stiff pieces share a vertex")
+        if not np.array_equal(seen > 0, r.vertex_mask):
+            raise Invalid("the stiff pieces' vertices and their mask differ")
 
     row3 = Arr(F8, (".n", 3))
     classes = {
@@ -995,10 +1009,10 @@ def _garment_schema():
             "rigid": Obj("RigidPieces", optional=True),
         }, check=binding_check),
         "RigidPieces": ClassSpec(RigidPieces, {
-            "pieces": Seq(Arr(I8, (None,), index="garment_V"), max_len="garment_V", dim="rigid"),
+            "pieces": Seq(Arr(I8, (None,), index="garment_V", ascending=True), max_len="garment_V", dim="rigid"),
             "named": Arr(B1, ("rigid",)),
             "vertex_mask": Arr(B1, ("garment_V",)),
-        }),
+        }, check=rigid_check),
         "Surface": _surface(Surface),
         "ProportionalScaling": ClassSpec(ProportionalScaling, {
             "body_F": Arr(I8, ("skin_F", 3), index="body_V"),
@@ -1080,7 +1094,13 @@ def _garment_sizes(inputs, scope):
     scope.bind("bones", len(skel.names), "bones")
     scope.bind("garment_V", garment.V.shape[0], "garment vertices")
     scope.bind("garment_T", garment.F.shape[0], "garment triangles")
-    scope.bind("garments", 1 + sum(1 for name in inputs if name.startswith("garment_")), "garments")
+    more = [inputs[name] for name in sorted((n for n in inputs if n.startswith("garment_")),
+                                            key=lambda n: int(n.split("_", 1)[1]) if n.split("_", 1)[1].isdigit()
+                                            else 0)]
+    scope.bind("garments", 1 + len(more), "garments")
+    if more:  # an outfit: the joined garment's vertices, garment by garment
+        others = [int(g.V.shape[0]) for g in more]
+        scope.dims["garment_sizes"] = (int(garment.V.shape[0]) - sum(others), *others)
     scope.dims["body_size"] = float(np.linalg.norm(np.ptp(body.V, axis=0))) if body.V.size else 0.0
     scope.dims["box"] = _box(body.V, garment.V)
 
