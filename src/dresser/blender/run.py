@@ -111,6 +111,7 @@ def garment(data, depsgraph, garment_obj, body_obj, armature_obj, target_objs, t
     """Transfer ``garment_obj`` (an object, or a list of objects worn together: an outfit, transferred as one) from
     ``body_obj`` (rigged by ``armature_obj``) onto every body of ``target_objs`` (rigged by ``target_armatures``, same
     bones by name). Returns [(new object, report, failures)]: per target, one per garment."""
+    from ..garment.outfit import split
     from ..jobs import GarmentJob, garment as steps
 
     progress = progress or (lambda label: None)
@@ -137,9 +138,6 @@ def garment(data, depsgraph, garment_obj, body_obj, armature_obj, target_objs, t
         res, rep = steps.onto(prepared, binding, i)
         rep.update(source_body=body_obj.name, target_body=obj.name)
         failures = steps.failures(rep)
-        start = 0
-        for g, cloth in zip(garment_objs, cloths):
-            P = np.asarray(res.garment.V[start:start + cloth.n_vertices])
-            start += cloth.n_vertices
-            out.append((g, obj, P, dict(rep), failures))
+        for g, P in zip(garment_objs, split(prepared.owner, res.garment.V)):
+            out.append((g, obj, np.asarray(P), dict(rep), failures))
     return [_finish(data, g, obj, P, rep, failures, frame) for g, obj, P, rep, failures in out]

@@ -73,7 +73,8 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     stiff = binding.rigid
     start, rigid_info = step1, []
     if stiff is not None and stiff.count:
-        start, rigid_info = stiff.place(binding.garment.V, step1, step1, clear=_clearance(skin, binding.margin))
+        start, rigid_info = stiff.place(binding.garment.V, step1, step1,
+                                        clearance=lambda: _clearance(skin, binding.margin))
     tracker = InsideTracker(skin, step1)
     step1_inside = int(tracker.ins.sum())
     if rigid_info:
@@ -97,7 +98,9 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
     selfx, bodyx = _side_by_side(lambda: CrossingTracker(binding.garment.F, V, compiled=True),
                                  lambda: CrossingTracker(binding.garment.F, V, A=(target_body.V, binding.body_F),
                                                          compiled=True))
-    before_keys = crossing_keys(selfx.update(V), binding.garment.n_vertices, binding.garment.F.shape[0])
+    before_keys = None  # an outfit's report gives the crossings between garments before the repairs
+    if binding.owner is not None:
+        before_keys = crossing_keys(selfx.update(V), binding.garment.n_vertices, binding.garment.F.shape[0])
     V, fixes, layer_fixes, cr_body = run_repairs(binding, V, selfx, bodyx, target_body, skin, body_N, tracker, d_q)
     if rigid_info:
         _bent(stiff, rigid_info, start, V)
@@ -120,20 +123,18 @@ def apply(binding, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_
 
 
 def _clearance(skin, margin):
-    """``clear(P)`` for :meth:`~dresser.garment.rigid.RigidPieces.place`: the points inside ``skin`` or within the
-    margin of it, and the points the margin (and a half) outside it, straight out. Called on one piece a few times
-    as its fit moves it a little: a point is measured again only where it may have come near the skin since it was
-    last measured (it moved farther than its distance less twice the margin), so the rounds cost a fraction of the
-    first."""
+    """``clear(P)`` for one piece in :meth:`~dresser.garment.rigid.RigidPieces.place`: the points inside ``skin`` or
+    within the margin of it, and the points the margin (and a half) outside it, straight out. Called on the piece a
+    few times as its fit moves it a little: a point is measured again only where it may have come near the skin
+    since it was last measured (it moved farther than its distance less twice the margin), so the rounds cost a
+    fraction of the first."""
     from ..geometry.pushout import way_out
 
     last = {}
 
     def clear(P):
         n = P.shape[0]
-        if last.get("n") != n:
-            last.update(n=n, P=None)
-        if last["P"] is None:
+        if not last:
             side = near = np.arange(n)
             ins, d, C, u = np.zeros(n, bool), np.full(n, np.inf), np.zeros((n, 3)), np.zeros((n, 3))
             at = P.copy()  # where each point's side of the skin was last tested
@@ -148,7 +149,7 @@ def _clearance(skin, margin):
             at[side] = P[side]
         if near.size:
             C[near], d[near], u[near] = way_out(skin, P[near], ins[near])
-        d_at = last.get("d_at", np.full(n, np.inf)).copy() if last["P"] is not None else d.copy()
+        d_at = last["d_at"].copy() if last else d.copy()
         d_at[side] = d[side]
         last.update(P=P.copy(), ins=ins, d=d, C=C, u=u, at=at, d_at=d_at)
         bad = ins | (d < margin)

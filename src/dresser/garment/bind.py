@@ -116,10 +116,10 @@ class GarmentBinding:
         """The meshes of ``result`` (:class:`~dresser.garment.result.GarmentResult`), one per garment of
         ``garments`` (the meshes the binding was made from, in the same order): their topology, groups and UVs,
         the result's positions."""
+        from .outfit import split
+
         garments = list(garments) if isinstance(garments, (list, tuple)) else [garments]
-        if self.owner is None:
-            return [garments[0].with_points(result.garment.V)]
-        return [g.with_points(result.garment.V[self.owner == i]) for i, g in enumerate(garments)]
+        return [g.with_points(V) for g, V in zip(garments, split(self.owner, result.garment.V))]
 
     def apply(self, target_body, target_skeleton, *, iterations=25, w_rl=W_RL, w_fit=W_FIT):
         """Transfer onto ``target_body`` (same topology as the source body) posed by ``target_skeleton``. Returns

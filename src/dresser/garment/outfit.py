@@ -53,13 +53,10 @@ def _position(names, name):
 
 
 def split(owner, V):
-    """The rows of ``V (k, ...)`` per garment: a list in the garments' order."""
-    n = int(owner.max()) + 1 if owner.size else 0
-    return [V[owner == i] for i in range(n)]
-
-
-def count_garments(owner):
-    return int(owner.max()) + 1 if owner is not None and owner.size else 1
+    """The rows of ``V (k, ...)`` per garment (``owner`` None: one garment): a list in the garments' order."""
+    if owner is None:
+        return [V]
+    return [V[owner == i] for i in range(int(owner.max()) + 1 if owner.size else 0)]
 
 
 def key_owners(keys, owner, F):
@@ -99,7 +96,14 @@ def _scale(V):
 
 def layer_order(binding):
     """The source's layer order between garments: [{a, b, a_over_b, b_over_a}] (layer pairs that put one over the
-    other) for every pair of garments with layer pairs between them."""
+    other) for every pair of garments with layer pairs between them; found once per binding (fresh rows each call:
+    a report may rename their garments)."""
+    if "layer_order" not in binding.cache:
+        binding.cache["layer_order"] = _layer_order(binding)
+    return [dict(row) for row in binding.cache["layer_order"]]
+
+
+def _layer_order(binding):
     owner = binding.owner
     L = binding.layers
     if owner is None or L.vertex.size == 0:
@@ -112,7 +116,7 @@ def layer_order(binding):
     out_side = side_outward(binding.garment.V, F, L.face[between], binding.scaling.body)
     vertex_outer = L.side[between] == out_side  # the vertex lies on the face's outer side
     a, b = gv[between], gf[between]
-    n = count_garments(owner)
+    n = binding.n_garments
     over = np.zeros((n, n), np.int64)  # over[i, j]: pairs with garment i over garment j
     np.add.at(over, (np.where(vertex_outer, a, b), np.where(vertex_outer, b, a)), 1)
     rows = []
@@ -151,7 +155,7 @@ def breakdown(binding, V, cr_self, cr_body, final_in, violated_layers=None, befo
     owner = binding.owner
     G = binding.garment
     F = G.F
-    n = count_garments(owner)
+    n = binding.n_garments
     k, m = G.n_vertices, F.shape[0]
     src = _pair_counts(key_owners(binding.source_self[0], owner, F), n)
     keys = crossing_keys(cr_self, k, m)

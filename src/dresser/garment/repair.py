@@ -130,11 +130,11 @@ def untangle(binding, V, crossings, outward, rounds=6, between=False):
         return V, {"new_found": 0, "pushed": 0, "rounds": 0}
 
     def chosen(e, tri):
-        return owner[e[:, 0]] != owner[binding.garment.F[tri, 0]] if owner is not None else np.ones(e.shape[0], bool)
+        return owner[e[:, 0]] != owner[F[tri, 0]] if owner is not None else np.ones(e.shape[0], bool)
 
     def own(e, tri):  # an outfit's new crossings within each garment
         within = ~chosen(e, tri)
-        return np.bincount(owner[e[within, 0]], minlength=int(owner.max()) + 1)
+        return np.bincount(owner[e[within, 0]], minlength=binding.n_garments)
 
     for r in range(rounds):
         # folds are the smoothing's; a layer is an edge and a triangle more than two rings apart
@@ -201,9 +201,9 @@ def _outer_garments(binding):
     """(n, n) bool of an outfit: garment i lies over garment j (most of their layer pairs say so, the user's order
     where given: :func:`~dresser.garment.outfit.layer_order`); cached on the binding."""
     if "outer" not in binding.cache:
-        from .outfit import count_garments, layer_order
+        from .outfit import layer_order
 
-        n = count_garments(binding.owner)
+        n = binding.n_garments
         outer = np.zeros((n, n), bool)
         for row in layer_order(binding):
             a, b = row["a"], row["b"]

@@ -46,14 +46,15 @@ class RigidPieces:
     def count(self):
         return len(self.pieces)
 
-    def place(self, V_source, step1, V, clear=None, rounds=8):
+    def place(self, V_source, step1, V, clearance=None, rounds=8):
         """``V (k, 3)`` copied with every piece moved by its scale and translation onto ``step1``; returns (V, info),
         info one dict per piece: placed (bool), scale, residual_p95 (share of its diagonal), the vertices still too
-        near the body after the fit (``clear`` given).
+        near the body after the fit (``clearance`` given).
 
-        ``clear(P) -> (q,) bool, (q, 3)``: the points of ``P`` inside the skin or nearer than the margin, and where
-        each should be (the margin outside). The fit is then redone with those targets, heavily weighted, a few
-        rounds: the piece moves and scales as a whole off the body where it can, before any repair bends it."""
+        ``clearance()`` gives, for each piece, a fresh ``clear(P) -> (q,) bool, (q, 3)``: the points of the piece at
+        ``P`` inside the skin or nearer than the margin, and where each should be (the margin outside). The fit is
+        then redone with those targets, heavily weighted, a few rounds: the piece moves and scales as a whole off the
+        body where it can, before any repair bends it."""
         out = np.array(V, np.float64, copy=True)
         info = []
         for verts, named in zip(self.pieces, self.named):
@@ -64,8 +65,8 @@ class RigidPieces:
             residual = float(np.percentile(np.linalg.norm(fit - B, axis=1), 95)) / size
             placed = bool(named) or residual <= MAX_RESIDUAL
             near = 0
-            if placed and clear is not None:
-                fit, near = _clear_fit(A, B, fit, clear, rounds)
+            if placed and clearance is not None:
+                fit, near = _clear_fit(A, B, fit, clearance(), rounds)
             if placed:
                 out[verts] = fit
             info.append({"vertices": int(verts.size), "named": bool(named), "placed": placed, "scale": float(s),

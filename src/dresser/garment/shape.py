@@ -93,23 +93,23 @@ class ShapeSystem:
         g[:, :3, :] = -Minv  # row j of M^-1 multiplies -(p~_j)
         g[:, 3, :] = Minv.sum(axis=1)
         self.g = g
-        a = area = 0.5 * self.area2
+        a = 0.5 * self.area2
         self.a = a
-        self.area_total = float(area.sum())
+        self.area_total = float(a.sum())
         Kt = a[:, None, None] * np.einsum("tik,tjk->tij", g, g)
         # the fourth vertex of a triangle appears in that triangle's term only: eliminate it (Schur complement)
         self.k44 = np.ascontiguousarray(Kt[:, 3, 3])
         self.k34 = np.ascontiguousarray(Kt[:, :3, 3])
         Kr = Kt[:, :3, :3] - np.einsum("ti,tj->tij", self.k34, self.k34) / self.k44[:, None, None]
         L = sp.csr_matrix((Kr.ravel(), (np.repeat(F, 3, axis=1).ravel(), np.tile(F, (1, 3)).ravel())), shape=(k, k))
-        self.vert_area = np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=k)
+        self.vert_area = np.bincount(F.ravel(), weights=np.repeat(a / 3.0, 3), minlength=k)
         self.is_tight = np.zeros(k, bool)
         if tight is not None and len(tight):
             self.is_tight[np.asarray(tight)] = True
         # trace(B_p) / 3: E_rl has two unit directions, E_fit one
         self.b = self.vert_area * (2.0 * w_rl + w_fit * self.is_tight) / 3.0
         # a tiny regularization pins the (otherwise free) translation of pieces with no E_rl (degenerate d_b)
-        self.reg = 1e-9 * float(area.mean())
+        self.reg = 1e-9 * float(a.mean())
         self.L = L
         self.base = (L + sp.diags(self.b + self.reg)).tocsr()
         # the union of the base pattern and every contact row's (``rows``: (r, s) vertex slots of the rows that
@@ -319,7 +319,6 @@ class ConstrainedSolve:
         self.s, self.c, self.margin = system, contacts, margin
         self.state = _State(system, step1, d_b, d_q)
         self.stiffness = system.L.diagonal() * rho  # (a weight per vertex: the rows average it with the stiffness)
-        self.rho = 1.0
         self.active = np.zeros(0, np.int64)
         self.w = np.zeros(0)
         self.z = np.zeros((0, 3))
@@ -348,7 +347,7 @@ class ConstrainedSolve:
             return 0
         q = self.c.values(self.X, rows)
         self.active = np.concatenate([self.active[keep], rows])
-        self.w = np.concatenate([self.w[keep], self.rho * self.c.weights(self.stiffness, rows)])
+        self.w = np.concatenate([self.w[keep], self.c.weights(self.stiffness, rows)])
         self.z = np.concatenate([self.z[keep], self.c.project(self.X, rows, q)])
         self.u = np.concatenate([self.u[keep], np.zeros_like(q)])
         if self.active.size:

@@ -302,13 +302,12 @@ def write(prepared, i, result):
         notes = []
         lost = io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=notes)
         return lost, notes
+    from ..garment.outfit import split
+
     lost, notes = [], []
-    V = result.garment.V
-    start = 0
-    for path, g in zip(prepared.outputs[i], prepared.garments):
+    for path, g, V in zip(prepared.outputs[i], prepared.garments, split(prepared.owner, result.garment.V)):
         mine = []
-        gone = io.write(path, g.with_points(V[start:start + g.n_vertices]), inputs=prepared.inputs, notes=mine)
-        start += g.n_vertices
+        gone = io.write(path, g.with_points(V), inputs=prepared.inputs, notes=mine)
         lost += [f"{item} ({path})" for item in gone]
         notes += [f"{path}: {item}" for item in mine]
     return lost, notes

@@ -102,7 +102,7 @@ def _garment_layers(binding, key, label, V, values, names):
     from .palette import OUTFIT
 
     out = []
-    for i in range(int(binding.owner.max()) + 1):
+    for i in range(binding.n_garments):
         verts = np.flatnonzero(binding.owner == i)
         local = np.full(G.n_vertices, -1, np.int64)
         local[verts] = np.arange(verts.size)
