@@ -15,17 +15,17 @@ Data flow::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
 from . import checks, paths
-from .options import binding_options, check_values
+from .options import JobFields, TransferRun, binding_options
 from .verdict import garment_failures
 
 
 @dataclass(frozen=True)
-class GarmentJob:
+class GarmentJob(JobFields):
     """The files and options of one garment job (one source body, skeleton and garment; one or more target bodies,
     each with its skeleton); the fields are the options of :data:`dresser.jobs.options.GARMENT`."""
 
@@ -54,17 +54,13 @@ class GarmentJob:
     def __post_init__(self):
         if isinstance(self.garment, (str, Path)):  # one garment, named as text
             object.__setattr__(self, "garment", [self.garment])
-        check_values(self)
+        super().__post_init__()
 
     @property
     def outfit(self):
         """Several garments worn together."""
         return len(self.garment) > 1
 
-    @classmethod
-    def from_args(cls, args):
-        """The job of a parsed command line or batch row (an argparse namespace)."""
-        return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
 
 
 @dataclass
@@ -89,17 +85,8 @@ class PreparedGarment:
     owner: object = None  # (k,) the garment of every vertex of ``garment`` (an outfit)
 
 
-@dataclass
-class GarmentRun:
-    """What a garment job did (see :class:`dresser.jobs.hair.HairRun`)."""
-
-    job: GarmentJob
-    binding: object
-    results: list
-    reports: dict
-    outputs: list = field(default_factory=list)  # (path, lost, notes)
-    pages: list = field(default_factory=list)
-    seconds: float = 0.0
+class GarmentRun(TransferRun):
+    """What a garment job did (:class:`~dresser.jobs.options.TransferRun`)."""
 
 
 def read(job, targets=True):

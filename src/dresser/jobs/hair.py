@@ -16,17 +16,17 @@ Nothing is written before every target has been computed; the verdict (:mod:`.ve
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
 from . import checks, paths
-from .options import binding_options, check_values
+from .options import JobFields, TransferRun, binding_options
 from .verdict import hair_failures
 
 
 @dataclass(frozen=True)
-class HairJob:
+class HairJob(JobFields):
     """The files and options of one hair job (one source head and groom, one or more target heads); the fields are
     the options of :data:`dresser.jobs.options.HAIR`, with their defaults."""
 
@@ -51,13 +51,6 @@ class HairJob:
     no_repair: bool = False
     allow_imperfect: bool = False
 
-    def __post_init__(self):
-        check_values(self)
-
-    @classmethod
-    def from_args(cls, args):
-        """The job of a parsed command line or batch row (an argparse namespace)."""
-        return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
 
 
 @dataclass
@@ -76,18 +69,8 @@ class PreparedHair:
     outputs: list
 
 
-@dataclass
-class HairRun:
-    """What a hair job did: per target its result and report (``reports`` by target path), per output what its
-    format could not hold (``lost``, ``notes``), the report pages written and the time it took."""
-
-    job: HairJob
-    binding: object
-    results: list
-    reports: dict
-    outputs: list = field(default_factory=list)  # (path, lost, notes)
-    pages: list = field(default_factory=list)
-    seconds: float = 0.0
+class HairRun(TransferRun):
+    """What a hair job did (:class:`~dresser.jobs.options.TransferRun`)."""
 
 
 def read(job, targets=True):

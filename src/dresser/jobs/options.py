@@ -10,9 +10,10 @@ these share one binding in a batch).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 class UsageError(Exception):
@@ -326,3 +327,31 @@ def check_values(job):
                 raise ValidationError(f"{flag}: expected a text, got {v!r}")
             if option.choices is not None and v not in option.choices:
                 raise ValidationError(f"{flag} {v}: use one of {', '.join(option.choices)}")
+
+
+class JobFields:
+    """What every job class (a frozen dataclass of one kind's options) shares: its values are checked when it is made
+    (:func:`check_values`), and it can be made from a parsed command line or batch row."""
+
+    def __post_init__(self):
+        check_values(self)
+
+    @classmethod
+    def from_args(cls, args):
+        """The job of a parsed command line or batch row (an argparse namespace)."""
+        return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+
+
+@dataclass
+class TransferRun:
+    """What a hair or garment job did: per target its result and report (``reports`` by target path), per output
+    what its format could not hold (``outputs``: (path, lost, notes)), the report pages written and the time it
+    took."""
+
+    job: object
+    binding: object
+    results: list
+    reports: dict
+    outputs: list = field(default_factory=list)
+    pages: list = field(default_factory=list)
+    seconds: float = 0.0

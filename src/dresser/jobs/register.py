@@ -10,15 +10,15 @@ Data flow::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import ClassVar
 
 from . import checks, paths
-from .options import check_values
+from .options import JobFields
 
 
 @dataclass(frozen=True)
-class RegisterJob:
+class RegisterJob(JobFields):
     """The files and options of one registration (the options of :data:`dresser.jobs.options.REGISTER`)."""
 
     kind: ClassVar[str] = "register"
@@ -32,12 +32,6 @@ class RegisterJob:
     report: str | None = None
     allow_imperfect: bool = False
 
-    def __post_init__(self):
-        check_values(self)
-
-    @classmethod
-    def from_args(cls, args):
-        return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
 
 
 @dataclass
