@@ -3,7 +3,10 @@ after another (the baseline, measured in the same run).
 
     python benchmarks/outfit.py [--repeat 3]
 
-Two outfits from tests/data (MakeHuman CC0 fits on neutral_default, subdivided: every n-gon into n quads):
+Three outfits from tests/data (MakeHuman CC0 fits on neutral_default, subdivided: every n-gon into n quads):
+- four garments (the issue's case, about 35k vertices): male_casualsuit04's trousers and shirt as two garments (its two
+  pieces, subdivided twice), shoes02 once, the fedora once (34994 vertices): trousers, shirt over them, shoes over
+  the hems, a hat;
 - worn: male_worksuit01 subdivided once, shoes02 once, the fedora twice (30766 vertices);
 - two suits: the same and male_casualsuit04 subdivided once over the work suit (37401 vertices, four garments; the
   two suits cross each other in 6346 places in the source, a hard case for the repairs, not an outfit one wears).
@@ -20,18 +23,23 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from garment import subdivide  # noqa: E402
 
-from dresser import io  # noqa: E402
+from dresser import Mesh, io  # noqa: E402
 from dresser.garment import bind_garment  # noqa: E402
 from dresser.geometry.intersections import mesh_crossings  # noqa: E402
 from dresser.jobs.verdict import garment_failures  # noqa: E402
 
 DATA = ROOT / "tests/data"
-OUTFITS = {"worn": (("male_worksuit01", 1), ("shoes02", 1), ("fedora", 2)),
+OUTFITS = {"four garments": (("male_casualsuit04:0", 2), ("male_casualsuit04:1", 2), ("shoes02", 1), ("fedora", 1)),
+           "worn": (("male_worksuit01", 1), ("shoes02", 1), ("fedora", 2)),
            "two suits": (("male_worksuit01", 1), ("male_casualsuit04", 1), ("shoes02", 1), ("fedora", 2))}
 PIECES = OUTFITS["two suits"]
 
@@ -39,11 +47,26 @@ PIECES = OUTFITS["two suits"]
 def garments(pieces=PIECES):
     out = []
     for name, times in pieces:
+        name, _, piece = name.partition(":")
         g = io.read(DATA / f"garments/neutral_default/{name}.obj")
+        if piece:
+            g = connected_piece(g, int(piece))
         for _ in range(times):
             g = subdivide(g)
         out.append(g)
     return out
+
+
+def connected_piece(mesh, rank):
+    """The ``rank``-th largest connected piece of ``mesh`` as a mesh of its own (vertex order kept): a suit's
+    trousers and shirt as two garments."""
+    fv, k = mesh.face_vertices, mesh.n_vertices
+    first = np.repeat(fv[mesh.face_offsets[:-1]], mesh.face_sizes)
+    _, label = connected_components(coo_matrix((np.ones(fv.size), (fv, first)), shape=(k, k)), directed=False)
+    keep = label == np.argsort(-np.bincount(label), kind="stable")[rank]
+    faces = keep[fv[mesh.face_offsets[:-1]]]
+    corners = fv[np.repeat(faces, mesh.face_sizes)]
+    return Mesh(mesh.V[keep], (np.cumsum(keep) - 1)[corners], mesh.face_sizes[faces])
 
 
 def pair_crossings(Vs, G):
