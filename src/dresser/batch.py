@@ -217,8 +217,9 @@ def _writes(job, cells, root):
         if pattern and "{target}" in pattern:
             one[name] = str(output_paths(pattern, pattern, targets)[0])
     a = job.args = dataclasses.replace(a, **one)
-    writes = [(name, str(cells.get(name, "")), getattr(a, name)) for name in WRITE_OPTIONS
-              if getattr(a, name, None) and name != "output"]
+    writes = [(name, str(cells.get(name, "")), path) for name in WRITE_OPTIONS
+              if getattr(a, name, None) and name != "output"
+              for path in (getattr(a, name) if isinstance(getattr(a, name), list) else [getattr(a, name)])]
     writes[:0] = [("output", str(cells.get("output", "")), p) for p in _outputs(job)]
     if job.page:
         page = str(page_path(_outputs(job)[0]))
@@ -345,7 +346,7 @@ def _fresh(out_dir, job):
         state = json.loads(path.read_text())
         outs = _outputs(job)
         if state.get("version") != VERSION or state.get("status") not in ("ok", "qa-failed") or \
-                not all(Path(o).exists() for o in outs):
+                not all(Path(o).exists() for o in [*outs, *(getattr(job.args, "hair_out", None) or [])]):
             return None
         if state.get("options") != _options(job) or state.get("output") != _output_text(job):
             return None
@@ -518,7 +519,7 @@ def _garment_job(job, shared, added):
     if shared.get("only_bind"):
         return _shared(binding, "garment", steps.binding_inputs(prepared), a), None
     res, rep = steps.onto(prepared, binding, 0)
-    for path in (prepared.outputs[0] if a.outfit else [prepared.outputs[0]]):
+    for path in [*(prepared.outputs[0] if a.outfit else [prepared.outputs[0]]), *(a.hair_out or [])]:
         added.before_writing(path)
     steps.write(prepared, 0, res)
     label = steps.label(a.target_body[0])

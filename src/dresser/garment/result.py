@@ -17,3 +17,4 @@ class GarmentResult:
     report: dict
     step1: np.ndarray | None = field(default=None, repr=False)  # (k, 3) step 1 (proportional scaling) positions
     spots: dict = field(default_factory=dict, repr=False)  # QA spots: name -> (q, 3) points (crossings left)
+    hair: object = field(default=None, repr=False)  # the target's hair pressed under the garment (--under-hair)

@@ -37,6 +37,8 @@ class GarmentJob(JobFields):
     garment: list
     output: str
     layers: list | None = None
+    under_hair: list | None = None
+    hair_out: list | None = None
     rigid: str = "auto"
     rigid_group: list | None = None
     tight: str | None = None
@@ -83,6 +85,7 @@ class PreparedGarment:
     garments: list = field(default_factory=list)
     layers: list | None = None
     owner: object = None  # (k,) the garment of every vertex of ``garment`` (an outfit)
+    hairs: list | None = None  # per target the hair it wears (--under-hair), in the job's frame
 
 
 class GarmentRun(TransferRun):
@@ -107,23 +110,26 @@ def read(job, targets=True):
             [io.read(s, kind="skeleton") for s in job.target_skeleton])
 
 
-def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, make_folders=False):
+def prepare(job, source, skeleton, garment, bodies, skeletons, *, hairs=None, note=None, make_folders=False):
     """The job's inputs in one frame, checked as every front end checks them, its tight vertices read, and its
-    outputs checked: :class:`PreparedGarment`. ``garment``: one mesh per ``--garment`` (or the one mesh)."""
+    outputs checked: :class:`PreparedGarment`. ``garment``: one mesh per ``--garment`` (or the one mesh); ``hairs``:
+    what ``--under-hair`` names, read here when not given."""
+    from ..errors import ValidationError
     from ..garment.outfit import join
 
     garments = list(garment) if isinstance(garment, (list, tuple)) else [garment]
     if len(garments) != len(job.garment):
-        from ..errors import ValidationError
-
         raise ValidationError(f"{len(garments)} garment meshes for {len(job.garment)} --garment")
+    hairs = _read_hairs(job, bodies, hairs)
     n = len(garments)
     objs, units = checks.harmonize(job.units, [*zip(job.garment, garments), (job.source_body, source),
                                                (job.source_skeleton, skeleton), *zip(job.target_body, bodies),
-                                               *zip(job.target_skeleton, skeletons)], note,
+                                               *zip(job.target_skeleton, skeletons),
+                                               *zip(job.under_hair or [], hairs or [])], note,
                                    infer_from={i: "body" for i in (n, *range(n + 2, n + 2 + len(bodies)))})
     garments, (source, skeleton) = objs[:n], objs[n:n + 2]
-    bodies, skeletons = objs[n + 2:n + 2 + len(bodies)], objs[n + 2 + len(bodies):]
+    m = n + 2 + len(bodies)
+    bodies, skeletons, hairs = objs[n + 2:m], objs[m:m + len(bodies)], (objs[m + len(bodies):] if hairs else None)
     checks.same_topology(source, job.target_body, bodies, "body")
     checks.groups([job.source_body], [source], job.body_group)
     layers = _layers(job)
@@ -132,13 +138,15 @@ def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, mak
     checks.distinct_inputs(job.garment, "--garment")
     garment, owner = join(garments)
     _check_groups(job, garments)
-    inputs = [job.source_body, job.source_skeleton, *job.garment, *job.target_body, *job.target_skeleton]
+    inputs = [job.source_body, job.source_skeleton, *job.garment, *job.target_body, *job.target_skeleton,
+              *(job.under_hair or [])]
+    _check_hairs(job, hairs, bodies)
     if job.tight:
         inputs.append(job.tight)
     tight = _tight(job, garment)
     if job.output is None:  # computed, not written (the Blender operator makes objects of the results)
         return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs,
-                               [None] * len(job.target_body), garments, layers, owner)
+                               [None] * len(job.target_body), garments, layers, owner, hairs)
     if job.outfit:
         outputs = paths.outfit_paths(job.output, job.garment, job.target_body)
         for g, path, outs in zip(garments, job.garment, zip(*outputs)):
@@ -146,11 +154,63 @@ def prepare(job, source, skeleton, garment, bodies, skeletons, *, note=None, mak
     else:
         outputs = paths.output_paths(job.output, job.garment[0], job.target_body)
         paths.check_outputs(outputs, inputs, garment, job.garment[0], make_folders=make_folders)
+    for out, hair, path in zip(job.hair_out or [], hairs or [], job.under_hair or []):
+        paths.check_outputs([out], inputs, hair, path, make_folders=make_folders)
+    _distinct_outputs(job, outputs)
     if not make_folders:  # (a batch checks what its rows write itself, and makes their folders as it writes)
         paths.check_reports((job.report, job.report_html), job.target_body, inputs)
         paths.check_binding_paths(job, inputs)
     return PreparedGarment(job, garment, source, skeleton, bodies, skeletons, tight, units, inputs, outputs,
-                           garments, layers, owner)
+                           garments, layers, owner, hairs)
+
+
+def _read_hairs(job, bodies, hairs):
+    """The hair ``--under-hair`` names (one per target body, with a ``--hair-out`` each), read unless given."""
+    from ..errors import ValidationError
+
+    if not job.under_hair:
+        if job.hair_out:
+            raise ValidationError("--hair-out is where --under-hair's pressed hair goes: give --under-hair too")
+        return None
+    if len(job.under_hair) != len(job.target_body):
+        raise ValidationError(f"{len(job.under_hair)} --under-hair for {len(job.target_body)} --target-body: give "
+                              "the hair each target body wears, in their order")
+    if not job.hair_out or len(job.hair_out) != len(job.under_hair):
+        raise ValidationError(f"{len(job.hair_out or [])} --hair-out for {len(job.under_hair)} --under-hair: name "
+                              "where each pressed hair goes")
+    if hairs is None:
+        from .. import io
+
+        hairs = [io.read(h, prefer="curves") for h in job.under_hair]
+    if len(hairs) != len(job.under_hair):
+        raise ValidationError(f"{len(hairs)} hairs for {len(job.under_hair)} --under-hair")
+    return list(hairs)
+
+
+def _check_hairs(job, hairs, bodies):
+    """Each hair is hair (curves or a card mesh) and lies on its target body."""
+    if not hairs:
+        return
+    from ..errors import ValidationError
+    from ..geometry.validate import check_near
+    from ..model import Curves, Mesh, hair_points
+
+    for path, hair, body, body_path in zip(job.under_hair, hairs, bodies, job.target_body):
+        if not isinstance(hair, (Curves, Mesh)):
+            raise ValidationError(f"{path}: --under-hair needs hair (strands or cards), got {type(hair).__name__}")
+        check_near(hair_points(hair), body.V, str(path), f"the target body {body_path}")
+
+
+def _distinct_outputs(job, outputs):
+    """No two outputs of the job are one file (a garment's and a pressed hair's)."""
+    from ..errors import OutputError
+
+    seen = {}
+    for out in [o for row in outputs for o in (row if isinstance(row, tuple) else (row,))] + list(job.hair_out or []):
+        key = str(Path(str(out)).resolve())
+        if key in seen:
+            raise OutputError(f"{out}: written twice by this run (as {seen[key]} and again)")
+        seen[key] = str(out)
 
 
 def _layers(job):
@@ -260,9 +320,26 @@ def onto(prepared, binding, i):
     rep = dict(res.report, source_body=str(job.source_body), target_body=str(job.target_body[i]),
                garment=[str(g) for g in job.garment] if job.outfit else str(job.garment[0]),
                output=[str(o) for o in out] if isinstance(out, tuple) else str(out), units=prepared.units)
+    if prepared.hairs:
+        res = _under_hair(prepared, binding, i, res, rep)
     if job.outfit:
         _name_garments(rep, job)
     return res, rep
+
+
+def _under_hair(prepared, binding, i, res, rep):
+    """Body ``i``'s hair pressed under the transferred garment (:mod:`dresser.garment.hair_layer`): the result with
+    the pressed hair, its counts in the report."""
+    import dataclasses
+
+    from ..garment.hair_layer import press_hair
+
+    hair = prepared.hairs[i]
+    skin = binding.skin.with_positions(prepared.bodies[i].V)
+    P, counts = press_hair(hair, res.garment.V, res.garment.F, skin, 0.25 * binding.margin)
+    job = prepared.job
+    rep["under_hair"] = {"hair": str(job.under_hair[i]), "output": str(job.hair_out[i]), **counts}
+    return dataclasses.replace(res, hair=hair.with_points(P))
 
 
 def _name_garments(rep, job):
@@ -282,16 +359,22 @@ def write(prepared, i, result):
 
     from .. import io
 
+    lost, notes = [], []
+    if result.hair is not None:  # the pressed hair first: a garment written means the run wrote everything
+        path = prepared.job.hair_out[i]
+        mine = []
+        gone = io.write(path, result.hair, inputs=prepared.inputs, notes=mine)
+        lost += [f"{item} ({path})" for item in gone]
+        notes += [f"{path}: {item}" for item in mine]
     if not prepared.job.outfit:
         garment = result.garment
         if dict(garment.metadata) != dict(prepared.garment.metadata):  # a shared binding made from another units'
             garment = dataclasses.replace(garment, metadata=prepared.garment.metadata)  # input
-        notes = []
-        lost = io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=notes)
-        return lost, notes
+        mine = []
+        lost += io.write(prepared.outputs[i], garment, inputs=prepared.inputs, notes=mine)
+        return lost, notes + mine
     from ..garment.outfit import split
 
-    lost, notes = [], []
     for path, g, V in zip(prepared.outputs[i], prepared.garments, split(prepared.owner, result.garment.V)):
         mine = []
         gone = io.write(path, g.with_points(V), inputs=prepared.inputs, notes=mine)

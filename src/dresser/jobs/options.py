@@ -159,6 +159,12 @@ GARMENT = (
            help="an outfit's garments from the inner to the outer layer (their files or file names, as given to "
                 "--garment): which lies over which wherever two meet (default: the source's order, region by "
                 "region)"),
+    Option("under_hair", ("--under-hair",), many="+", metavar="H", role="read",
+           help="the hair each target wears (strands or cards, already on it: dresser hair), one per --target-body in "
+                "their order: the garment goes over it, and the hair it covers is pressed under it (a hat over hair, "
+                "a hood or collar over long hair), written to --hair-out"),
+    Option("hair_out", ("--hair-out",), many="+", metavar="H_OUT", role="write",
+           help="where the pressed hair goes, one per --under-hair (a format that holds that hair)"),
     Option("rigid", ("--rigid",), choices=("auto", "none"), default="auto", binding=True,
            help="auto (default): stiff pieces (shoes, hats, helmets: compact and bulky) move as a whole, scaled, "
                 "bent only where the body forces it; none: every piece is cloth"),

@@ -33,6 +33,15 @@ def garment_failures(rep):
     what = []
     if rep["penetrating_vertices"]["final"]:
         what.append(f"{rep['penetrating_vertices']['final']} vertices inside the skin")
+    hair = rep.get("under_hair")
+    if hair:
+        left = hair["crossings_after"]
+        if left["segments"] or left["garment_edges"]:
+            what.append(f"hair through the garment in {left['segments'] + left['garment_edges']} places "
+                        f"({left['segments']} hair segments through it, {left['garment_edges']} garment edges through "
+                        "cards)")
+        if hair["inside_skin"]["new"]:
+            what.append(f"{hair['inside_skin']['new']} hair points pressed into the skin")
     if rep["body_garment_crossings"]["final"]:
         what.append(f"{rep['body_garment_crossings']['final']} body/garment edge-triangle crossings")
     if "garments" not in rep:
@@ -82,6 +91,12 @@ def garment_summary(rep):
         c = [p["crossings"] for p in rep["garment_pairs"]]
         outfit = (f"{len(rep['garments'])} garments; crossings between them {sum(x['final'] for x in c)} (source: "
                   f"{sum(x['source'] for x in c)}); ")
+    hair = rep.get("under_hair")
+    if hair:
+        b, a = hair["crossings_before"], hair["crossings_after"]
+        outfit += (f"hair under it ({hair['output']}): {hair['points_pressed']} points pressed (up to "
+                   f"{hair['largest_press']:.3g}), "
+                   f"crossings {b['segments'] + b['garment_edges']} -> {a['segments'] + a['garment_edges']}; ")
     return (f"{outfit}{rep['vertices']} vertices; inside the skin {pen['final']} (step 1: {pen['step1']}, source: "
             f"{pen['source']}); body/garment crossings {bg['final']} (source: {bg['source']}); self-intersections "
             f"{sx['final']} (source: {sx['source']}); normal deviation median / p95 {dev['median']:.1f} / "

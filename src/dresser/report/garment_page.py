@@ -9,7 +9,7 @@ from ..geometry.normals import face_normals
 from ..geometry.surface import Surface
 from .measures import angles, per_vertex_mean, signed_clearance
 from .page import Layer, Page, Result, clearance_coloring, degrees_coloring, ratio_coloring
-from .palette import BODY, CLOTH_THROUGH, GARMENT, GARMENT_THROUGH, INSIDE, SKIN_THROUGH, STEP1
+from .palette import BODY, CLOTH_THROUGH, GARMENT, GARMENT_THROUGH, HAIR, INSIDE, SKIN_THROUGH, STEP1
 
 
 def garment_page(binding, results, *, title="dresser garment transfer", names=None):
@@ -61,6 +61,8 @@ def garment_page(binding, results, *, title="dresser garment transfer", names=No
             between = spots["between_garments"]
             layers.append(Layer("res-between-x", f"garment through garment ({len(between)})", "points", between,
                                 color=GARMENT_THROUGH, size=8))
+        if res.hair is not None:  # --under-hair: the hair the garment goes over, pressed under it
+            layers.insert(2, _hair_layer(res.hair))
         hists = [("normal deviation from the source (final)", "degrees", dev, None)]
         if res.step1 is not None:
             step1 = np.asarray(res.step1, np.float64)
@@ -88,8 +90,29 @@ def garment_page(binding, results, *, title="dresser garment transfer", names=No
             ("seconds (bind + apply)", round(sum(rep["timings_s"].values()), 3)),
         ]
         headline += _outfit_lines(rep)
+        if "under_hair" in rep:
+            h = rep["under_hair"]
+            b, a = h["crossings_before"], h["crossings_after"]
+            headline += [("hair through the garment: pressed / before",
+                          f"{a['segments'] + a['garment_edges']} / {b['segments'] + b['garment_edges']}"),
+                         ("hair points pressed (largest move)", f"{h['points_pressed']} ({h['largest_press']:.3g})")]
         page.results.append(Result(label, layers, headline, rep, hists))
     return page
+
+
+def _hair_layer(hair, max_points=200_000):
+    """The pressed hair as a layer: cards as a mesh, strands as polylines (every k-th strand past ``max_points``)."""
+    from ..model import Curves
+
+    if not isinstance(hair, Curves):
+        return Layer("res-hair", "hair under the garment (pressed)", "mesh", hair.V, hair.F, HAIR)
+    k = max(1, -(-hair.n_points // max_points))
+    keep = np.arange(hair.n_curves)[::k]
+    off = hair.offsets
+    pts = np.concatenate([np.arange(off[c], off[c + 1]) for c in keep]) if keep.size else np.zeros(0, np.int64)
+    shown = "" if k == 1 else f" (every {k}th strand shown)"
+    return Layer("res-hair", "hair under the garment (pressed)" + shown, "strands", hair.P[pts],
+                 counts=np.diff(off)[keep], color=HAIR)
 
 
 def _garment_layers(binding, key, label, V, values, names):
