@@ -25,7 +25,8 @@ def test_every_option_is_a_field_of_its_job_and_the_reverse(cls):
 
 def test_the_tables_say_which_options_are_files_and_which_decide_a_binding():
     assert options.names("hair", role="read") == ("source_head", "target_head", "hair", "binding", "correspondence")
-    assert set(options.names("garment", role="write")) == {"output", "save_binding", "report", "report_html"}
+    assert set(options.names("garment", role="write")) == {"output", "hair_out", "save_binding", "report", "report_html"}
+    assert "under_hair" in options.names("garment", role="read")
     assert options.names("hair", binding=True) == ("source_head", "hair", "units", "binding", "head_group",
                                                    "edge_length", "levels")
     job = jobs.GarmentJob(source_body="b.obj", target_body=["t.obj"], source_skeleton="s.json",
