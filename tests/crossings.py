@@ -64,9 +64,14 @@ def _crossing(p, q, a, b, c):
 def edge_triangle_crossings(VE, FE, VT, FT, *, same=False, chunk=400_000):
     """Pairs (edge (2,) vertex indices into VE, triangle index into FT) where an edge of mesh (VE, FE) crosses a
     triangle of mesh (VT, FT). With ``same`` (one mesh against itself) pairs that share a vertex are left out."""
+    return segment_crossings(VE, _edges(np.asarray(FE, np.int64)), VT, FT, same=same, chunk=chunk)
+
+
+def segment_crossings(VE, E, VT, FT, *, same=False, chunk=400_000):
+    """Pairs (segment (2,) vertex indices into VE, triangle index into FT) where a segment ``E (e, 2)`` crosses a
+    triangle of mesh (VT, FT), one pair per triangle crossed (see :func:`edge_triangle_crossings`)."""
     VE, VT = np.asarray(VE, np.float64), np.asarray(VT, np.float64)
-    FE, FT = np.asarray(FE, np.int64), np.asarray(FT, np.int64)
-    E = _edges(FE)
+    E, FT = np.asarray(E, np.int64).reshape(-1, 2), np.asarray(FT, np.int64)
     if E.shape[0] == 0 or FT.shape[0] == 0:
         return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
     P = VT[FT]

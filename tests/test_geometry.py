@@ -137,6 +137,19 @@ def test_crossing_edges_are_exact_where_samples_are_not(heavy_body):
     assert np.mean(s.inside(mid)) > 0.95  # the returned points lie inside (for the push-out)
 
 
+def _segments_reaching_inside(skin, Q, seg):
+    """The tests' own answer: an end inside the filled skin, or the segment through one of its triangles (exact
+    orientation predicates, tests/crossings.py; each segment as the degenerate triangle a-b-b)."""
+    from crossings import edge_triangle_crossings
+
+    ins = skin.inside(Q)
+    tri = np.stack([seg[:, 0], seg[:, 1], seg[:, 1]], axis=1)
+    edges, _ = edge_triangle_crossings(Q, tri, skin.Vc, skin.Fc)
+    key = np.sort(seg, axis=1)
+    hit = np.isin(key[:, 0] * Q.shape[0] + key[:, 1], edges[:, 0] * Q.shape[0] + edges[:, 1])
+    return hit | ins[seg[:, 0]] | ins[seg[:, 1]]
+
+
 def test_cell_balls_answer_like_fresh_winding_numbers(data):
     """Points and segment samples answered through cell centres agree with a winding number of their own."""
     from dresser.geometry.pushout import segment_samples
@@ -157,10 +170,12 @@ def test_cell_balls_answer_like_fresh_winding_numbers(data):
     seg = seg[seg[:, 0] != seg[:, 1]]
     seg = seg[np.linalg.norm(Q[seg[:, 0]] - Q[seg[:, 1]], axis=1) < 0.4]
     S, which, _ = segment_samples(Q, seg, 0.02)
-    expected = np.zeros(seg.shape[0], bool)
-    expected[which[skin.inside(S)]] = True
-    assert np.array_equal(balls.segments_inside(Q, seg, cells, 0.02), expected)
+    sampled = np.zeros(seg.shape[0], bool)
+    sampled[which[skin.inside(S)]] = True
+    expected = _segments_reaching_inside(skin, Q, seg)
+    assert np.array_equal(balls.segments_inside(Q, seg, cells), expected)
     assert expected.any() and not expected.all()
+    assert not (sampled & ~expected).any()  # every segment a sample finds inside, and more
 
 
 def _tri_cube(shift=(0.0, 0.0, 0.0)):
@@ -217,7 +232,6 @@ def test_exact_sign_matches_winding_numbers(data, heavy_body):
 
 
 def test_cell_balls_with_vertex_balls_and_remembered_points(data):
-    from dresser.geometry.pushout import segment_samples
     from dresser.geometry.surface import Surface
     from dresser.geometry.tracking import CellBalls
 
@@ -234,18 +248,37 @@ def test_cell_balls_with_vertex_balls_and_remembered_points(data):
     assert np.array_equal(balls.inside(Q, cells, points=idx), skin.inside(Q))
     seg = rng.integers(0, 8000, size=(4000, 2))
     seg = seg[(seg[:, 0] != seg[:, 1]) & (np.linalg.norm(Q[seg[:, 0]] - Q[seg[:, 1]], axis=1) < 0.4)]
-    S, which, _ = segment_samples(Q, seg, 0.02)
-    expected = np.zeros(seg.shape[0], bool)
-    expected[which[skin.inside(S)]] = True
-    assert np.array_equal(balls.segments_inside(Q, seg, cells, 0.02), expected)
+    expected = _segments_reaching_inside(skin, Q, seg)
+    assert np.array_equal(balls.segments_inside(Q, seg, cells), expected)
     # moved points are forgotten and answered afresh
     Q2 = Q.copy()
     Q2[::3] += rng.normal(scale=0.1, size=Q2[::3].shape)
     balls.forget(idx[::3])
-    S2, which2, _ = segment_samples(Q2, seg, 0.02)
-    expected2 = np.zeros(seg.shape[0], bool)
-    expected2[which2[skin.inside(S2)]] = True
-    assert np.array_equal(balls.segments_inside(Q2, seg, cells, 0.02), expected2)
+    expected2 = _segments_reaching_inside(skin, Q2, seg)
+    assert np.array_equal(balls.segments_inside(Q2, seg, cells), expected2)
+
+
+def test_a_segment_that_only_touches_the_skin_at_an_end_does_not_reach_inside(data):
+    """A root on the scalp (an end exactly on a skin vertex, where several triangles meet) with its segment leaving
+    outward does not reach inside; leaving inward it does; a chord that clips the skin between two outside ends
+    does."""
+    from dresser.geometry.surface import Surface
+    from dresser.geometry.tracking import CellBalls
+
+    skin = Surface.from_mesh(io.read(data / "heads/mh_head_00_base.obj"))
+    N = igl.per_vertex_normals(skin.Vc, skin.Fc)
+    top = int(np.argmax(skin.Vc[:, 1]))  # the crown: a vertex of several triangles
+    a, n = skin.Vc[top], N[top]
+    # a chord under the crown: both ends just outside, its middle through the skin
+    side = np.cross(n, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    ends = skin.closest(np.stack([a + 0.3 * side, a - 0.3 * side]))[2] + 0.005 * n
+    Q = np.vstack([a, a + 0.1 * n, a - 0.1 * n, ends])
+    assert not skin.inside(Q[[1, 3, 4]]).any() and skin.inside(Q[[2]]).all()
+    cells = np.zeros(Q.shape[0], np.int64)
+    balls = CellBalls(skin, skin.Vc[top][None] + 0.2 * n, skin.Vc[:4], np.array([[0, 1, 2, 3]]))
+    seg = np.array([[0, 1], [0, 2], [3, 4]])
+    assert balls.segments_inside(Q, seg, cells).tolist() == [False, True, True]
 
 
 def test_strand_structure_answers_as_its_segments():

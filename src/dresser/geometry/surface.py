@@ -74,6 +74,9 @@ def segment_triangle_hits(a, d, P):
     return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1), t
 
 
+_HIT_BLOCK = 1 << 13  # segments per block of :meth:`TriangleIndex.segment_hits` (fixed)
+
+
 class TriangleIndex:
     """Triangles ``P (f, 3, 3)`` indexed for segment queries: a uniform grid over their boxes
     (:func:`dresser.kernels.segments.build_grid`, on the first query). Immutable once built."""
@@ -102,16 +105,30 @@ class TriangleIndex:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         if self._grid is None:
             self._grid = segments.build_grid(self.P)
-        cap = max(1024, A.shape[0])
-        while True:
-            ints, floats = np.empty((cap, 2), np.int64), np.empty((cap, 2))
-            n = segments.segment_hits(self.P, *self._grid, A, B, ints, floats)
-            if n <= cap:
-                break
-            cap = n
-        seg, tri = ints[:n, 0], ints[:n, 1]
+        from ..parallel import for_blocks
+
+        q = A.shape[0]
+        starts = range(0, q, _HIT_BLOCK)
+        parts = {}
+
+        def block(lo):  # fixed blocks side by side, each with its own buffers (the answer does not depend on them)
+            hi = min(lo + _HIT_BLOCK, q)
+            cap = max(1024, hi - lo)
+            while True:
+                ints, floats = np.empty((cap, 2), np.int64), np.empty((cap, 2))
+                n = segments.segment_hits(self.P, *self._grid, A[lo:hi], B[lo:hi], ints, floats)
+                if n <= cap:
+                    break
+                cap = n
+            parts[lo] = (ints[:n, 0] + lo, ints[:n, 1], floats[:n])
+
+        for_blocks(block, starts)
+        got = [parts[lo] for lo in starts]
+        seg = np.concatenate([g[0] for g in got])
+        tri = np.concatenate([g[1] for g in got])
+        floats = np.concatenate([g[2] for g in got])
         order = np.argsort(seg * n_tri + tri, kind="stable")
-        return seg[order], tri[order], floats[:n, 0][order], floats[:n, 1][order]
+        return seg[order], tri[order], floats[:, 0][order], floats[:, 1][order]
 
 
     def _segment_hits_numpy(self, A, B):

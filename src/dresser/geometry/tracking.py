@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import balls as kb
-from .pushout import segment_samples
 
 _BLOCK = 1 << 18  # points or segments per block of the kernels (fixed: the answers do not depend on the machine)
 
@@ -29,6 +28,45 @@ def _blocks(n, fn):
     from ..parallel import for_blocks
 
     for_blocks(lambda lo: fn(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK))
+
+
+def _in_sorted(sorted_values, x):
+    """(len(x),) bool: which of ``x`` are in the ascending array ``sorted_values``."""
+    at = np.minimum(np.searchsorted(sorted_values, x), len(sorted_values) - 1)
+    return sorted_values[at] == x
+
+
+def segment_pieces(surface, A, B, tol_a=None, tol_b=None, with_triangles=False):
+    """The segments ``A (r, 3) -> B (r, 3)`` cut at their exact hits with ``surface``'s filled triangles into pieces
+    that each lie wholly on one side of it: (owner segment, piece number along it, hits per segment (r,), start and
+    end parameters, segment lengths (r,), tol), the pieces in segment order. Hits within ``tol`` (1e-9 of the
+    surface's diagonal; or, per segment, ``tol_a`` / ``tol_b (r,)`` at its ends where larger: a root's tolerance on
+    the scalp) of an end are that end touching the surface, not a cut. ``with_triangles``: also the filled
+    triangle at each piece's start and end (-1 at the segment's ends)."""
+    r = A.shape[0]
+    length = np.linalg.norm(B - A, axis=1)
+    tol = 1e-9 * surface.diagonal
+    seg, tri, t, _ = surface._triangle_index().segment_hits(A, B)
+    ta = tol if tol_a is None else np.maximum(tol_a[seg], tol)
+    tb = tol if tol_b is None else np.maximum(tol_b[seg], tol)
+    keep = (t * length[seg] > ta) & ((1 - t) * length[seg] > tb)
+    seg, t, tri = seg[keep], t[keep], tri[keep]
+    order = np.lexsort((t, seg))
+    seg, t, tri = seg[order], t[order], tri[order]
+    nh = np.bincount(seg, minlength=r)
+    pieces = nh + 1
+    owner = np.repeat(np.arange(r), pieces)
+    pos = np.arange(owner.size) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    first_hit = np.repeat(np.cumsum(nh) - nh, pieces)
+    t_pad = np.concatenate([t, [0.0]])  # (an index past the hits for the pieces that need none)
+    lo = np.where(pos == 0, 0.0, t_pad[np.maximum(first_hit + pos - 1, 0)])
+    hi = np.where(pos == nh[owner], 1.0, t_pad[np.minimum(first_hit + pos, t.size)])
+    if with_triangles:  # the filled triangle each piece starts and ends at (-1: an end of the segment)
+        tri_pad = np.concatenate([tri, [-1]])
+        tri_lo = np.where(pos == 0, -1, tri_pad[np.maximum(first_hit + pos - 1, 0)])
+        tri_hi = np.where(pos == nh[owner], -1, tri_pad[np.minimum(first_hit + pos, t.size)])
+        return owner, pos, nh, lo, hi, length, tol, tri_lo, tri_hi
+    return owner, pos, nh, lo, hi, length, tol
 
 
 class CellBalls:
@@ -154,10 +192,13 @@ class CellBalls:
             self._point_st[points] = out
         return out
 
-    def segments_inside(self, P, segments, cells, spacing):
-        """(s,) bool: has segment ``segments[i]`` (point indices into ``P``; ``cells`` = cell of every point) an
-        interior sample (every ``spacing``) inside the surface. A sample within an end's empty ball takes that
-        ball's status; the others get a winding number."""
+    def segments_inside(self, P, segments, cells, end_tol=None):
+        """(s,) bool: does segment ``segments[i]`` (point indices into ``P``; ``cells`` = cell of every point) reach
+        inside the surface anywhere between its ends, exactly: a segment that its ends' empty balls cover has their
+        status; any other is cut at its exact hits with the filled surface and is inside where one of its pieces is
+        (a chord through an ear's rim with both ends outside counts; an end that only touches the surface, a root on
+        the scalp, does not). ``end_tol``: (points, tolerance): ends that are these points (ascending: roots on the
+        scalp) count only from that distance on (their own crossing of the scalp is the root's offset)."""
         segments = np.asarray(segments, np.int64)
         out = np.zeros(segments.shape[0], bool)
         if segments.shape[0] == 0:
@@ -186,18 +227,59 @@ class CellBalls:
         rest = np.flatnonzero(~covered)
         if rest.size == 0:
             return out
-        a, b = segments[rest, 0], segments[rest, 1]
-        la, lb, sa, sb, length = l_pt[a], l_pt[b], s_pt[a], s_pt[b], length[rest]
-        Q, which, t = segment_samples(P, segments[rest], spacing)
-        from_a = la[which] - t * length[which]
-        from_b = lb[which] - (1 - t) * length[which]
-        ins = np.where(from_a > 0, sa[which], sb[which])
-        unsure = np.flatnonzero((from_a <= 0) & (from_b <= 0))
-        if unsure.size:
-            ins[unsure] = self.surface.inside(Q[unsure])
-            self.exact += unsure.size
-        out[rest[which[ins]]] = True
+        # the rest exactly: the segment's hits with the filled surface cut it into pieces that each lie wholly on one
+        # side; a piece is inside where its middle is (an exact winding number), or where the end it starts from
+        # is, when that end's empty ball reaches past the rounding. Hits within ``tol`` of an end are that end
+        # touching the surface (a root on the scalp), not a crossing.
+        out[rest] = self._pieces_inside(P, segments[rest], l_pt, s_pt, end_tol)
         return out
+
+    def _pieces_inside(self, P, segments, l_pt, s_pt, end_tol):
+        """(r,) bool: has any piece of ``segments`` between two consecutive hits of the filled surface (or an end)
+        the inside status; ``l_pt, s_pt``: the ends' distance bounds and certified statuses."""
+        A, B = P[segments[:, 0]], P[segments[:, 1]]
+        r = segments.shape[0]
+        tol_a = tol_b = None
+        if end_tol is not None and len(end_tol[0]):
+            points, value = end_tol
+            tol_a, tol_b = (np.where(_in_sorted(points, segments[:, e]), value, 0.0) for e in (0, 1))
+        owner, pos, nh, lo, hi, length, tol = segment_pieces(self.surface, A, B, tol_a, tol_b)
+        ta = tol if tol_a is None else np.maximum(tol_a[owner], tol)
+        tb = tol if tol_b is None else np.maximum(tol_b[owner], tol)
+        status = np.zeros(owner.size, bool)
+        decided = (hi - lo) * length[owner] <= tol  # a piece no longer than the rounding (two hits at one place)
+        a, b = segments[owner, 0], segments[owner, 1]
+        # an end's status holds along its piece where its empty ball reaches past the hits it ignores
+        from_a = ~decided & (pos == 0) & (l_pt[a] > ta)
+        status[from_a] = s_pt[a[from_a]]
+        decided |= from_a
+        from_b = ~decided & (pos == nh[owner]) & (l_pt[b] > tb)
+        status[from_b] = s_pt[b[from_b]]
+        decided |= from_b
+        # a piece that lies wholly within an end's tolerance is that end's (a root's offset); so is the piece from a
+        # root inside the surface to where its segment leaves (a root tucked within its tolerance, leaving at a slant)
+        first, last = pos == 0, pos == nh[owner]
+        decided |= first & (hi * length[owner] <= ta) | last & ((1 - lo) * length[owner] <= tb)
+        if tol_a is not None:
+            for at, end, lim in ((first, a, tol_a), (last, b, tol_b)):
+                cand = np.flatnonzero(~decided & at & (lim[owner] > 0))
+                if cand.size:
+                    ends = end[cand]
+                    known = l_pt[ends] > 0
+                    ins = np.where(known, s_pt[ends], False)
+                    if (~known).any():
+                        ins[~known] = self.surface.inside(P[ends[~known]])
+                        self.exact += int((~known).sum())
+                    decided[cand[ins]] = True
+        mid = np.flatnonzero(~decided)
+        if mid.size:
+            w = 0.5 * (lo[mid] + hi[mid])
+            M = A[owner[mid]] + w[:, None] * (B[owner[mid]] - A[owner[mid]])
+            status[mid] = self.surface.inside(M)
+            self.exact += mid.size
+        res = np.zeros(r, bool)
+        res[owner[status]] = True
+        return res
 
 
 def crossing_edges(tracker, V, E):

@@ -197,7 +197,7 @@ def bind_hair(source_head, hair, *, edge_length=None, head_group=None, levels=5,
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dresser-factorize") as side:
         factorized = side.submit(factorize)
         t = time.perf_counter()
-        source = _source_queries(skin, cage, structure, tets, P0, h, roots)
+        source = _source_queries(skin, cage, structure, tets, P0, h, roots, root_tolerance)
         timings["source_queries"] = time.perf_counter() - t
         solver, timings["factorize"] = factorized.result()
     if progress is not None:
@@ -230,7 +230,7 @@ def _root_queries(skin, structure, P0, root_tolerance):
             "root_offset": root_off, "source_lengths": source_lengths, "source_arc": source_arc}
 
 
-def _source_queries(skin, cage, structure, tets, P0, h, roots):
+def _source_queries(skin, cage, structure, tets, P0, h, roots, root_tolerance):
     """Per-point facts about the groom on its source head (see :class:`HairBinding`); ``roots``: what
     :func:`_root_queries` found."""
     near = _near_points(cage, tets)
@@ -250,11 +250,16 @@ def _source_queries(skin, cage, structure, tets, P0, h, roots):
         ins = np.zeros(0, np.int64)
     # segments that must stay outside: both ends outside the source skin, near the head, and not already
     # crossing the source skin between their ends (cards may pass an edge through the ear on purpose)
+    # A root on the scalp counts as outside here, either side of it: its segment must leave the scalp and stay
+    # out, judged from the root's tolerance on (see root_segment_tolerance)
     near_pt = np.zeros(P0.shape[0], bool)
     near_pt[candidates] = True
-    seg_check = structure.segments_where(~inside_src, near_pt)
+    outside = ~inside_src
+    outside[roots["root_points"]] = True
+    seg_check = structure.segments_where(outside, near_pt)
     if seg_check.size:
-        crossing_src = balls.segments_inside(P0, structure.segment_pairs(seg_check), tets, 0.5 * h)
+        crossing_src = balls.segments_inside(P0, structure.segment_pairs(seg_check), tets,
+                                             end_tol=(roots["root_points"], root_tolerance * skin.diagonal))
         seg_check = seg_check[~crossing_src]
     # the depth of inside points: roots (on the scalp, often inside) were measured already
     root_dist = roots.pop("root_dist")

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from ..geometry.pushout import Spreader, lower_bounds, push_out, segment_samples
+from ..geometry.tracking import segment_pieces
 
 
 def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_before, seg_before, skin_frame, timings):
@@ -134,13 +135,21 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
         if bad.size:
             _add(P, bad, push_out(skin_t, P[bad], 2.0 * clearance), moved, bounds, margin)
             counts["points_pushed"] += int(bad.size)
-        pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance)
+        flaps, crossing = _flap_moves(binding, P, skin_t, crossing, 2.0 * clearance)
+        if flaps is not None:
+            rows, move = flaps
+            free = ~pinned[rows]
+            _add(P, rows[free], move[free], moved, bounds, margin)
+            counts["segments_pushed"] += int(free.sum())
+        pushes = segment_pushes(binding, P, skin_t, crossing, h, 2.0 * clearance, with_exit=True)
         if pushes is not None:
-            uniq, d = pushes
+            uniq, d, exit_point = pushes
             seg = s.segment_pairs(uniq)
             for end in (0, 1):
                 free = ~pinned[seg[:, end]]
-                _add(P, seg[free, end], d[free], moved, bounds, margin)
+                rows = seg[free, end]
+                _add(P, rows, _to_exit_side(P[rows], d[free], exit_point[free], 2.0 * clearance), moved, bounds,
+                     margin)
             counts["segments_pushed"] += int(uniq.size)
         if not retest(binding, P, moved, balls, h, check, point_in, seg_in):
             break
@@ -152,14 +161,25 @@ def run_repairs(binding, P, skin_t, balls, scale, h, counts, rounds, inside_befo
              "tucked": tucked, "tucked_in": tucked_in, "tucked_dist": tucked_dist}
     return P, counts, state
 
-def segment_pushes(binding, P, skin_t, crossing, h, gap):
+def segment_pushes(binding, P, skin_t, crossing, h, gap, with_exit=False):
     """The segments ``segments_to_check[crossing]`` whose samples lie inside the skin (segment indices, (u,)) and,
     per segment, the largest push of its inside samples to ``gap`` outside ((u, 3)), the push both of its ends
-    take; None when no sample is inside."""
+    take; None when no sample is inside. ``with_exit``: also the point where that sample leaves the skin ((u, 3))."""
     if crossing.size == 0:
         return None
     seg_check = binding.segments_to_check
-    Q, which, _ = segment_samples(P, binding.checked_segments[crossing], 0.5 * h)
+    pairs = binding.checked_segments[crossing]
+    Q, which, _ = segment_samples(P, pairs, 0.5 * h)
+    # and the middle of every piece between two hits of the filled surface (the pieces that the exact segment test
+    # judges: a chord that clips the skin between two samples, an ear's rim, has its inside piece's middle here);
+    # a piece that reaches an end is inside only where that end is, and the end is pushed as a point (pushing its
+    # segment as well would carry it twice as far, behind an ear into the ear)
+    A, B = P[pairs[:, 0]], P[pairs[:, 1]]
+    owner, _, _, lo, hi, length, tol = segment_pieces(skin_t, A, B)
+    real = ((hi - lo) * length[owner] > tol) & (lo > 0) & (hi < 1)
+    owner, mid = owner[real], 0.5 * (lo[real] + hi[real])
+    Q = np.concatenate([Q, A[owner] + mid[:, None] * (B[owner] - A[owner])])
+    which = np.concatenate([which, owner])
     ins = skin_t.inside(Q)
     if not ins.any():
         return None
@@ -167,7 +187,66 @@ def segment_pushes(binding, P, skin_t, crossing, h, gap):
     segs = seg_check[crossing[which[ins]]]
     order = np.argsort(-np.linalg.norm(push, axis=1), kind="stable")
     uniq, first = np.unique(segs[order], return_index=True)
-    return uniq, push[order][first]
+    if not with_exit:
+        return uniq, push[order][first]
+    d = push[order][first]
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    exit_point = Q[ins][order][first] + d - gap * d / np.maximum(n, 1e-300)
+    return uniq, d, exit_point
+
+def _flap_moves(binding, P, skin_t, crossing, gap):
+    """Segments ``segments_to_check[crossing]`` that pass through a thin flap of skin (an ear), in on one face and
+    out of the opposite one with both ends outside: the end nearer the flap is carried through it to the other end's
+    side, ``gap`` beyond the face there (pushing the segment off either face alone puts it back through the flap,
+    round after round). Returns ((point rows, moves) or None, the crossing segments left to the other pushes)."""
+    if crossing.size == 0:
+        return None, crossing
+    pairs = binding.checked_segments[crossing]
+    A, B = P[pairs[:, 0]], P[pairs[:, 1]]
+    owner, _, _, lo, hi, length, _, t_lo, t_hi = segment_pieces(skin_t, A, B, with_triangles=True)
+    inner = np.flatnonzero((t_lo >= 0) & (t_hi >= 0))
+    if inner.size == 0:
+        return None, crossing
+    W = A[owner[inner]] + (0.5 * (lo[inner] + hi[inner]))[:, None] * (B[owner[inner]] - A[owner[inner]])
+    inner = inner[skin_t.inside(W)]
+    T = skin_t._triangle_index().P
+    def normal(t):
+        n = np.cross(T[t, 1] - T[t, 0], T[t, 2] - T[t, 0])
+        return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    n_in, n_out = normal(t_lo[inner]), normal(t_hi[inner])
+    through = np.einsum("kd,kd->k", n_in, n_out) < -0.5  # opposite faces of a flap
+    inner, n_in, n_out = inner[through], n_in[through], n_out[through]
+    # one flap per segment (its first): the segment's other pushes handle what else it crosses
+    seg_of, first = np.unique(owner[inner], return_index=True)
+    inner, n_in, n_out = inner[first], n_in[first], n_out[first]
+    if inner.size == 0:
+        return None, crossing
+    a_side = lo[inner] * length[seg_of] <= (1 - hi[inner]) * length[seg_of]  # a nearer: a goes to b's side
+    D = B[seg_of] - A[seg_of]
+    exit_pt = np.where(a_side[:, None], A[seg_of] + hi[inner][:, None] * D, A[seg_of] + lo[inner][:, None] * D)
+    # the face the far end is on: the exit face (outward normal n_out) for a, the entry face (n_in, whose outward
+    # side faces a) for b
+    u = np.where(a_side[:, None], n_out, n_in)
+    rows = np.where(a_side, pairs[seg_of, 0], pairs[seg_of, 1])
+    behind = np.einsum("kd,kd->k", P[rows] - exit_pt, u)
+    move = u * np.maximum(gap - behind, 0.0)[:, None]
+    left = np.ones(crossing.size, bool)
+    left[seg_of] = False
+    return (rows, move), crossing[left]
+
+
+def _to_exit_side(X, d, exit_point, gap):
+    """The moves of the ends ``X (k, 3)`` of pushed segments: their segment's push ``d``, longer along it for an end
+    still behind the plane through the skin point where the segment's deepest sample leaves (``exit_point``, normal
+    along ``d``) than ``gap`` beyond it. Both ends then lie on the exit side: a segment through a thin flap (an ear)
+    with an end either side leaves it to one side, where moving both by the push alone would leave it through the
+    flap, pushed back and forth round after round."""
+    n = np.linalg.norm(d, axis=1)
+    u = d / np.maximum(n, 1e-300)[:, None]
+    behind = np.einsum("kd,kd->k", X - exit_point, u)
+    step = np.maximum(n, gap - behind)
+    return np.where(n[:, None] > 0, u * step[:, None], d)
+
 
 def retest(binding, P, moved, balls, h, check, point_in, seg_in):
     """Update, in place, the inside state of checked points and segments that moved (``moved (k,) bool``, cleared
@@ -194,9 +273,17 @@ def retest(binding, P, moved, balls, h, check, point_in, seg_in):
     return True
 
 def segments_inside(binding, P, balls, h, which_checked):
-    """(len(which_checked),) bool: has segment ``segments_to_check[i]`` an interior sample inside the skin."""
+    """(len(which_checked),) bool: does segment ``segments_to_check[i]`` reach inside the skin anywhere (exact:
+    :meth:`~dresser.geometry.tracking.CellBalls.segments_inside`)."""
     seg = binding.checked_segments[which_checked]
-    return balls.segments_inside(P, seg, binding.tets, 0.5 * h)
+    return balls.segments_inside(P, seg, binding.tets, end_tol=root_segment_tolerance(binding, balls.surface))
+
+
+def root_segment_tolerance(binding, skin):
+    """(roots on the scalp, distance): a segment from such a root is judged from this distance along it on, the
+    root's tolerance on the scalp (``root_tolerance`` of the skin's diagonal), within which the root may sit either
+    side of the skin and its segment cross it there."""
+    return binding.root_points, binding.params["root_tolerance"] * skin.diagonal
 
 # ------------------------------------------------------------------------------------------------
 
