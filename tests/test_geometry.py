@@ -139,14 +139,12 @@ def test_crossing_edges_are_exact_where_samples_are_not(heavy_body):
 
 def _segments_reaching_inside(skin, Q, seg):
     """The tests' own answer: an end inside the filled skin, or the segment through one of its triangles (exact
-    orientation predicates, tests/crossings.py; each segment as the degenerate triangle a-b-b)."""
-    from crossings import edge_triangle_crossings
+    orientation predicates, tests/crossings.py)."""
+    from crossings import segment_crossings
 
     ins = skin.inside(Q)
-    tri = np.stack([seg[:, 0], seg[:, 1], seg[:, 1]], axis=1)
-    edges, _ = edge_triangle_crossings(Q, tri, skin.Vc, skin.Fc)
-    key = np.sort(seg, axis=1)
-    hit = np.isin(key[:, 0] * Q.shape[0] + key[:, 1], edges[:, 0] * Q.shape[0] + edges[:, 1])
+    edges, _ = segment_crossings(Q, seg, skin.Vc, skin.Fc)
+    hit = np.isin(seg[:, 0] * Q.shape[0] + seg[:, 1], edges[:, 0] * Q.shape[0] + edges[:, 1])
     return hit | ins[seg[:, 0]] | ins[seg[:, 1]]
 
 

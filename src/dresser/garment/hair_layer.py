@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.edges import unique_edges
 from ..geometry.surface import TriangleIndex
 from ..model import Curves, Mesh, hair_points
 
@@ -33,9 +34,7 @@ def hair_edges(hair):
     polygons' edges and the diagonals that triangulate them: every edge of a triangle the hair shows)."""
     if isinstance(hair, Curves):
         return hair.segments()
-    F = np.asarray(hair.F, np.int64)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    return np.unique(E, axis=0)
+    return unique_edges(Mesh.from_triangles(hair.V, hair.F))
 
 
 class HairCrossings:
@@ -47,8 +46,7 @@ class HairCrossings:
         self.index = TriangleIndex(self.V[self.F])
         self.E = E
         self.T = np.ascontiguousarray(hair.F, np.int64) if isinstance(hair, Mesh) else None
-        self.GE = np.unique(np.sort(np.concatenate([self.F[:, [0, 1]], self.F[:, [1, 2]], self.F[:, [2, 0]]]),
-                                    axis=1), axis=0)
+        self.GE = unique_edges(Mesh.from_triangles(self.V, self.F))
 
     def __call__(self, P):
         """(segments: (hair edge (q,), garment triangle (q,), t (q,)), edges: (garment edge (r,), card triangle

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import balls as kb
+from .lookup import find_sorted
 
 _BLOCK = 1 << 18  # points or segments per block of the kernels (fixed: the answers do not depend on the machine)
 
@@ -28,12 +29,6 @@ def _blocks(n, fn):
     from ..parallel import for_blocks
 
     for_blocks(lambda lo: fn(lo, min(lo + _BLOCK, n)), range(0, n, _BLOCK))
-
-
-def _in_sorted(sorted_values, x):
-    """(len(x),) bool: which of ``x`` are in the ascending array ``sorted_values``."""
-    at = np.minimum(np.searchsorted(sorted_values, x), len(sorted_values) - 1)
-    return sorted_values[at] == x
 
 
 def segment_pieces(surface, A, B, tol_a=None, tol_b=None, with_triangles=False):
@@ -242,7 +237,7 @@ class CellBalls:
         tol_a = tol_b = None
         if end_tol is not None and len(end_tol[0]):
             points, value = end_tol
-            tol_a, tol_b = (np.where(_in_sorted(points, segments[:, e]), value, 0.0) for e in (0, 1))
+            tol_a, tol_b = (np.where(find_sorted(points, segments[:, e])[1], value, 0.0) for e in (0, 1))
         owner, pos, nh, lo, hi, length, tol = segment_pieces(self.surface, A, B, tol_a, tol_b)
         ta = tol if tol_a is None else np.maximum(tol_a[owner], tol)
         tb = tol if tol_b is None else np.maximum(tol_b[owner], tol)
